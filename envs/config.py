@@ -1,0 +1,219 @@
+"""Frozen configurations of the world, with the `smoke`, `cpu` and `paper` presets.
+
+One source of truth: every constant of the world (sizes, camera, task rules, rewards)
+lives here, and `resolve(task, preset, **overrides)` is the only way configs are built.
+Overrides are flat field names (``width=64``, ``hfov_deg=39.5``, ``actuation_noise=True``);
+an unknown name or a value out of range raises `ConfigError` naming the parameter.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+
+TASKS = ("pointnav", "objectnav")
+PRESETS = ("smoke", "cpu", "paper")
+SPLITS = ("train", "val", "test")
+
+# Disjoint scene-seed ranges per split: a scene's seed is its id.
+SPLIT_SEED_BASE = {"train": 0, "val": 1_000_000, "test": 2_000_000}
+SPLIT_SEED_SPAN = 1_000_000
+
+
+class ConfigError(ValueError):
+    """A configuration value is unknown or out of range (the message names it)."""
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Procedural apartments on a square grid of `cell_m` cells (walls included)."""
+
+    size_m: float = 8.0  # side of the square apartment, outer walls included
+    cell_m: float = 0.25
+    min_rooms: int = 3
+    max_rooms: int = 6
+    min_room_m: float = 2.0  # no room side shorter than this (BSP split limit)
+    door_cells: int = 3  # doorway width in cells (0.75 m: passable by a 0.18 m disc)
+    wall_height_m: float = 2.5
+    furniture_per_room: tuple[int, int] = (1, 3)
+    max_objects: int = 24  # padded object slots per scene (targets + distractors)
+    categories_per_scene: tuple[int, int] = (5, 9)  # how many of the 12 appear
+    instances_per_category: tuple[int, int] = (1, 2)
+    distractors: tuple[int, int] = (2, 5)
+
+    @property
+    def grid(self) -> int:
+        return int(round(self.size_m / self.cell_m))
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """A pinhole camera squeezed into a `width` x `height` observation.
+
+    The vertical FOV follows the original 4:3 camera: vfov = 2 atan(tan(hfov/2) / aspect).
+    Pitch (LookUp/LookDown) is rendered as a vertical shear of the image plane, the
+    classic raycaster look: exact for vertical edges, slightly stretched off-axis.
+    """
+
+    width: int = 224
+    height: int = 224
+    hfov_deg: float = 79.0
+    aspect: float = 4.0 / 3.0  # of the original 400x300 camera
+    camera_height_m: float = 0.88  # LoCoBot camera height
+    depth: bool = True
+    max_depth_m: float = 5.0
+    sprites_per_column: int = 2  # nearest objects composited per image column
+
+    @property
+    def vfov_deg(self) -> float:
+        half = math.radians(self.hfov_deg) / 2
+        return math.degrees(2 * math.atan(math.tan(half) / self.aspect))
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """Rules of PointNav / ObjectNav (PROTOCOL.md)."""
+
+    task: str = "objectnav"
+    step_m: float = 0.25
+    turn_deg: float = 30.0
+    look_deg: float = 30.0
+    horizon_min_deg: float = -30.0  # looking up
+    horizon_max_deg: float = 60.0  # looking down
+    agent_radius_m: float = 0.18
+    max_steps: int = 500  # training episodes
+    eval_max_steps: int = 300  # val/test episodes
+    step_penalty: float = -0.01
+    success_reward: float = 10.0
+    shaping_coef: float = 1.0
+    actuation_noise: bool = False
+    move_noise_m: float = 0.005
+    turn_noise_deg: float = 0.5
+    move_substeps: int = 8  # collision checks along one MoveAhead (sliding resolution)
+    geodesic_subdiv: int = 3  # sub-cells per cell side (0.083 m); odd, so cell centres are sub-cell centres
+    pointnav_success_m: float = 0.2
+    objectnav_success_m: float = 1.0
+
+    @property
+    def num_actions(self) -> int:
+        return 4 if self.task == "pointnav" else 6
+
+    @property
+    def start_horizon_deg(self) -> float:
+        return 0.0 if self.task == "pointnav" else 30.0
+
+    @property
+    def success_m(self) -> float:
+        return self.pointnav_success_m if self.task == "pointnav" else self.objectnav_success_m
+
+
+@dataclass(frozen=True)
+class PoolConfig:
+    """Episodes pre-generated for resets (no reset builds a scene inside a scan)."""
+
+    scenes: int = 16
+    episodes_per_scene: int = 8
+    min_geodesic_m: float = 1.0  # start at least this far from success
+    seed: int = 0  # offset into the train split's seed range
+    eval_scenes: int = 15  # fixed val/test sets: like RoboTHOR's 15 val scenes
+    eval_episodes_per_scene: int = 70
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    task: TaskConfig = field(default_factory=TaskConfig)
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    pool: PoolConfig = field(default_factory=PoolConfig)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def world_hash(self) -> str:
+        """Hash of what determines scenes and fixed episode sets (not camera, not rewards)."""
+        t, p = self.task, self.pool
+        key = {"scene": dataclasses.asdict(self.scene), "task": t.task,
+               "radius": t.agent_radius_m, "subdiv": t.geodesic_subdiv,
+               "success": [t.pointnav_success_m, t.objectnav_success_m],
+               "eval": [p.min_geodesic_m, p.eval_scenes, p.eval_episodes_per_scene]}
+        return hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
+
+
+_PRESETS = {
+    "smoke": dict(
+        scene=SceneConfig(size_m=4.0, min_rooms=2, max_rooms=3, min_room_m=1.5,
+                          max_objects=12, furniture_per_room=(0, 1),
+                          categories_per_scene=(3, 5), distractors=(1, 2)),
+        camera=CameraConfig(width=32, height=32),
+        pool=PoolConfig(scenes=2, episodes_per_scene=4, min_geodesic_m=0.75,
+                        eval_scenes=2, eval_episodes_per_scene=4),
+    ),
+    "cpu": dict(
+        scene=SceneConfig(size_m=6.0, min_rooms=3, max_rooms=4, max_objects=20,
+                          categories_per_scene=(5, 8)),
+        camera=CameraConfig(width=56, height=56),
+        pool=PoolConfig(scenes=16, episodes_per_scene=8),
+    ),
+    "paper": dict(
+        scene=SceneConfig(),
+        camera=CameraConfig(width=224, height=224),
+        pool=PoolConfig(scenes=64, episodes_per_scene=16),
+    ),
+}
+
+
+def _check(cfg: EnvConfig) -> EnvConfig:
+    t, s, c, p = cfg.task, cfg.scene, cfg.camera, cfg.pool
+    rules = [
+        (t.task in TASKS, "task", f"one of {TASKS}"),
+        (t.max_steps >= 1 and t.eval_max_steps >= 1, "max_steps/eval_max_steps", "an integer >= 1"),
+        (0 < t.agent_radius_m < s.cell_m * s.door_cells / 2, "agent_radius_m",
+         "in (0, door width / 2)"),
+        (t.geodesic_subdiv in (1, 3, 5), "geodesic_subdiv", "1, 3 or 5"),
+        (t.move_substeps >= 1, "move_substeps", "an integer >= 1"),
+        (t.horizon_min_deg <= 0 <= t.horizon_max_deg, "horizon_min_deg/horizon_max_deg",
+         "min <= 0 <= max"),
+        (s.grid >= 8, "size_m", f">= {8 * s.cell_m} m (8 cells)"),
+        (2 <= s.min_rooms <= s.max_rooms, "min_rooms/max_rooms", "2 <= min_rooms <= max_rooms"),
+        (s.max_objects >= 1, "max_objects", "an integer >= 1"),
+        (c.width >= 8 and c.height >= 8, "width/height", "at least 8 pixels"),
+        (0 < c.hfov_deg < 170, "hfov_deg", "in (0, 170) degrees"),
+        (c.camera_height_m < s.wall_height_m, "camera_height_m", "below wall_height_m"),
+        (c.sprites_per_column >= 1, "sprites_per_column", "an integer >= 1"),
+        (p.scenes >= 1 and p.episodes_per_scene >= 1, "scenes/episodes_per_scene", ">= 1"),
+    ]
+    for ok, name, allowed in rules:
+        if not ok:
+            raise ConfigError(f"{name} must be {allowed}")
+    return cfg
+
+
+def resolve(task: str = "objectnav", preset: str = "cpu", **overrides) -> EnvConfig:
+    """Builds the config of `task` at `preset`, then applies flat field overrides."""
+    if task not in TASKS:
+        raise ConfigError(f"task must be one of {TASKS}, got {task!r}")
+    if preset not in PRESETS:
+        raise ConfigError(f"preset must be one of {PRESETS}, got {preset!r}")
+    parts = dict(_PRESETS[preset])
+    parts["task"] = TaskConfig(task=task)
+    names = {f.name: key for key in ("task", "scene", "camera", "pool")
+             for f in dataclasses.fields(type(parts[key]))}
+    grouped: dict[str, dict] = {}
+    for name, value in overrides.items():
+        if name not in names or name == "task":
+            raise ConfigError(f"unknown env option {name!r}; allowed: {sorted(set(names) - {'task'})}")
+        grouped.setdefault(names[name], {})[name] = value
+    for key, values in grouped.items():
+        parts[key] = dataclasses.replace(parts[key], **values)
+    return _check(EnvConfig(**parts))
+
+
+def split_seed(split: str, index: int) -> int:
+    """The scene seed (= scene id) of the `index`-th scene of `split`."""
+    if split not in SPLITS:
+        raise ConfigError(f"split must be one of {SPLITS}, got {split!r}")
+    if not 0 <= index < SPLIT_SEED_SPAN:
+        raise ConfigError(f"scene index must be in [0, {SPLIT_SEED_SPAN})")
+    return SPLIT_SEED_BASE[split] + index

@@ -1,0 +1,247 @@
+"""Episodes: a scene, a start, a goal and the goal's geodesic field; pools and fixed sets.
+
+A pool is an `Episode` pytree with a leading episode axis. Training draws resets from a
+pool generated from the train seed range (refresh it between updates with a new
+`round`); val and test use fixed episode sets stored as small JSON files under
+`envs/data/episodes/`, regenerated from their scene seeds on load.
+
+Episode file format (JSON, named `{task}_{split}_{world_hash}.json`): {"format": 1,
+"task", "split", "world_hash",
+"episodes": [{"scene": seed, "start": [x, y], "yaw": radians, "goal": [x, y] (PointNav)
+or "category": name (ObjectNav), "shortest_path_m": metres}, ...]}. On load the scenes
+are regenerated from their seeds and each shortest path is checked against the stored
+one, so a file made under another world config is refused.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from envs import catalog, geodesic, scene as scene_lib
+from envs.config import ConfigError, EnvConfig, split_seed
+
+DATA_DIR = Path(__file__).parent / "data" / "episodes"
+FILE_FORMAT = 1
+_LOS_SAMPLES = 16
+
+
+@struct.dataclass
+class Episode:
+    scene: scene_lib.Scene
+    start_pos: jax.Array  # (2,) metres
+    start_yaw: jax.Array  # () radians
+    goal_pos: jax.Array  # (2,) metres (PointNav; zeros for ObjectNav)
+    goal_cat: jax.Array  # () int32 target category (ObjectNav; -1 for PointNav)
+    geo: jax.Array  # (n, n) float32 geodesic metres to success, inf where unreachable
+    shortest: jax.Array  # () float32 geodesic metres from the start
+    episode_id: jax.Array  # () int32
+
+
+def object_sources(kind, obj_kind, obj_pos, free, goal_cat, success_m, cell_m, subdiv):
+    """Free sub-cells within `success_m` of an instance of `goal_cat`, in line of sight."""
+    n = free.shape[0]
+    sub = cell_m / subdiv
+    c = (jnp.arange(n) + 0.5) * sub
+    centres = jnp.stack(jnp.meshgrid(c, c, indexing="xy"), -1)  # (n, n, 2) as (x, y)
+    rel = obj_pos[None, None] - centres[:, :, None]  # (n, n, N, 2)
+    near = jnp.linalg.norm(rel, axis=-1) <= success_m
+    fr = (jnp.arange(_LOS_SAMPLES) + 0.5) / _LOS_SAMPLES
+    pts = centres[:, :, None, None] + fr[:, None] * rel[:, :, :, None]  # (n, n, N, L, 2)
+    g = kind.shape[0]
+    col = jnp.clip(jnp.floor(pts[..., 0] / cell_m).astype(jnp.int32), 0, g - 1)
+    row = jnp.clip(jnp.floor(pts[..., 1] / cell_m).astype(jnp.int32), 0, g - 1)
+    opaque = scene_lib.isin(kind, scene_lib.OPAQUE)
+    seen = ~jnp.any(opaque[row, col], axis=-1)
+    target = (obj_kind == goal_cat)[None, None]
+    return free & jnp.any(near & seen & target, axis=-1)
+
+
+def _fields(cfg: EnvConfig):
+    subdiv, cell = cfg.task.geodesic_subdiv, cfg.scene.cell_m
+    sub = cell / subdiv
+
+    @jax.jit
+    def point_fields(free, goals_rc):  # (n, n), (E, 2) -> (E, n, n) metres
+        n = free.shape[0]
+        src = jax.nn.one_hot(goals_rc[:, 0], n, dtype=bool)[:, :, None] & \
+            jax.nn.one_hot(goals_rc[:, 1], n, dtype=bool)[:, None, :]
+        return jax.vmap(lambda s: geodesic.distance_field(free, s))(src) * sub
+
+    @jax.jit
+    def object_fields(kind, obj_kind, obj_pos, free, cats):  # cats (E,)
+        src = jax.vmap(lambda k: object_sources(kind, obj_kind, obj_pos, free, k,
+                                                cfg.task.objectnav_success_m, cell, subdiv))(cats)
+        return jax.vmap(lambda s: geodesic.distance_field(free, s))(src) * sub
+
+    at = jax.jit(jax.vmap(lambda f, p: geodesic.distance_at(f, p, sub)))
+    return point_fields, object_fields, at
+
+
+_FIELD_CACHE: dict = {}
+
+
+def fields_for(cfg: EnvConfig):
+    key = (cfg.task.geodesic_subdiv, cfg.scene.cell_m, cfg.task.objectnav_success_m)
+    if key not in _FIELD_CACHE:
+        _FIELD_CACHE[key] = _fields(cfg)
+    return _FIELD_CACHE[key]
+
+
+def scene_episodes(sc: scene_lib.Scene, cfg: EnvConfig, rng: np.random.Generator, count: int,
+                    first_id: int, fixed: list[dict] | None = None) -> list[dict]:
+    """Samples `count` episodes in one scene (or rebuilds the `fixed` ones)."""
+    sub = cfg.scene.cell_m / cfg.task.geodesic_subdiv
+    kind = np.asarray(sc.kind)
+    free = scene_lib.navigable(kind, cfg.task, cfg.scene.cell_m)
+    free_rc = np.argwhere(free)
+    point_fields, object_fields, distance_at = fields_for(cfg)
+    if cfg.task.task == "pointnav":
+        if fixed is not None:
+            goals = np.array([[e["goal"][1] / sub, e["goal"][0] / sub] for e in fixed]).astype(np.int32)
+        else:
+            goals = free_rc[rng.integers(0, len(free_rc), count)].astype(np.int32)
+        fields = np.asarray(point_fields(jnp.asarray(free), jnp.asarray(goals)))
+        goal_pos = (goals[:, ::-1] + 0.5) * sub
+        cats = np.full(len(goals), -1, np.int32)
+    else:
+        present = sorted({int(k) for k in np.asarray(sc.obj_kind) if 0 <= k < catalog.NUM_CATEGORIES})
+        if fixed is not None:
+            cats = np.array([catalog.CATEGORIES.index(e["category"]) for e in fixed], np.int32)
+        else:
+            cats = rng.choice(present, count).astype(np.int32)
+        fields = np.asarray(object_fields(jnp.asarray(kind), jnp.asarray(sc.obj_kind),
+                                          jnp.asarray(sc.obj_pos), jnp.asarray(free),
+                                          jnp.asarray(cats)))
+        goal_pos = np.zeros((len(cats), 2), np.float32)
+    out = []
+    for i in range(len(fields)):
+        f = fields[i]
+        if fixed is not None:
+            start = np.array(fixed[i]["start"], np.float32)
+            yaw = float(fixed[i]["yaw"])
+            r, c = int(start[1] / sub), int(start[0] / sub)
+        else:
+            ok = np.argwhere(np.isfinite(f) & (f >= cfg.pool.min_geodesic_m) & free)
+            if len(ok) == 0:
+                continue  # this goal has no start far enough: drop it
+            r, c = ok[rng.integers(len(ok))]
+            start = np.array([(c + 0.5) * sub, (r + 0.5) * sub], np.float32)
+            yaw = float(rng.uniform(0, 2 * math.pi))
+        out.append(dict(scene=sc, start_pos=start, start_yaw=np.float32(yaw),
+                        goal_pos=goal_pos[i].astype(np.float32), goal_cat=np.int32(cats[i]),
+                        geo=f.astype(np.float32), episode_id=np.int32(first_id + len(out))))
+    if out:  # SPL's l: the same geodesic lookup the task uses along the way
+        short = distance_at(jnp.asarray(np.stack([e["geo"] for e in out])),
+                            jnp.asarray(np.stack([e["start_pos"] for e in out])))
+        for e, v in zip(out, np.asarray(short)):
+            e["shortest"] = np.float32(v)
+    return out
+
+
+def stack(episodes: list[dict]) -> Episode:
+    """List of per-episode dicts -> one `Episode` pytree with a leading axis (jnp)."""
+    leaves = {k: [e[k] for e in episodes] for k in episodes[0]}
+    scenes = jax.tree.map(lambda *xs: jnp.asarray(np.stack(xs)), *leaves.pop("scene"))
+    rest = {k: jnp.asarray(np.stack(v)) for k, v in leaves.items()}
+    return Episode(scene=scenes, **rest)
+
+
+def sample(cfg: EnvConfig, seeds: list[int], per_scene: int, rng_seed: int) -> list[dict]:
+    rng = np.random.default_rng(rng_seed)
+    out: list[dict] = []
+    for seed in seeds:
+        sc = scene_lib.generate(seed, cfg.scene, cfg.task)
+        out += scene_episodes(sc, cfg, rng, per_scene, len(out))
+    return out
+
+
+def train_pool(cfg: EnvConfig, round: int = 0) -> Episode:
+    """The training pool for refresh `round` (fresh train scenes each round)."""
+    p = cfg.pool
+    first = (p.seed + round) * p.scenes
+    seeds = [split_seed("train", (first + i) % 1_000_000) for i in range(p.scenes)]
+    return stack(sample(cfg, seeds, p.episodes_per_scene, rng_seed=first))
+
+
+def pool_size(pool: Episode) -> int:
+    return int(pool.episode_id.shape[0])
+
+
+def take(pool: Episode, index) -> Episode:
+    return jax.tree.map(lambda x: x[index], pool)
+
+
+# --- fixed evaluation sets -------------------------------------------------------------
+
+def episode_file(cfg: EnvConfig, split: str, data_dir: Path | None = None) -> Path:
+    """Where the fixed set of this world config lives (named by `world_hash`)."""
+    return (data_dir or DATA_DIR) / f"{cfg.task.task}_{split}_{cfg.world_hash()}.json"
+
+
+def build_eval_set(cfg: EnvConfig, split: str) -> list[dict]:
+    """Deterministic val/test episodes: `eval_scenes` scenes of the split's seed range."""
+    if split not in ("val", "test"):
+        raise ConfigError(f"split must be 'val' or 'test' for a fixed set, got {split!r}")
+    seeds = [split_seed(split, i) for i in range(cfg.pool.eval_scenes)]
+    return sample(cfg, seeds, cfg.pool.eval_episodes_per_scene,
+                  rng_seed=1 + (split == "test") + 10 * (cfg.task.task == "objectnav"))
+
+
+def save_eval_set(episodes: list[dict], cfg: EnvConfig, split: str, path: Path) -> None:
+    rows = []
+    for e in episodes:
+        row = {"scene": int(e["scene"].scene_id), "start": [round(float(v), 4) for v in e["start_pos"]],
+               "yaw": round(float(e["start_yaw"]), 6), "shortest_path_m": round(float(e["shortest"]), 4)}
+        if cfg.task.task == "pointnav":
+            row["goal"] = [round(float(v), 4) for v in e["goal_pos"]]
+        else:
+            row["category"] = catalog.CATEGORIES[int(e["goal_cat"])]
+        rows.append(row)
+    doc = {"format": FILE_FORMAT, "task": cfg.task.task, "split": split,
+           "world_hash": cfg.world_hash(), "episodes": rows}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(doc, separators=(",", ":")))
+    tmp.replace(path)  # never leave a half-written file
+
+
+def load_eval_set(cfg: EnvConfig, path: Path) -> list[dict]:
+    """Rebuilds the episodes listed in `path`; refuses a file of another world config."""
+    try:
+        doc = json.loads(Path(path).read_text())
+        rows = doc["episodes"]
+    except (OSError, ValueError, KeyError) as err:
+        raise ConfigError(f"episode file {path}: unreadable ({err})") from None
+    if doc.get("format") != FILE_FORMAT or doc.get("task") != cfg.task.task:
+        raise ConfigError(f"episode file {path}: format/task mismatch")
+    if doc.get("world_hash") != cfg.world_hash():
+        raise ConfigError(f"episode file {path}: made for another world config "
+                          f"({doc.get('world_hash')} != {cfg.world_hash()})")
+    by_scene: dict[int, list[dict]] = {}
+    for row in rows:
+        by_scene.setdefault(row["scene"], []).append(row)
+    out: list[dict] = []
+    for seed, group in by_scene.items():
+        sc = scene_lib.generate(seed, cfg.scene, cfg.task)
+        out += scene_episodes(sc, cfg, np.random.default_rng(0), len(group), len(out), fixed=group)
+    for row, e in zip([r for g in by_scene.values() for r in g], out):
+        if abs(float(e["shortest"]) - row["shortest_path_m"]) > 1e-3:
+            raise ConfigError(f"episode file {path}: episode in scene {row['scene']} does not "
+                              "match the regenerated world")
+    return out
+
+
+def eval_set(cfg: EnvConfig, split: str, data_dir: Path | None = None) -> Episode:
+    """The fixed `split` episodes: loaded from the stored file, or built (and stored)."""
+    path = episode_file(cfg, split, data_dir)
+    if path.exists():
+        return stack(load_eval_set(cfg, path))
+    episodes = build_eval_set(cfg, split)
+    save_eval_set(episodes, cfg, split, path)
+    return stack(episodes)

@@ -1,0 +1,247 @@
+"""A first-person raycaster: RGB (uint8), depth (metres) and object visibility.
+
+One ray per image column walks the cell grid (DDA, fixed trip count 2G + 2). Along it
+we keep the first opaque cell (wall or tall cabinet) and the first run of low
+furniture; objects are camera-facing billboards, the `sprites_per_column` nearest per
+column. Each pixel then takes the nearest of: floor/ceiling plane, wall, furniture
+(front face or top), sprites: a per-pixel depth test, so objects hide behind walls,
+furniture and each other. Everything is a gather or an elementwise op on fixed shapes:
+vmap it over agents.
+
+Depth is planar: the distance along the agent's horizontal forward axis. Pitch is a
+vertical shear (see CameraConfig).
+"""
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from envs import catalog
+from envs.config import CameraConfig, SceneConfig
+from envs.scene import LOW, TALL, Scene, isin, OPAQUE
+
+_LOOKS = catalog.look_table()
+_EPS = 1e-6
+
+
+@struct.dataclass
+class Frame:
+    rgb: jax.Array  # (H, W, 3) uint8
+    depth: jax.Array  # (H, W, 1) float32 metres, clipped to max_depth_m
+    visible: jax.Array  # (N,) bool: at least one pixel of object n is in view
+
+
+def intrinsics(cam: CameraConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column lateral slopes (W,) and per-row vertical slopes at zero pitch (H,).
+
+    Column c sees the direction forward + xs[c] * right; row r the slope ys[r] (down
+    positive) per metre of forward distance. The squeezed 4:3 camera gives fx != fy.
+    """
+    tan_h = math.tan(math.radians(cam.hfov_deg) / 2)
+    tan_v = tan_h / cam.aspect
+    xs = ((np.arange(cam.width) + 0.5) / cam.width * 2 - 1) * tan_h
+    ys = ((np.arange(cam.height) + 0.5) / cam.height * 2 - 1) * tan_v
+    return xs.astype(np.float32), ys.astype(np.float32)
+
+
+def _march(kind: jax.Array, pos_c: jax.Array, dx: jax.Array, dy: jax.Array, steps: int):
+    """DDA over the grid for W rays. pos_c in cells; (dx, dy) per unit planar depth.
+
+    Returns per step (S, W): entry depth (cells), cell kind, crossed face (0: x, 1: y),
+    row and column; step 0 is the agent's own cell at depth 0.
+    """
+    g = kind.shape[0]
+    ix = jnp.floor(pos_c[0]).astype(jnp.int32) * jnp.ones_like(dx, jnp.int32)
+    iy = jnp.floor(pos_c[1]).astype(jnp.int32) * jnp.ones_like(dy, jnp.int32)
+    sx = jnp.where(dx > 0, 1, -1)
+    sy = jnp.where(dy > 0, 1, -1)
+    tdx = 1.0 / jnp.maximum(jnp.abs(dx), _EPS)
+    tdy = 1.0 / jnp.maximum(jnp.abs(dy), _EPS)
+    nx = jnp.where(dx > 0, ix + 1 - pos_c[0], pos_c[0] - ix) * tdx
+    ny = jnp.where(dy > 0, iy + 1 - pos_c[1], pos_c[1] - iy) * tdy
+
+    def body(carry, _):
+        ix, iy, nx, ny = carry
+        cross_x = nx < ny
+        t = jnp.where(cross_x, nx, ny)
+        ix = jnp.where(cross_x, ix + sx, ix)
+        iy = jnp.where(cross_x, iy, iy + sy)
+        nx = jnp.where(cross_x, nx + tdx, nx)
+        ny = jnp.where(cross_x, ny, ny + tdy)
+        ixc, iyc = jnp.clip(ix, 0, g - 1), jnp.clip(iy, 0, g - 1)
+        return (ix, iy, nx, ny), (t, kind[iyc, ixc], (~cross_x).astype(jnp.int32), iyc, ixc)
+
+    _, (t, k, side, rows, cols) = jax.lax.scan(body, (ix, iy, nx, ny), None, length=steps)
+    zero = jnp.zeros_like(dx)[None]
+    ixc, iyc = jnp.clip(ix, 0, g - 1)[None], jnp.clip(iy, 0, g - 1)[None]
+    return (jnp.concatenate([zero, t]), jnp.concatenate([kind[iyc, ixc], k]),
+            jnp.concatenate([zero.astype(jnp.int32), side]),
+            jnp.concatenate([iyc, rows]), jnp.concatenate([ixc, cols]))
+
+
+def _frac(x):
+    return x - jnp.floor(x)
+
+
+def _line(x, width):
+    """1 near integer values of x (a grout/seam line of relative `width`), else 0."""
+    f = _frac(x)
+    return (jnp.minimum(f, 1 - f) < width).astype(jnp.float32)
+
+
+def _wall_shade(pattern, u, h):
+    """Texture factor of wall materials; u along the wall, h height (metres)."""
+    stripes = 1 - 0.12 * (_frac(u / 0.3) < 0.5)
+    tiles = 1 - 0.3 * jnp.maximum(_line(u / 0.3, 0.06), _line(h / 0.3, 0.06))
+    panels = jnp.where(h < 0.9, 0.82 - 0.2 * _line(u / 0.6, 0.04), 1.0)
+    return jnp.select([pattern == catalog.WALL_STRIPES, pattern == catalog.WALL_TILES,
+                       pattern == catalog.WALL_PANELS], [stripes, tiles, panels], 1.0)
+
+
+def _floor_shade(pattern, x, y):
+    row = jnp.floor(y / 0.18)
+    planks = 1 - 0.25 * jnp.maximum(_line(y / 0.18, 0.05), _line(x / 0.9 + 0.37 * row, 0.02))
+    planks = planks * (0.92 + 0.08 * _frac(row * 0.618))
+    tiles = 1 - 0.35 * jnp.maximum(_line(x / 0.5, 0.04), _line(y / 0.5, 0.04))
+    carpet = 0.9 + 0.1 * _frac(3.7 * jnp.floor(x / 0.05) + 1.3 * jnp.floor(y / 0.05))
+    return jnp.select([pattern == catalog.FLOOR_PLANKS, pattern == catalog.FLOOR_TILES],
+                      [planks, tiles], carpet)
+
+
+def _object_shade(pattern, freq, u, v, phase):
+    bands = 1 - 0.3 * (_frac(v * freq + phase / 6.283) < 0.25)
+    ribs = 1 - 0.2 * (_frac(u * freq * 0.5 + phase / 6.283) < 0.3)
+    seams = 1 - 0.75 * jnp.maximum(_line(v * freq * 0.5, 0.04), _line(u * 0.5 + 0.5, 0.05))
+    leaves = 0.7 + 0.5 * _frac(jnp.floor(u * freq) * 0.618 + jnp.floor(v * freq) * 0.382 + phase)
+    screen = jnp.where((jnp.abs(u) < 0.82) & (v > 0.3) & (v < 0.92), 0.5 + 0.3 * v, 1.0)
+    return jnp.select([pattern == catalog.BANDS, pattern == catalog.RIBS,
+                       pattern == catalog.SEAMS, pattern == catalog.LEAVES,
+                       pattern == catalog.SCREEN], [bands, ribs, seams, leaves, screen], 1.0)
+
+
+def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
+           cam: CameraConfig, world: SceneConfig) -> Frame:
+    """Renders one agent's view. pos (2,) metres, yaw radians (0 = +x, CCW), horizon
+    degrees (positive = looking down)."""
+    cell, wall_h, cam_h = world.cell_m, world.wall_height_m, cam.camera_height_m
+    xs_np, ys_np = intrinsics(cam)
+    xs = jnp.asarray(xs_np)
+    ys = jnp.asarray(ys_np) + jnp.tan(jnp.deg2rad(horizon_deg))  # (H,) shear = pitch
+    fwd = jnp.stack([jnp.cos(yaw), jnp.sin(yaw)])
+    right = jnp.stack([jnp.sin(yaw), -jnp.cos(yaw)])
+    dx = fwd[0] + xs * right[0]  # (W,) ray direction per metre of planar depth
+    dy = fwd[1] + xs * right[1]
+
+    # --- one ray per column through the grid
+    g = scene.kind.shape[0]
+    t, kind, side, rows, cols = _march(scene.kind, pos / cell, dx, dy, 2 * g + 2)
+    t = t * cell  # (S, W) metres
+    steps = jnp.arange(t.shape[0])[:, None]
+    opaque = isin(kind, OPAQUE)
+    iw = jnp.argmax(opaque, axis=0)  # (W,) first opaque cell
+    take = lambda a, i: jnp.take_along_axis(a, i[None], 0)[0]
+    z_w = take(t, iw)
+    w_side, w_kind = take(side, iw), take(kind, iw)
+    w_row, w_col = take(rows, iw), take(cols, iw)
+    prev_room = scene.room[take(rows, jnp.maximum(iw - 1, 0)), take(cols, jnp.maximum(iw - 1, 0))]
+    low = (kind == LOW) & (steps < iw[None])
+    has_f = jnp.any(low, axis=0)
+    if0 = jnp.argmax(low, axis=0)
+    if1 = jnp.argmax((steps > if0[None]) & (kind != LOW), axis=0)
+    z_fin, z_fout = take(t, if0), take(t, if1)
+    f_row, f_col = take(rows, if0), take(cols, if0)
+    f_h = jnp.where(has_f, scene.fheight[f_row, f_col], 0.0)
+    f_side = take(side, if0)
+
+    # --- object billboards: K nearest in front of the wall, per column
+    rel = scene.obj_pos - pos
+    z_n = rel @ fwd  # (N,) planar depth
+    x_n = rel @ right
+    valid = (scene.obj_kind >= 0) & (z_n > 0.05)
+    u_all = (z_n[None] * xs[:, None] - x_n[None]) / jnp.maximum(scene.obj_hw[None], _EPS)  # (W, N)
+    overlap = valid[None] & (jnp.abs(u_all) <= 1) & (z_n[None] < z_w[:, None])
+    score, idx = jax.lax.top_k(jnp.where(overlap, -z_n[None], -jnp.inf), cam.sprites_per_column)
+    spr_on = jnp.isfinite(score)  # (W, K)
+    spr_z = -jnp.where(spr_on, score, -1.0)
+    spr_u = jnp.take_along_axis(u_all, idx, 1)
+    okind = jnp.maximum(scene.obj_kind[idx], 0)  # (W, K)
+
+    # --- per pixel: nearest surface
+    s = ys[:, None]  # (H, 1) downward slope
+    z_plane = jnp.where(s > _EPS, cam_h / jnp.maximum(s, _EPS),
+                        jnp.where(s < -_EPS, (cam_h - wall_h) / jnp.minimum(s, -_EPS), 1e3))
+    z_plane = jnp.broadcast_to(z_plane, (cam.height, cam.width))
+    z_wall = jnp.broadcast_to(z_w[None], z_plane.shape)
+    h_in = cam_h - s * z_fin[None]
+    front = has_f[None] & (h_in >= 0) & (h_in <= f_h[None])
+    z_top = (cam_h - f_h[None]) / jnp.maximum(s, _EPS)
+    top = has_f[None] & (s > _EPS) & (z_top >= z_fin[None]) & (z_top <= z_fout[None]) & ~front
+    z_furn = jnp.where(front, z_fin[None], jnp.where(top, z_top, jnp.inf))
+    knots = jnp.asarray(_LOOKS["profile"])[okind]  # (W, K, 8)
+    spr_v, spr_in = [], []
+    for k in range(cam.sprites_per_column):
+        n = idx[:, k]
+        v = (cam_h - s * spr_z[None, :, k] - scene.obj_base[n][None]) / jnp.maximum(scene.obj_h[n][None], _EPS)
+        q = v * 7.0
+        width = sum(knots[None, :, k, j] * jnp.maximum(0.0, 1 - jnp.abs(q - j)) for j in range(8))
+        inside = spr_on[None, :, k] & (v >= 0) & (v <= 1) & (jnp.abs(spr_u[None, :, k]) <= width)
+        spr_v.append(v)
+        spr_in.append(inside)
+    cands = [z_plane, z_wall, z_furn] + [jnp.where(spr_in[k], spr_z[None, :, k], jnp.inf)
+                                         for k in range(cam.sprites_per_column)]
+    zs = jnp.stack(cands)  # (C, H, W)
+    surf = jnp.argmin(zs, axis=0)
+    depth = jnp.min(zs, axis=0)
+
+    # --- colours
+    px = pos[0] + z_plane * dx[None]
+    py = pos[1] + z_plane * dy[None]
+    frow = jnp.clip(jnp.floor(py / cell).astype(jnp.int32), 0, g - 1)
+    fcol = jnp.clip(jnp.floor(px / cell).astype(jnp.int32), 0, g - 1)
+    fmat = jnp.asarray(catalog.FLOOR_MATERIALS)[scene.floor_mat[jnp.maximum(scene.room[frow, fcol], 0)]]
+    floor_rgb = fmat[..., :3] * _floor_shade(fmat[..., 3], px, py)[..., None]
+    ceil_rgb = jnp.broadcast_to(jnp.asarray(catalog.CEILING_RGB), floor_rgb.shape)
+    plane_rgb = jnp.where((s > 0)[..., None], floor_rgb, ceil_rgb)
+
+    wmat = jnp.asarray(catalog.WALL_MATERIALS)[scene.wall_mat[jnp.maximum(prev_room, 0)]]  # (W, 4)
+    cab = jnp.asarray(catalog.FURNITURE_MATERIALS)[scene.fmat[w_row, w_col]]
+    is_cab = (w_kind == TALL)[:, None]
+    hit_x, hit_y = pos[0] + z_w * dx, pos[1] + z_w * dy
+    u_wall = jnp.where(w_side == 0, hit_y, hit_x)
+    h_wall = cam_h - s * z_w[None]
+    wall_tex = _wall_shade(wmat[None, :, 3], u_wall[None], h_wall)
+    cab_tex = 1 - 0.35 * _line(u_wall / 0.5, 0.03)[None] - 0.2 * (_frac(h_wall / 0.7) < 0.04)
+    tex = jnp.where(is_cab.T, cab_tex, wall_tex)
+    base = jnp.where(is_cab, cab, wmat[:, :3])
+    wall_rgb = base[None] * (tex * jnp.where(w_side == 0, 1.0, 0.78)[None])[..., None]
+
+    furn_base = jnp.asarray(catalog.FURNITURE_MATERIALS)[scene.fmat[f_row, f_col]]  # (W, 3)
+    furn_shade = jnp.where(front, jnp.where(f_side == 0, 0.8, 0.64)[None], 1.05)
+    furn_rgb = furn_base[None] * furn_shade[..., None]
+
+    split = jnp.asarray(_LOOKS["split"])[okind]
+    pattern = jnp.asarray(_LOOKS["pattern"])[okind]
+    freq = jnp.asarray(_LOOKS["pattern_freq"])[okind]
+    spr_rgb = []
+    for k in range(cam.sprites_per_column):
+        n = idx[:, k]
+        v, u = spr_v[k], spr_u[None, :, k]
+        zone = jnp.where((v < split[None, :, k])[..., None], scene.obj_rgb[n, 0][None], scene.obj_rgb[n, 1][None])
+        shade = _object_shade(pattern[None, :, k], freq[None, :, k], u, v, scene.obj_phase[n][None])
+        shade = shade * (0.72 + 0.28 * jnp.sqrt(jnp.maximum(1 - u * u, 0.0)))
+        spr_rgb.append(zone * 255.0 * shade[..., None])
+    colours = jnp.stack([plane_rgb, wall_rgb, furn_rgb] + spr_rgb)  # (C, H, W, 3)
+    rgb = jnp.take_along_axis(colours, surf[None, ..., None], 0)[0]
+    light = 0.5 + 0.5 * jnp.exp(-depth / 5.0)  # distance falloff
+    rgb = jnp.clip(rgb * light[..., None], 0, 255).astype(jnp.uint8)
+
+    # --- which objects have at least one pixel on screen
+    shown = jnp.stack([jnp.any(surf == 3 + k, axis=0) for k in range(cam.sprites_per_column)], -1)
+    hits = (idx[..., None] == jnp.arange(scene.obj_kind.shape[0])) & shown[..., None]
+    visible = jnp.any(hits, axis=(0, 1))
+    depth = jnp.minimum(depth, cam.max_depth_m)[..., None].astype(jnp.float32)
+    return Frame(rgb=rgb, depth=depth, visible=visible)

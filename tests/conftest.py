@@ -1,0 +1,39 @@
+"""Shared, session-scoped fixtures: smoke configs and their compiled step functions."""
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+import envs
+from envs import tasks
+
+jax.config.update("jax_platforms", "cpu")
+
+
+@pytest.fixture(scope="session")
+def pointnav():
+    return envs.make("pointnav", preset="smoke")
+
+
+@pytest.fixture(scope="session")
+def objectnav():
+    return envs.make("objectnav", preset="smoke")
+
+
+def run_actions(env, actions, state=None, key=0):
+    """Plays `actions` from a reset (or `state`) with the config's shared compiled step."""
+    reset_to, step = tasks.compiled(env.cfg)
+    if state is None:
+        state = jax.jit(env.reset)(jax.random.PRNGKey(key))
+    states = [state]
+    for a in actions:
+        state = step(state, np.int32(a))
+        states.append(state)
+    return states
+
+
+def map_env(task, text, tmp_path, **overrides):
+    path = tmp_path / "map.txt"
+    path.write_text(text)
+    return envs.make(task, preset="smoke", map_file=str(path), **overrides)

@@ -1,0 +1,110 @@
+"""Rendering invariants on drawn maps, checked against hand-computed geometry."""
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from envs import catalog, mapfile, render
+
+ROOM = """\
+#########
+#.......#
+#S......#
+#.......#
+#########
+"""
+PILLAR = """\
+##########
+#........#
+#........#
+#S..{c}.k..#
+#........#
+#........#
+##########
+"""
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return envs.resolve("pointnav", "smoke", width=32, height=32)
+
+
+_render = jax.jit(render.render, static_argnums=(4, 5))
+
+
+def view(cfg, text, yaw=0.0, horizon=0.0, cam=None):
+    m = mapfile.parse(text, cfg)
+    sc = jax.tree.map(jnp.asarray, m.scene)
+    return m, _render(sc, jnp.asarray(m.start_pos), jnp.float32(yaw), jnp.float32(horizon),
+                      cam or cfg.camera, cfg.scene)
+
+
+def test_wall_straight_ahead_has_its_planar_distance(cfg):
+    m, f = view(cfg, ROOM)
+    depth = np.asarray(f.depth[..., 0])
+    h, w = depth.shape
+    # the start is at x = 0.375 m; the east wall's face at x = 2.0 m
+    want = 2.0 - float(m.start_pos[0])
+    assert depth[h // 2, w // 2] == pytest.approx(want, abs=1e-4)
+    # planar depth: every pixel of that wall on the horizon row shares it
+    assert np.allclose(depth[h // 2, w // 2 - 3:w // 2 + 3], want, atol=1e-4)
+
+
+def test_floor_depth_follows_the_pitch(cfg):
+    _, f = view(cfg, ROOM, horizon=30.0)
+    depth = np.asarray(f.depth[..., 0])
+    _, ys = render.intrinsics(cfg.camera)
+    slope = ys[-1] + math.tan(math.radians(30))
+    assert depth[-1, cfg.camera.width // 2] == pytest.approx(cfg.camera.camera_height_m / slope, rel=1e-4)
+
+
+def test_object_in_front_is_seen_and_hidden_behind_a_pillar(cfg):
+    m, open_view = view(cfg, PILLAR.format(c="."))
+    n = int(np.argmax(np.asarray(m.scene.obj_kind) == catalog.CATEGORIES.index("BasketBall")))
+    assert bool(open_view.visible[n])
+    h, w = open_view.rgb.shape[:2]
+    want = float(m.scene.obj_pos[n][0] - m.start_pos[0])
+    ball_row = np.argmin(np.abs(np.asarray(open_view.depth[:, w // 2, 0]) - want))
+    assert np.asarray(open_view.depth)[ball_row, w // 2, 0] == pytest.approx(want, abs=1e-4)
+    r, g, b = np.asarray(open_view.rgb[ball_row, w // 2], float)
+    assert r > g > b  # orange
+    _, hidden = view(cfg, PILLAR.format(c="#"))
+    assert not bool(hidden.visible[n])
+    pillar = 1.0 - float(m.start_pos[0])  # the pillar's west face is at x = 1.0 m
+    assert np.asarray(hidden.depth)[ball_row, w // 2, 0] == pytest.approx(pillar, abs=1e-4)
+
+
+def test_narrow_fov_is_the_central_crop(cfg):
+    # tan(wide/2) = 2 tan(narrow/2): the narrow camera's rays are the wide camera's
+    # central half, pixel for pixel.
+    narrow = 39.5
+    wide = math.degrees(2 * math.atan(2 * math.tan(math.radians(narrow / 2))))
+    cam_w = dataclasses.replace(cfg.camera, width=32, height=32, hfov_deg=wide)
+    cam_n = dataclasses.replace(cfg.camera, width=16, height=16, hfov_deg=narrow)
+    _, fw = view(cfg, ROOM, yaw=0.3, cam=cam_w)
+    _, fn = view(cfg, ROOM, yaw=0.3, cam=cam_n)
+    crop = np.asarray(fw.rgb[8:24, 8:24], int)
+    assert np.abs(crop - np.asarray(fn.rgb, int)).max() <= 1
+    np.testing.assert_allclose(np.asarray(fw.depth[8:24, 8:24]), np.asarray(fn.depth), atol=1e-4)
+
+
+def test_lower_fov_vertical_angle():
+    cam = envs.resolve("objectnav", "cpu", hfov_deg=39.5).camera
+    assert cam.vfov_deg == pytest.approx(30.14, abs=0.01)
+    assert envs.resolve("objectnav", "cpu").camera.vfov_deg == pytest.approx(63.45, abs=0.01)
+
+
+def test_views_vary_with_heading(objectnav):
+    sc = jax.tree.map(lambda x: x[0], objectnav.pool.scene)
+    pos = objectnav.pool.start_pos[0]
+    cfg = objectnav.cfg
+    frames = [np.asarray(_render(sc, pos, jnp.float32(y), jnp.float32(30), cfg.camera, cfg.scene).rgb)
+              for y in np.linspace(0, 2 * np.pi, 4, endpoint=False)]
+    for i in range(4):
+        assert frames[i].std() > 5  # shaded, textured: not a flat fill
+        for j in range(i):
+            assert np.abs(frames[i].astype(int) - frames[j]).mean() > 5
