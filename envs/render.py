@@ -83,6 +83,32 @@ def _march(kind: jax.Array, pos_c: jax.Array, dx: jax.Array, dy: jax.Array, step
             jnp.concatenate([iyc, rows]), jnp.concatenate([ixc, cols]))
 
 
+def _nearest(z: jax.Array, k: int) -> tuple[jax.Array, jax.Array]:
+    """Indices and values of the k smallest entries along the last axis (ascending).
+
+    A few masked min passes: on CPU this beats `lax.top_k`, which sorts."""
+    n = z.shape[-1]
+    iota = jnp.arange(n)
+    idx, val = [], []
+    for _ in range(k):
+        m = jnp.min(z, axis=-1, keepdims=True)
+        i = jnp.min(jnp.where(z == m, iota, n), axis=-1)
+        i = jnp.minimum(i, n - 1)
+        idx.append(i)
+        val.append(m[..., 0])
+        z = jnp.where(iota == i[..., None], jnp.inf, z)
+    return jnp.stack(idx, -1), jnp.stack(val, -1)
+
+
+def _choose(index, options, default):
+    """options[i] where index == i, else default: a where-chain (jnp.select lowers to a
+    variadic argmax reduce, slow on CPU)."""
+    out = default
+    for i, value in options:
+        out = jnp.where(index == i, value, out)
+    return out
+
+
 def _frac(x):
     return x - jnp.floor(x)
 
@@ -98,8 +124,8 @@ def _wall_shade(pattern, u, h):
     stripes = 1 - 0.12 * (_frac(u / 0.3) < 0.5)
     tiles = 1 - 0.3 * jnp.maximum(_line(u / 0.3, 0.06), _line(h / 0.3, 0.06))
     panels = jnp.where(h < 0.9, 0.82 - 0.2 * _line(u / 0.6, 0.04), 1.0)
-    return jnp.select([pattern == catalog.WALL_STRIPES, pattern == catalog.WALL_TILES,
-                       pattern == catalog.WALL_PANELS], [stripes, tiles, panels], 1.0)
+    return _choose(pattern, [(catalog.WALL_STRIPES, stripes), (catalog.WALL_TILES, tiles),
+                             (catalog.WALL_PANELS, panels)], 1.0)
 
 
 def _floor_shade(pattern, x, y):
@@ -108,8 +134,7 @@ def _floor_shade(pattern, x, y):
     planks = planks * (0.92 + 0.08 * _frac(row * 0.618))
     tiles = 1 - 0.35 * jnp.maximum(_line(x / 0.5, 0.04), _line(y / 0.5, 0.04))
     carpet = 0.9 + 0.1 * _frac(3.7 * jnp.floor(x / 0.05) + 1.3 * jnp.floor(y / 0.05))
-    return jnp.select([pattern == catalog.FLOOR_PLANKS, pattern == catalog.FLOOR_TILES],
-                      [planks, tiles], carpet)
+    return _choose(pattern, [(catalog.FLOOR_PLANKS, planks), (catalog.FLOOR_TILES, tiles)], carpet)
 
 
 def _object_shade(pattern, freq, u, v, phase):
@@ -118,9 +143,8 @@ def _object_shade(pattern, freq, u, v, phase):
     seams = 1 - 0.75 * jnp.maximum(_line(v * freq * 0.5, 0.04), _line(u * 0.5 + 0.5, 0.05))
     leaves = 0.7 + 0.5 * _frac(jnp.floor(u * freq) * 0.618 + jnp.floor(v * freq) * 0.382 + phase)
     screen = jnp.where((jnp.abs(u) < 0.82) & (v > 0.3) & (v < 0.92), 0.5 + 0.3 * v, 1.0)
-    return jnp.select([pattern == catalog.BANDS, pattern == catalog.RIBS,
-                       pattern == catalog.SEAMS, pattern == catalog.LEAVES,
-                       pattern == catalog.SCREEN], [bands, ribs, seams, leaves, screen], 1.0)
+    return _choose(pattern, [(catalog.BANDS, bands), (catalog.RIBS, ribs), (catalog.SEAMS, seams),
+                             (catalog.LEAVES, leaves), (catalog.SCREEN, screen)], 1.0)
 
 
 def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
@@ -130,11 +154,16 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     cell, wall_h, cam_h = world.cell_m, world.wall_height_m, cam.camera_height_m
     xs_np, ys_np = intrinsics(cam)
     xs = jnp.asarray(xs_np)
-    ys = jnp.asarray(ys_np) + jnp.tan(jnp.deg2rad(horizon_deg))  # (H,) shear = pitch
-    fwd = jnp.stack([jnp.cos(yaw), jnp.sin(yaw)])
-    right = jnp.stack([jnp.sin(yaw), -jnp.cos(yaw)])
-    dx = fwd[0] + xs * right[0]  # (W,) ray direction per metre of planar depth
-    dy = fwd[1] + xs * right[1]
+    c, s_, t_ = jnp.cos(yaw), jnp.sin(yaw), jnp.tan(jnp.deg2rad(horizon_deg))
+    fwd, right = jnp.stack([c, s_]), jnp.stack([s_, -c])
+    # The camera vectors as small matrix products: a dot is never fused into the
+    # per-pixel loops, so they are materialised once per frame. (As elementwise ops,
+    # XLA duplicates their sin/cos/tan into every per-pixel fusion, several times per
+    # pixel; optimization_barrier is dropped on CPU.)
+    rays = jnp.dot(jnp.stack([fwd, right], 1), jnp.stack([jnp.ones_like(xs), xs]))  # (2, W)
+    dx, dy = rays[0], rays[1]  # (W,) ray direction per metre of planar depth
+    ys = jnp.dot(jnp.stack([jnp.ones_like(t_), t_]),
+                 jnp.stack([jnp.asarray(ys_np), jnp.ones_like(jnp.asarray(ys_np))]))  # (H,) shear = pitch
 
     # --- one ray per column through the grid
     g = scene.kind.shape[0]
@@ -164,9 +193,9 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     valid = (scene.obj_kind >= 0) & (z_n > 0.05)
     u_all = (z_n[None] * xs[:, None] - x_n[None]) / jnp.maximum(scene.obj_hw[None], _EPS)  # (W, N)
     overlap = valid[None] & (jnp.abs(u_all) <= 1) & (z_n[None] < z_w[:, None])
-    score, idx = jax.lax.top_k(jnp.where(overlap, -z_n[None], -jnp.inf), cam.sprites_per_column)
-    spr_on = jnp.isfinite(score)  # (W, K)
-    spr_z = -jnp.where(spr_on, score, -1.0)
+    idx, spr_z = _nearest(jnp.where(overlap, z_n[None], jnp.inf), cam.sprites_per_column)
+    spr_on = jnp.isfinite(spr_z)  # (W, K)
+    spr_z = jnp.where(spr_on, spr_z, 1.0)
     spr_u = jnp.take_along_axis(u_all, idx, 1)
     okind = jnp.maximum(scene.obj_kind[idx], 0)  # (W, K)
 
@@ -193,16 +222,22 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
         spr_in.append(inside)
     cands = [z_plane, z_wall, z_furn] + [jnp.where(spr_in[k], spr_z[None, :, k], jnp.inf)
                                          for k in range(cam.sprites_per_column)]
-    zs = jnp.stack(cands)  # (C, H, W)
-    surf = jnp.argmin(zs, axis=0)
-    depth = jnp.min(zs, axis=0)
+    # depth test as a running min: elementwise, where an argmin over a stacked axis
+    # becomes a slow variadic reduce on CPU
+    depth, surf = cands[0], jnp.zeros(z_plane.shape, jnp.int32)
+    for k, z in enumerate(cands[1:], start=1):
+        nearer = z < depth
+        surf = jnp.where(nearer, k, surf)
+        depth = jnp.minimum(z, depth)
 
     # --- colours
     px = pos[0] + z_plane * dx[None]
     py = pos[1] + z_plane * dy[None]
     frow = jnp.clip(jnp.floor(py / cell).astype(jnp.int32), 0, g - 1)
     fcol = jnp.clip(jnp.floor(px / cell).astype(jnp.int32), 0, g - 1)
-    fmat = jnp.asarray(catalog.FLOOR_MATERIALS)[scene.floor_mat[jnp.maximum(scene.room[frow, fcol], 0)]]
+    mat_id = scene.floor_mat[frow, fcol]  # the only per-pixel gather
+    table = jnp.asarray(catalog.FLOOR_MATERIALS)
+    fmat = _choose(mat_id[..., None], [(i, table[i]) for i in range(1, len(table))], table[0])
     floor_rgb = fmat[..., :3] * _floor_shade(fmat[..., 3], px, py)[..., None]
     ceil_rgb = jnp.broadcast_to(jnp.asarray(catalog.CEILING_RGB), floor_rgb.shape)
     plane_rgb = jnp.where((s > 0)[..., None], floor_rgb, ceil_rgb)
@@ -234,8 +269,9 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
         shade = _object_shade(pattern[None, :, k], freq[None, :, k], u, v, scene.obj_phase[n][None])
         shade = shade * (0.72 + 0.28 * jnp.sqrt(jnp.maximum(1 - u * u, 0.0)))
         spr_rgb.append(zone * 255.0 * shade[..., None])
-    colours = jnp.stack([plane_rgb, wall_rgb, furn_rgb] + spr_rgb)  # (C, H, W, 3)
-    rgb = jnp.take_along_axis(colours, surf[None, ..., None], 0)[0]
+    rgb = plane_rgb
+    for k, colour in enumerate([wall_rgb, furn_rgb] + spr_rgb, start=1):
+        rgb = jnp.where((surf == k)[..., None], colour, rgb)
     light = 0.5 + 0.5 * jnp.exp(-depth / 5.0)  # distance falloff
     rgb = jnp.clip(rgb * light[..., None], 0, 255).astype(jnp.uint8)
 

@@ -31,7 +31,7 @@ class Scene:
     fmat: jax.Array  # (G, G) int8 furniture material (TALL, LOW)
     fheight: jax.Array  # (G, G) float32 furniture height, metres
     wall_mat: jax.Array  # (MAX_ROOMS,) int8 wall material per room
-    floor_mat: jax.Array  # (MAX_ROOMS,) int8 floor material per room
+    floor_mat: jax.Array  # (G, G) int8 floor material of each cell (its room's)
     obj_kind: jax.Array  # (N,) int32: 0..11 targets, 12.. distractors, -1 empty
     obj_pos: jax.Array  # (N, 2) float32 centre (x, y), metres
     obj_hw: jax.Array  # (N,) float32 half-width, metres
@@ -66,7 +66,7 @@ class SceneDraft:
         self.fmat = np.zeros((grid, grid), np.int8)
         self.fheight = np.zeros((grid, grid), np.float32)
         self.wall_mat = np.zeros(MAX_ROOMS, np.int8)
-        self.floor_mat = np.zeros(MAX_ROOMS, np.int8)
+        self.floor_mat = np.zeros(MAX_ROOMS, np.int8)  # per room while drafting
         self.objects: list[tuple] = []
         self.max_objects = max_objects
         self.scene_id = scene_id
@@ -96,8 +96,10 @@ class SceneDraft:
         rgb = np.zeros((n, 2, 3), np.float32)
         for i, (k, x, y, w, hh, b, c, p) in enumerate(self.objects):
             kind[i], pos[i], hw[i], h[i], base[i], rgb[i], phase[i] = k, (x, y), w, hh, b, c, p
+        # per cell, so that the renderer's one per-pixel lookup is a single gather
+        floor_cells = self.floor_mat[np.maximum(self.room, 0)]
         return Scene(kind=self.kind, room=self.room, fmat=self.fmat, fheight=self.fheight,
-                     wall_mat=self.wall_mat, floor_mat=self.floor_mat, obj_kind=kind,
+                     wall_mat=self.wall_mat, floor_mat=floor_cells, obj_kind=kind,
                      obj_pos=pos, obj_hw=hw, obj_h=h, obj_base=base, obj_rgb=rgb,
                      obj_phase=phase, scene_id=np.int32(self.scene_id))
 

@@ -1,0 +1,1 @@
+"""One module per study, each runnable as `python -m experiments.NAME`."""

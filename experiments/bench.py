@@ -1,0 +1,119 @@
+"""Benchmarks: speed and memory, measured, never asserted in tests.
+
+    python -m experiments.bench env --json        # batched env step, several batch sizes
+    XLA_FLAGS=--xla_force_host_platform_device_count=2 python -m experiments.bench env
+
+With several devices the agent batch is sharded across them (data parallel).
+"""
+from __future__ import annotations
+
+import resource
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+import envs
+from envs import wrappers
+from experiments import cli
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _shard(tree):
+    """Splits the leading (agent) axis across all local devices."""
+    devices = jax.devices()
+    if len(devices) == 1:
+        return tree
+    mesh = Mesh(np.array(devices), ("batch",))
+    spec = NamedSharding(mesh, PartitionSpec("batch"))
+    return jax.device_put(tree, spec)
+
+
+def time_env(cfg, batch: int, steps: int, min_seconds: float) -> dict:
+    """Steps `batch` agents `steps` times per call (random actions, pool auto-reset)."""
+    base = envs.NavEnv(cfg, pool=None)
+    pool = envs.train_pool(cfg)
+    n_act = cfg.task.num_actions
+
+    def run(pool, state, key):
+        env = wrappers.training_env(base, pool, flip=False)
+
+        def body(carry, k):
+            s = carry
+            a = jax.random.randint(k, (batch,), 0, n_act)
+            s = env.step(s, a)
+            return s, s.reward.mean()
+
+        state, r = jax.lax.scan(body, state, jax.random.split(key, steps))
+        return state, r.mean()
+
+    env0 = wrappers.training_env(base, pool, flip=False)
+    keys = _shard(jax.random.split(jax.random.PRNGKey(0), batch))
+    state = jax.jit(env0.reset)(keys)
+    t0 = time.perf_counter()
+    compiled = jax.jit(run, donate_argnums=1).lower(pool, state, jax.random.PRNGKey(1)).compile()
+    compile_s = time.perf_counter() - t0
+    mem = compiled.memory_analysis()
+    state, _ = compiled(pool, state, jax.random.PRNGKey(1))  # warm-up
+    jax.block_until_ready(state)
+    calls, t0 = 0, time.perf_counter()
+    while True:
+        state, r = compiled(pool, state, jax.random.PRNGKey(2 + calls))
+        jax.block_until_ready(r)
+        calls += 1
+        if time.perf_counter() - t0 >= min_seconds:
+            break
+    wall = time.perf_counter() - t0
+    xla_mb = None
+    if mem is not None:
+        xla_mb = (mem.temp_size_in_bytes + mem.argument_size_in_bytes + mem.output_size_in_bytes) / 2**20
+    return {"batch": batch, "steps_per_s": batch * steps * calls / wall, "compile_s": compile_s,
+            "xla_memory_mb": xla_mb, "seconds": wall, "calls": calls, "steps_per_call": steps}
+
+
+def bench_env(args, preset: str) -> dict:
+    settings = {
+        "rgbd_64": dict(width=64, height=64, depth=True),
+        "rgb_224": dict(width=224, height=224, depth=False),
+    }
+    results = {"task": args.task, "preset": preset, "devices": len(jax.devices()), "runs": []}
+    for name, over in settings.items():
+        cfg = envs.resolve(args.task, preset, **over)
+        for batch in args.batches:
+            if batch % len(jax.devices()):
+                raise cli.UsageError(f"--batches: {batch} is not divisible by {len(jax.devices())} devices")
+            row = {"setting": name, **time_env(cfg, batch, args.steps, args.seconds)}
+            row["peak_rss_mb"] = _peak_rss_mb()
+            results["runs"].append(row)
+            print(f"  {name:8s} batch {batch:5d}: {row['steps_per_s']:10.0f} env steps/s  "
+                  f"(compile {row['compile_s']:.1f} s, XLA {row['xla_memory_mb'] or 0:.0f} MB, "
+                  f"peak RSS {row['peak_rss_mb']:.0f} MB)", flush=True)
+    return results
+
+
+BENCHES = {"env": bench_env}
+
+
+def main():
+    p = cli.parser("bench", __doc__.splitlines()[0], out=False)
+    p.add_argument("what", choices=sorted(BENCHES))
+    p.add_argument("--task", choices=envs.TASKS, default="objectnav")
+    p.add_argument("--batches", type=int, nargs="+", default=[1, 256, 1024, 4096])
+    p.add_argument("--steps", type=int, default=16, help="env steps per jitted call")
+    p.add_argument("--seconds", type=float, default=3.0, help="time each setting at least this long")
+    args = p.parse_args()
+    if any(b < 1 for b in args.batches) or args.steps < 1 or args.seconds <= 0:
+        raise cli.UsageError("--batches and --steps must be >= 1, --seconds > 0")
+    preset = cli.resolve_preset(args)
+    results = BENCHES[args.what](args, preset)
+    results["provenance"] = cli.provenance()
+    cli.finish(args, None, {}, results)
+
+
+if __name__ == "__main__":
+    cli.main_guard(main)

@@ -1,0 +1,114 @@
+"""What every study shares: its command line, its output folder, its error handling.
+
+The contract (DESIGN.md): `--preset {smoke,cpu,paper}` (default `cpu` on a CPU-only
+machine, `paper` where an accelerator is present, said in the first line printed),
+`--seed N`, `--out DIR` (default `runs/NAME/...`), `--json`. Outputs `DIR/config.json`
+and `DIR/results.json`, each written whole or not at all. Bad input exits with status 2
+and one line on stderr naming the parameter and what is allowed.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from envs.config import PRESETS, ConfigError
+
+
+class UsageError(ConfigError):
+    """Bad command-line input: reported in one line, exit status 2."""
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, status 2 (argparse prints usage too)
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def accelerator_present() -> bool:
+    import jax
+
+    return jax.default_backend() != "cpu"
+
+
+def parser(name: str, description: str, out: bool = True) -> Parser:
+    p = Parser(prog=f"python -m experiments.{name}", description=description)
+    p.add_argument("--preset", choices=PRESETS, default=None,
+                   help="smoke (tests), cpu (this machine), paper (an accelerator); "
+                        "default: cpu without an accelerator, paper with one")
+    p.add_argument("--seed", type=int, default=0)
+    if out:
+        p.add_argument("--out", type=Path, default=None, help=f"output folder (default runs/{name}/...)")
+    p.add_argument("--json", action="store_true", help="end the output with results.json's object as one line")
+    return p
+
+
+def resolve_preset(args) -> str:
+    chosen = args.preset or ("paper" if accelerator_present() else "cpu")
+    how = "chosen" if args.preset else "default for this machine"
+    import jax
+
+    print(f"preset: {chosen} ({how}; backend {jax.default_backend()}, {len(jax.devices())} device(s))")
+    return chosen
+
+
+def provenance() -> dict:
+    import jax
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, cwd=Path(__file__).parent, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    dev = jax.devices()[0]
+    return {"commit": commit or "unknown", "device": f"{dev.platform}:{dev.device_kind}",
+            "devices": len(jax.devices()), "jax": jax.__version__, "cpus": os.cpu_count(),
+            "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+
+
+def to_jsonable(obj):
+    if dataclasses.is_dataclass(obj):
+        return to_jsonable(dataclasses.asdict(obj))
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    return obj
+
+
+def write_json(path: Path, obj) -> None:
+    """Writes whole or not at all (temp file + rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(to_jsonable(obj), indent=1) + "\n")
+    tmp.replace(path)
+
+
+def default_out(name: str, *parts) -> Path:
+    return Path("runs") / name / "_".join(str(p) for p in parts)
+
+
+def finish(args, out: Path | None, config: dict, results: dict) -> None:
+    """Writes config.json and results.json into `out`, then the --json line."""
+    if out is not None:
+        write_json(out / "config.json", {"config": config, "provenance": provenance()})
+        write_json(out / "results.json", results)
+        print(f"wrote {out}/config.json and {out}/results.json")
+    if args.json:
+        print(json.dumps(to_jsonable(results), separators=(",", ":")))
+
+
+def main_guard(fn):
+    """Runs fn(); a ConfigError becomes one line on stderr and exit status 2."""
+    try:
+        fn()
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
