@@ -26,6 +26,7 @@ from envs.scene import LOW, TALL, Scene, isin, OPAQUE
 
 _LOOKS = catalog.look_table()
 _EPS = 1e-6
+_PACK = 16.0  # metres: depth and surface id share one float per pixel (see render)
 
 
 @struct.dataclass
@@ -81,6 +82,20 @@ def _march(kind: jax.Array, pos_c: jax.Array, dx: jax.Array, dy: jax.Array, step
     return (jnp.concatenate([zero, t]), jnp.concatenate([kind[iyc, ixc], k]),
             jnp.concatenate([zero.astype(jnp.int32), side]),
             jnp.concatenate([iyc, rows]), jnp.concatenate([ixc, cols]))
+
+
+def _materialise(x: jax.Array) -> jax.Array:
+    """Returns x unchanged, but computed once into memory.
+
+    XLA's CPU loop fusion is elemental: every consumer of a fused expression (each
+    colour channel, the depth output, the visibility reduction), and every element of
+    a stacked output, recomputes it, so the per-pixel depth test would run about ten
+    times per pixel. A cumulative sum over a trailing [x, 0] pair is a reduce-window,
+    which XLA does not fuse into its consumers; its first element is x exactly.
+    (optimization_barrier would say this, but the CPU pipeline drops it.)
+    """
+    pair = jnp.stack([x, jnp.zeros_like(x)], -1)
+    return jax.lax.cumsum(pair, axis=pair.ndim - 1)[..., 0]
 
 
 def _nearest(z: jax.Array, k: int) -> tuple[jax.Array, jax.Array]:
@@ -229,6 +244,11 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
         nearer = z < depth
         surf = jnp.where(nearer, k, surf)
         depth = jnp.minimum(z, depth)
+    # One materialised scalar per pixel carries both results: surface id in the high
+    # part, depth (< 16 m) in the low part; see `_materialise`.
+    code = _materialise(jnp.minimum(depth, _PACK - 1e-3) + _PACK * surf)
+    surf = jnp.floor(code / _PACK).astype(jnp.int32)
+    depth = code - _PACK * surf
 
     # --- colours
     px = pos[0] + z_plane * dx[None]
