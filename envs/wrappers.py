@@ -1,7 +1,7 @@
 """Wrappers over `NavEnv`: pool auto-reset, left-right flip augmentation, batching.
 
 The training stack is `Batch(Flip(PoolAutoReset(NavEnv, pool)))`, built by
-`training_env`. The pool is an argument, not a constant: build the stack inside the
+`training_env`; evaluation under a corruption adds `Corrupt` inside the batching. The pool is an argument, not a constant: build the stack inside the
 jitted function that receives the pool, and a refreshed pool of the same shape runs
 without recompiling:
 
@@ -17,6 +17,7 @@ import jax.numpy as jnp
 from brax.envs.base import State, Wrapper
 from brax.envs.wrappers.training import VmapWrapper
 
+from envs import corruptions
 from envs.episodes import Episode, pool_size, take
 from envs.tasks import ROTATE_LEFT, ROTATE_RIGHT, NavEnv
 
@@ -100,10 +101,48 @@ class Flip(Wrapper):
         return state.replace(obs=flip_obs(state.obs, flip, self.pointnav))
 
 
+def _scene_id(state: State) -> jax.Array:
+    nav = state.pipeline_state
+    episode = getattr(nav, "episode", None)
+    return episode.scene.scene_id if episode is not None else state.info.get("scene_id", jnp.int32(0))
+
+
+class Corrupt(Wrapper):
+    """Applies one image corruption to obs["rgb"] (never to depth), with a fresh key for
+    every frame; the camera crack is seeded by the current episode's scene id. Wrap
+    outside any auto-reset, so a new episode's first frame gets its scene's crack."""
+
+    def __init__(self, env, name: str, severity: int = 5):
+        corruptions.check(name, severity)
+        super().__init__(env)
+        self.name, self.severity = name, severity
+
+    def _apply(self, state: State, key: jax.Array) -> State:
+        rgb = corruptions.corrupt(self.name, key, state.obs["rgb"], self.severity, _scene_id(state))
+        return state.replace(obs={**state.obs, "rgb": rgb})
+
+    def reset(self, rng: jax.Array) -> State:
+        k_env, k_frame, k_next = jax.random.split(rng, 3)
+        state = self.env.reset(k_env)
+        state.info["corrupt_key"] = k_next
+        return self._apply(state, k_frame)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        state = self.env.step(state, action)
+        key, k_frame = jax.random.split(state.info["corrupt_key"])
+        state.info["corrupt_key"] = key
+        return self._apply(state, k_frame)
+
+
 def training_env(base: NavEnv, pool: Episode, flip: bool = True,
-                 batch_size: int | None = None):
-    """The stack PPO trains on: pool auto-reset, optional flip, batched."""
+                 batch_size: int | None = None, corruption: str | None = None,
+                 severity: int = 5):
+    """The stack PPO trains (and evaluation runs) on: pool auto-reset, optional
+    corruption, optional flip, batched. For `lower_fov`, build `base` with
+    `corruptions.env_overrides("lower_fov")` instead."""
     env = PoolAutoReset(base, pool)
+    if corruption is not None:
+        env = Corrupt(env, corruption, severity)
     if flip:
         env = Flip(env, base.is_pointnav)
     return Batch(env, batch_size=batch_size)

@@ -24,14 +24,10 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def _shard(tree):
-    """Splits the leading (agent) axis across all local devices."""
-    devices = jax.devices()
-    if len(devices) == 1:
-        return tree
-    mesh = Mesh(np.array(devices), ("batch",))
-    spec = NamedSharding(mesh, PartitionSpec("batch"))
-    return jax.device_put(tree, spec)
+def shardings():
+    """(agent-batch sharding, replicated sharding) over all local devices."""
+    mesh = Mesh(np.array(jax.devices()), ("batch",))
+    return NamedSharding(mesh, PartitionSpec("batch")), NamedSharding(mesh, PartitionSpec())
 
 
 def time_env(cfg, batch: int, steps: int, min_seconds: float) -> dict:
@@ -53,10 +49,12 @@ def time_env(cfg, batch: int, steps: int, min_seconds: float) -> dict:
         return state, r.mean()
 
     env0 = wrappers.training_env(base, pool, flip=False)
-    keys = _shard(jax.random.split(jax.random.PRNGKey(0), batch))
-    state = jax.jit(env0.reset)(keys)
+    by_agent, replicated = shardings()  # data parallel: agents split across devices
+    pool = jax.device_put(pool, replicated)
+    state = jax.device_put(jax.jit(env0.reset)(jax.random.split(jax.random.PRNGKey(0), batch)), by_agent)
     t0 = time.perf_counter()
-    compiled = jax.jit(run, donate_argnums=1).lower(pool, state, jax.random.PRNGKey(1)).compile()
+    compiled = jax.jit(run, donate_argnums=1, in_shardings=(replicated, by_agent, replicated),
+                       out_shardings=(by_agent, replicated)).lower(pool, state, jax.random.PRNGKey(1)).compile()
     compile_s = time.perf_counter() - t0
     mem = compiled.memory_analysis()
     state, _ = compiled(pool, state, jax.random.PRNGKey(1))  # warm-up
@@ -96,7 +94,44 @@ def bench_env(args, preset: str) -> dict:
     return results
 
 
-BENCHES = {"env": bench_env}
+def _throughput(fn, args, frames: int, min_seconds: float) -> float:
+    """Frames per second of a jitted fn(*args) -> array (compile excluded)."""
+    f = jax.jit(fn)
+    jax.block_until_ready(f(*args))
+    calls, t0 = 0, time.perf_counter()
+    while True:
+        jax.block_until_ready(f(*args))
+        calls += 1
+        if time.perf_counter() - t0 >= min_seconds:
+            return frames * calls / (time.perf_counter() - t0)
+
+
+def bench_corruptions(args, preset: str) -> dict:
+    """Frames/s of each corruption at 224x224 and 56x56, beside rendering the frame."""
+    from envs import corruptions, render
+
+    batch = args.batches[0] if args.batches != [1, 256, 1024, 4096] else 256
+    results = {"batch": batch, "preset": preset, "sizes": {}}
+    for size in (224, 56):
+        cfg = envs.resolve("objectnav", preset, width=size, height=size, depth=False)
+        pool = envs.train_pool(cfg)
+        idx = jnp.arange(batch) % envs.episodes.pool_size(pool)
+        eps = envs.episodes.take(pool, idx)
+        draw = jax.vmap(lambda sc, p, y: render.render(sc, p, y, jnp.float32(30.0), cfg.camera, cfg.scene).rgb)
+        render_fps = _throughput(draw, (eps.scene, eps.start_pos, eps.start_yaw), batch, args.seconds)
+        frames = jax.block_until_ready(draw(eps.scene, eps.start_pos, eps.start_yaw))
+        row = {"render_fps": render_fps, "corruptions": {}}
+        print(f"  {size}x{size}: render {render_fps:9.0f} frames/s", flush=True)
+        for name in corruptions.NAMES:
+            fn = lambda key, x, ids, name=name: corruptions.corrupt(name, key, x, 5, ids)
+            fps = _throughput(fn, (jax.random.PRNGKey(0), frames, eps.scene.scene_id), batch, args.seconds)
+            row["corruptions"][name] = {"fps": fps, "cost_vs_render": render_fps / fps}
+            print(f"    {name:14s} {fps:9.0f} frames/s  ({render_fps / fps:.2f}x the render's time)", flush=True)
+        results["sizes"][f"{size}x{size}"] = row
+    return results
+
+
+BENCHES = {"env": bench_env, "corruptions": bench_corruptions}
 
 
 def main():

@@ -1,0 +1,197 @@
+"""Each corruption against an independent numpy/scipy implementation of its formula."""
+import colorsys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from envs import corruptions as C
+from envs import wrappers
+
+H = W = 40  # small, and not the camera's 400x300: the scaling is exercised too
+
+
+@pytest.fixture(scope="module")
+def image():
+    rng = np.random.default_rng(0)
+    smooth = ndimage.gaussian_filter(rng.random((H, W, 3)), (3, 3, 0))
+    x = (smooth - smooth.min()) / (smooth.max() - smooth.min())
+    return jnp.asarray((40 + 180 * x).astype(np.uint8))  # away from 0 and 255
+
+
+def f01(img):
+    return np.asarray(img, np.float64) / 255.0
+
+
+def test_speckle_variance_law():
+    flat = jnp.full((64, 64, 3), 64, jnp.uint8)  # x = 0.25: clipping negligible
+    x = 64 / 255
+    for s in (1, 2, 3, 4):
+        out = np.concatenate([f01(C.corrupt("speckle_noise", jax.random.PRNGKey(k), flat, s)).ravel()
+                              for k in range(4)])
+        c = C.SPECKLE_C[s - 1]
+        assert out.mean() == pytest.approx(x - 0.5 / 255, abs=0.004)  # uint8 truncation
+        assert out.std() == pytest.approx(x * c, rel=0.04)
+
+
+def test_defocus_matches_scipy_convolution(image):
+    for s in (1, 5):
+        r, alias = C.DEFOCUS[s - 1]
+        # independent kernel: the disk at camera resolution, smoothed, summed onto
+        # observation pixels by their footprint
+        half = 8 if r <= 8 else r
+        lin = np.arange(-half, half + 1)
+        disk = ((lin[None] ** 2 + lin[:, None] ** 2) <= r * r).astype(float)
+        ks = 3 if r <= 8 else 5
+        g = np.exp(-0.5 * (np.arange(ks) - ks // 2) ** 2 / alias**2)
+        disk = ndimage.convolve(disk / disk.sum(), np.outer(g, g) / g.sum() ** 2, mode="mirror")
+        sy, sx = H / 300, W / 400
+        oy = np.round(lin * sy).astype(int)
+        ox = np.round(lin * sx).astype(int)
+        k = np.zeros((2 * oy.max() + 1, 2 * ox.max() + 1))
+        for i, a in enumerate(oy):
+            for j, b in enumerate(ox):
+                k[a + oy.max(), b + ox.max()] += disk[i, j]
+        k /= k.sum()
+        want = np.stack([ndimage.correlate(f01(image)[..., c], k, mode="mirror") for c in range(3)], -1)
+        got = np.asarray(C.corrupt("defocus_blur", jax.random.PRNGKey(0), image, s), int)
+        assert np.abs(got - np.floor(np.clip(want, 0, 1) * 255)).max() <= 1
+
+
+def test_motion_blur_mass_lies_along_the_drawn_angle():
+    impulse = np.zeros((101, 101, 3), np.float32)  # room for the whole streak
+    impulse[50, 50] = 1.0
+    taps = C.motion_taps(20, 15, 1.0)  # camera resolution: the full 41-pixel streak
+    for angle in (-40.0, -10.0, 0.0, 25.0, 45.0):
+        out = np.asarray(C.motion_blur_at(jnp.asarray(impulse), taps, jnp.float32(angle)))[..., 0]
+        assert out.sum() == pytest.approx(1.0, abs=1e-5)
+        rows, cols = np.nonzero(out > 1e-9)
+        w = out[rows, cols]
+        # the streak's principal direction (x right, y up) is the drawn angle
+        dx, dy = cols - 50, 50 - rows
+        cov = np.cov(np.stack([dx, dy]), aweights=w)
+        direction = np.linalg.eigh(cov)[1][:, -1]
+        got = np.degrees(np.arctan2(direction[1], direction[0]))
+        got = (got + 90) % 180 - 90
+        assert got == pytest.approx(angle, abs=3.0)
+        # one-sided: the impulse keeps at least the first tap; the streak runs from it
+        # along +angle only (out(p) = sum_k w_k x(p - k u))
+        assert out[50, 50] >= taps[0] - 1e-6
+        assert np.all(dx * np.cos(np.radians(angle)) + dy * np.sin(np.radians(angle)) >= -0.5)
+
+
+def test_motion_angle_is_uniform_in_range():
+    angles = np.asarray(jax.vmap(C.motion_angle)(jax.random.split(jax.random.PRNGKey(0), 4000)))
+    assert angles.min() >= -45 and angles.max() <= 45
+    assert abs(angles.mean()) < 1.5 and angles.std() == pytest.approx(90 / np.sqrt(12), rel=0.05)
+
+
+def test_low_lighting_matches_colorsys(image):
+    for s in (1, 3, 5):
+        c = C.LOW_LIGHT_C[s - 1]
+        want = np.zeros((H, W, 3))
+        for i in range(H):
+            for j in range(W):
+                h, sat, v = colorsys.rgb_to_hsv(*f01(image)[i, j])
+                want[i, j] = colorsys.hsv_to_rgb(h, sat, min(max(v - c, 0.0), 1.0))
+        got = np.asarray(C.corrupt("low_lighting", jax.random.PRNGKey(0), image, s), int)
+        assert np.abs(got - np.floor(want * 255)).max() <= 1
+
+
+def test_mud_spatter_matches_numpy_for_a_given_layer(image):
+    layer = np.asarray(C.liquid_layer(jax.random.PRNGKey(3), H, W, *C.SPATTER[4][:3]))
+    _, _, _, thr, s2, _ = C.SPATTER[4]
+    layer_t = np.where(layer < thr, 0, layer)
+    m = ndimage.gaussian_filter((layer_t > thr).astype(float), (s2 * H / 300, s2 * W / 400),
+                                mode="nearest", truncate=4.0)
+    m = np.where(m < 0.8, 0, m)[..., None]
+    want = f01(image) * (1 - m) + m * np.array(C.MUD_RGB)
+    got = np.asarray(C.spatter_from_layer(jnp.asarray(f01(image), jnp.float32), jnp.asarray(layer), 5))
+    np.testing.assert_allclose(got, want, atol=1e-3)
+
+
+def test_spatter_layer_keeps_the_camera_statistics():
+    # at camera resolution N(loc, scale) blurred by sigma has std scale*||g||; at 40x40
+    # the rescaled field must have the same mean and std
+    for s in (1, 4):
+        loc, scale, sigma = C.SPATTER[s - 1][:3]
+        g = np.exp(-0.5 * (np.arange(-int(4 * sigma + 0.5), int(4 * sigma + 0.5) + 1) / sigma) ** 2)
+        g /= g.sum()
+        want_std = scale * np.sum(g**2)
+        fields = np.stack([np.asarray(C.liquid_layer(jax.random.PRNGKey(k), 80, 80, loc, scale, sigma))
+                           for k in range(30)])
+        assert fields.mean() == pytest.approx(loc, abs=0.01)
+        assert fields.std() == pytest.approx(want_std, rel=0.1)
+
+
+def test_water_spatter_tints_toward_pale_turquoise(image):
+    out = f01(C.corrupt("spatter", jax.random.PRNGKey(1), image, 2)) - f01(image)
+    changed = np.abs(out).sum(-1) > 0.02
+    assert changed.mean() > 0.005
+    d = out[changed].mean(0)  # added light is turquoise: green and blue above red
+    assert d[1] > d[0] and d[2] > d[0] and (d >= -1e-3).all()
+
+
+def test_crack_is_fixed_per_scene(image):
+    a = C.corrupt("camera_crack", jax.random.PRNGKey(0), image, 5, scene_id=7)
+    b = C.corrupt("camera_crack", jax.random.PRNGKey(9), image, 5, scene_id=7)
+    c = C.corrupt("camera_crack", jax.random.PRNGKey(0), image, 5, scene_id=8)
+    assert np.array_equal(np.asarray(a), np.asarray(b))  # the frame key does not matter
+    assert not np.array_equal(np.asarray(a), np.asarray(c))
+    mask = np.asarray(C.crack_mask(7, 224, 224))
+    assert 0.01 < mask.mean() < 0.2  # thin lines over part of the view
+    diff = np.asarray(a, int) - np.asarray(image, int)
+    assert (diff < -20).any() and (diff > 20).any()  # dark cores and bright edges
+
+
+@pytest.mark.parametrize("name", C.NAMES)
+def test_higher_severity_moves_further_from_clean(name, image):
+    def dist(s):
+        return np.mean([np.abs(f01(C.corrupt(name, jax.random.PRNGKey(k), image, s, 3)) - f01(image)).mean()
+                        for k in range(3)])
+    d = [dist(s) for s in C.SEVERITIES]
+    if name == "spatter":  # two branches: water (1-3) and mud (4-5)
+        assert d[0] <= d[1] <= d[2] and d[3] <= d[4] and d[4] > d[0]
+    else:
+        assert all(a <= b + 1e-9 for a, b in zip(d, d[1:])) and d[4] > d[0]
+
+
+@pytest.mark.parametrize("name", C.NAMES)
+def test_fixed_key_fixed_result_and_uint8(name, image):
+    a = C.corrupt(name, jax.random.PRNGKey(5), image, 3)
+    b = C.corrupt(name, jax.random.PRNGKey(5), image, 3)
+    assert a.dtype == jnp.uint8 and a.shape == image.shape
+    assert np.array_equal(np.asarray(a), np.asarray(b))
+    batch = jnp.stack([image, image])  # leading axes are vmapped, frames get own keys
+    assert C.corrupt(name, jax.random.PRNGKey(5), batch, 3).shape == batch.shape
+
+
+def test_bad_names_and_severities_are_refused(image):
+    with pytest.raises(ValueError, match="corruption must be one of"):
+        C.corrupt("fog", jax.random.PRNGKey(0), image)
+    with pytest.raises(ValueError, match="lower_fov is a renderer setting"):
+        C.corrupt("lower_fov", jax.random.PRNGKey(0), image)
+    for bad in (0, 6, 2.5):
+        with pytest.raises(ValueError, match="severity must be an integer in 1..5"):
+            C.corrupt("spatter", jax.random.PRNGKey(0), image, bad)
+    assert C.env_overrides("lower_fov") == {"hfov_deg": 39.5}
+
+
+def test_wrapper_corrupts_rgb_only_with_a_fresh_key_per_frame(objectnav):
+    plain = wrappers.PoolAutoReset(objectnav, objectnav.pool)
+    env = wrappers.Corrupt(plain, "speckle_noise", 5)
+    key = jax.random.PRNGKey(0)
+    s_c, s_p = env.reset(key), plain.reset(jax.random.split(key, 3)[0])  # same inner episode
+    noises = []
+    for action in (None, 1, 1):
+        if action is not None:
+            s_c, s_p = env.step(s_c, jnp.int32(action)), plain.step(s_p, jnp.int32(action))
+        assert np.array_equal(np.asarray(s_c.obs["depth"]), np.asarray(s_p.obs["depth"]))
+        noise = np.asarray(s_c.obs["rgb"], int) - np.asarray(s_p.obs["rgb"], int)
+        assert np.abs(noise).mean() > 5
+        noises.append(noise)
+    assert not np.array_equal(noises[1], noises[2])
+    with pytest.raises(ValueError, match="corruption must be one of"):
+        wrappers.Corrupt(plain, "fog")
