@@ -122,15 +122,29 @@ def defocus_kernel(radius: float, alias: float) -> np.ndarray:
 
 
 def _conv2d(x: jax.Array, k: np.ndarray, mode: str) -> jax.Array:
-    """Per-channel 2-D correlation of x (H, W, C) with kernel k, padded by `mode`."""
+    """Per-channel 2-D correlation of x (H, W, C) with kernel k, padded by `mode`.
+
+    Small kernels as a sum of shifted copies (one fused loop; XLA's CPU depthwise
+    convolution is several times slower), large ones by FFT of the padded image."""
     ry, rx = k.shape[0] // 2, k.shape[1] // 2
+    h, w = x.shape[:2]
     xp = jnp.pad(x, ((ry, ry), (rx, rx), (0, 0)), mode=mode)
-    c = x.shape[-1]
-    kern = jnp.asarray(np.repeat(k[:, :, None, None], c, axis=3), jnp.float32)  # HWIO, depthwise
-    out = jax.lax.conv_general_dilated(xp[None], kern, (1, 1), "VALID",
-                                       dimension_numbers=("NHWC", "HWIO", "NHWC"),
-                                       feature_group_count=c)
-    return out[0]
+    if np.count_nonzero(k) <= _SHIFT_ADD_TAPS:
+        out = jnp.zeros_like(x)
+        for (i, j), v in np.ndenumerate(k):
+            if v != 0:
+                out = out + float(v) * xp[i:i + h, j:j + w]
+        return out
+    ph, pw = (-(-n // 32) * 32 for n in xp.shape[:2])  # FFT-friendly sizes; the wrap-around
+    kf = np.zeros((ph, pw))                              # lands in the discarded margin
+    kf[:k.shape[0], :k.shape[1]] = k[::-1, ::-1]  # correlation = convolution with the flip
+    spec = jnp.asarray(np.fft.rfft2(kf), jnp.complex64)
+    planes = jnp.moveaxis(xp, -1, 0)  # channels first: contiguous 2-D transforms
+    full = jnp.fft.irfft2(jnp.fft.rfft2(planes, s=(ph, pw)) * spec, s=(ph, pw))
+    return jnp.moveaxis(full[:, 2 * ry:2 * ry + h, 2 * rx:2 * rx + w], 0, -1)
+
+
+_SHIFT_ADD_TAPS = 49
 
 
 def _gaussian_blur(x: jax.Array, sy: float, sx: float) -> jax.Array:
@@ -141,8 +155,20 @@ def _gaussian_blur(x: jax.Array, sy: float, sx: float) -> jax.Array:
 
 # --- the corruptions: (key, x float (H, W, 3) in [0, 1], severity, scene_id) -> float ---
 
+def fast_normal(key, shape) -> jax.Array:
+    """Standard normals by Box-Muller from 16-bit uniforms: one 32-bit draw per two
+    values, no erfinv. Tails are cut at 4.9 sigma, which no corruption can see."""
+    n = int(np.prod(shape))
+    bits = jax.random.bits(key, ((n + 1) // 2,), jnp.uint32)
+    u1 = ((bits >> 16).astype(jnp.float32) + 0.5) / 65536.0
+    u2 = ((bits & 0xFFFF).astype(jnp.float32) + 0.5) / 65536.0
+    r = jnp.sqrt(-2.0 * jnp.log(u1))
+    z = jnp.concatenate([r * jnp.cos(2 * jnp.pi * u2), r * jnp.sin(2 * jnp.pi * u2)])
+    return z[:n].reshape(shape)
+
+
 def _speckle(key, x, severity, _):
-    return x + x * SPECKLE_C[severity - 1] * jax.random.normal(key, x.shape)
+    return x + x * SPECKLE_C[severity - 1] * fast_normal(key, x.shape)
 
 
 def _defocus(key, x, severity, _):
@@ -209,8 +235,7 @@ def liquid_layer(key, h: int, w: int, loc: float, scale: float, sigma: float) ->
     scale * ||g_sigma||_2; we draw at (h, w), blur by the scaled sigmas and rescale to
     that standard deviation, so a threshold covers the same fraction of the view."""
     sy, sx = _scales(h, w)
-    z = jax.random.normal(key, (h, w, 1))
-    z = _gaussian_blur(z, sigma * sy, sigma * sx)
+    z = _gaussian_blur(fast_normal(key, (h, w, 1)), sigma * sy, sigma * sx)
     target = scale * blurred_std(sigma, sigma)  # what the original's field has
     return loc + z[..., 0] * (target / blurred_std(sigma * sy, sigma * sx))
 
