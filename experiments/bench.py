@@ -1,6 +1,7 @@
 """Benchmarks: speed and memory, measured, never asserted in tests.
 
     python -m experiments.bench env --json        # batched env step, several batch sizes
+    python -m experiments.bench corruptions       # each corruption beside the render, per frame
     XLA_FLAGS=--xla_force_host_platform_device_count=2 python -m experiments.bench env
 
 With several devices the agent batch is sharded across them (data parallel).
@@ -85,7 +86,8 @@ def bench_env(args, preset: str) -> dict:
         for batch in args.batches:
             if batch % len(jax.devices()):
                 raise cli.UsageError(f"--batches: {batch} is not divisible by {len(jax.devices())} devices")
-            row = {"setting": name, **time_env(cfg, batch, args.steps, args.seconds)}
+            steps = max(1, min(args.steps, 16384 // batch))  # keep a call to ~16k frames
+            row = {"setting": name, **time_env(cfg, batch, steps, args.seconds)}
             row["peak_rss_mb"] = _peak_rss_mb()
             results["runs"].append(row)
             print(f"  {name:8s} batch {batch:5d}: {row['steps_per_s']:10.0f} env steps/s  "
@@ -139,7 +141,7 @@ def main():
     p.add_argument("what", choices=sorted(BENCHES))
     p.add_argument("--task", choices=envs.TASKS, default="objectnav")
     p.add_argument("--batches", type=int, nargs="+", default=[1, 256, 1024, 4096])
-    p.add_argument("--steps", type=int, default=16, help="env steps per jitted call")
+    p.add_argument("--steps", type=int, default=16, help="env steps per jitted call (at most 16k frames)")
     p.add_argument("--seconds", type=float, default=3.0, help="time each setting at least this long")
     args = p.parse_args()
     if any(b < 1 for b in args.batches) or args.steps < 1 or args.seconds <= 0:
