@@ -14,6 +14,7 @@ one, so a file made under another world config is refused.
 """
 from __future__ import annotations
 
+import functools
 import json
 import math
 from pathlib import Path
@@ -62,8 +63,7 @@ def object_sources(kind, obj_kind, obj_pos, free, goal_cat, success_m, cell_m, s
     return free & jnp.any(near & seen & target, axis=-1)
 
 
-def _fields(cfg: EnvConfig):
-    subdiv, cell = cfg.task.geodesic_subdiv, cfg.scene.cell_m
+def _fields(subdiv: int, cell: float, success_m: float):
     sub = cell / subdiv
 
     @jax.jit
@@ -76,21 +76,21 @@ def _fields(cfg: EnvConfig):
     @jax.jit
     def object_fields(kind, obj_kind, obj_pos, free, cats):  # cats (E,)
         src = jax.vmap(lambda k: object_sources(kind, obj_kind, obj_pos, free, k,
-                                                cfg.task.objectnav_success_m, cell, subdiv))(cats)
+                                                success_m, cell, subdiv))(cats)
         return jax.vmap(lambda s: geodesic.distance_field(free, s))(src) * sub
 
     at = jax.jit(jax.vmap(lambda f, p: geodesic.distance_at(f, p, sub)))
     return point_fields, object_fields, at
 
 
-_FIELD_CACHE: dict = {}
-
-
 def fields_for(cfg: EnvConfig):
-    key = (cfg.task.geodesic_subdiv, cfg.scene.cell_m, cfg.task.objectnav_success_m)
-    if key not in _FIELD_CACHE:
-        _FIELD_CACHE[key] = _fields(cfg)
-    return _FIELD_CACHE[key]
+    """The jitted field builders for cfg's geometry, compiled once per geometry."""
+    return _fields_cached(cfg.task.geodesic_subdiv, cfg.scene.cell_m, cfg.task.objectnav_success_m)
+
+
+@functools.lru_cache(maxsize=None)
+def _fields_cached(subdiv: int, cell_m: float, success_m: float):
+    return _fields(subdiv, cell_m, success_m)
 
 
 def scene_episodes(sc: scene_lib.Scene, cfg: EnvConfig, rng: np.random.Generator, count: int,

@@ -17,7 +17,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
-from brax.envs.base import Env, State
+from envs.brax_api import Env, State
 from flax import struct
 
 from envs import dynamics, geodesic, render

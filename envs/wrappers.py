@@ -14,8 +14,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-from brax.envs.base import State, Wrapper
-from brax.envs.wrappers.training import VmapWrapper
+from envs.brax_api import State, VmapWrapper, Wrapper
 
 from envs import corruptions
 from envs.episodes import Episode, pool_size, take

@@ -1,0 +1,51 @@
+"""The commands: they run at the smoke preset, write what they say, refuse bad input."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+def run(*args, cwd):
+    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=600)
+
+
+@pytest.fixture(scope="module")
+def root():
+    from pathlib import Path
+    return Path(__file__).resolve().parents[1]
+
+
+def test_show_env_writes_its_pictures(root, tmp_path):
+    out = tmp_path / "show"
+    r = run("experiments.show_env", "--preset", "smoke", "--task", "pointnav", "--seed", "1",
+            "--out", str(out), "--json", cwd=root)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines()[0].startswith("preset: smoke")
+    results = json.loads(r.stdout.strip().splitlines()[-1])
+    assert (out / "sheet.png").stat().st_size > 1000 and (out / "walk.gif").exists()
+    assert json.loads((out / "results.json").read_text()) == results
+    assert results["success"] == 1.0  # the shortest-path follower solves the episode
+    assert "provenance" in json.loads((out / "config.json").read_text())
+
+
+def test_show_corruptions_writes_the_grid(root, tmp_path):
+    r = run("experiments.show_corruptions", "--preset", "smoke", "--size", "32", "--out",
+            str(tmp_path), cwd=root)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "grid.png").exists()
+
+
+@pytest.mark.parametrize("args, words", [
+    (("experiments.show_env", "--preset", "laptop"), "--preset: invalid choice"),
+    (("experiments.show_env", "--preset", "smoke", "--steps", "0"), "--steps must be >= 1"),
+    (("experiments.show_corruptions", "--preset", "smoke", "--size", "4"), "--size must be >= 16"),
+    (("experiments.bench", "env", "--batches", "0"), "--batches and --steps must be >= 1"),
+])
+def test_bad_input_exits_2_with_one_line(root, tmp_path, args, words):
+    r = run(*args, "--out", str(tmp_path / "x"), cwd=root) if "bench" not in args[0] else run(*args, cwd=root)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and words in lines[0], r.stderr
+    assert not (tmp_path / "x").exists()  # nothing half-written
