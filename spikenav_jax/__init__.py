@@ -1,0 +1,1 @@
+"""The agents: neurons, backbones, SSE, SPN and their ANN twins."""

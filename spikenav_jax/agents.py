@@ -1,0 +1,123 @@
+"""The five variants behind one interface, composed from the same parts.
+
+| model      | encoder | core    |
+| annnav     | ANN     | GRU     |  (RobustNav's agent)
+| sse_only   | SSE     | GRU     |
+| spn_only   | ANN     | SPN     |
+| spikingnav | SSE     | SPN     |
+| lif_gru    | SSE     | LIF+GRU |
+
+    agent = make_agent(cfg)
+    params = agent.init(key, rgb, goal, carry, reset)             # or init_params(cfg, key)
+    feats = agent.apply(params, rgb, method=agent.features)        # frozen backbone, storable
+    carry = initial_carry(cfg, batch)
+    carry, (logits, value) = agent.apply(params, carry, feats, goal, reset, method=agent.step)
+    carry, (logits, value) = agent.apply(params, carry, feats_seq, goal_seq, reset_seq,
+                                         method=agent.unroll)      # (L, B, ...) sequences
+
+`reset` (B,) bool zeroes an agent's recurrent state before its step (an episode's first
+step). The SPN's leak and threshold default to the config's but may be passed as
+(traced) arrays, so training can be vmapped over them.
+"""
+from __future__ import annotations
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from spikenav_jax.config import AgentConfig
+from spikenav_jax.lif_gru import LIFGRU
+from spikenav_jax.spn import SPN
+from spikenav_jax.sse import SSE, ANNEncoder
+
+
+class Heads(nn.Module):
+    """Linear actor (logits; orthogonal init, gain 0.01) and critic on h_t."""
+
+    num_actions: int
+
+    @nn.compact
+    def __call__(self, h):
+        logits = nn.Dense(self.num_actions, kernel_init=nn.initializers.orthogonal(0.01), name="actor")(h)
+        value = nn.Dense(1, kernel_init=nn.initializers.orthogonal(1.0), name="critic")(h)[..., 0]
+        return logits, value
+
+
+class Agent(nn.Module):
+    cfg: AgentConfig
+
+    def setup(self):
+        c = self.cfg
+        self.encoder = SSE(c) if c.encoder == "sse" else ANNEncoder(c)
+        if c.core == "spn":
+            self.core = SPN(c.hidden, c.surrogate, c.alpha)
+        elif c.core == "lif_gru":
+            self.core = LIFGRU(c.hidden, c.surrogate, c.alpha)
+        else:
+            self.core = nn.GRUCell(c.hidden)
+        self.heads = Heads(c.num_actions)
+
+    def features(self, rgb, train: bool = False):
+        return self.encoder.features(rgb, train)
+
+    def step(self, carry, feats, goal, reset, leak=None, threshold=None):
+        """One navigation step for B agents. Returns (carry, (logits (B, A), value (B,)))."""
+        c = self.cfg
+        leak = c.leak if leak is None else leak
+        threshold = c.threshold if threshold is None else threshold
+        carry = jax.tree.map(lambda x: jnp.where(reset[:, None], 0.0, x), carry)
+        r = self.encoder.fuse(feats, goal)
+        if c.core == "gru":
+            carry, h = self.core(carry, r)
+        else:
+            carry, out = self.core(carry, r, leak, threshold)
+            h = out[2] if c.core == "spn" else out
+        return carry, self.heads(h)
+
+    def unroll(self, carry, feats, goal, reset, leak=None, threshold=None):
+        """Steps over the leading (navigation time) axis of feats/goal/reset (L, ...),
+        resetting each agent's state where `reset`. Returns (carry, (logits, values))."""
+        def body(mdl, carry, xs):
+            f, g, r = xs
+            return mdl.step(carry, f, g, r, leak, threshold)
+
+        scan = nn.scan(body, variable_broadcast="params", split_rngs={"params": False})
+        return scan(self, carry, (feats, goal, reset))
+
+    def __call__(self, rgb, goal, carry, reset):
+        return self.step(carry, self.features(rgb), goal, reset)
+
+
+def make_agent(cfg: AgentConfig) -> Agent:
+    return Agent(cfg)
+
+
+def dummy_inputs(cfg: AgentConfig, batch: int = 1):
+    size = cfg.backbone.input_size
+    rgb = jnp.zeros((batch, size, size, 3), jnp.uint8)
+    goal = jnp.zeros((batch,), jnp.int32) if cfg.task == "objectnav" else jnp.zeros((batch, 2))
+    return rgb, goal
+
+
+def initial_carry(cfg: AgentConfig, batch: int):
+    """The recurrent state at an episode's start: zeros (GRU h, SPN u, LIF+GRU (h, u_z, u_g))."""
+    zero = jnp.zeros((batch, cfg.hidden))
+    return (zero, zero, zero) if cfg.core == "lif_gru" else zero
+
+
+def init_params(cfg: AgentConfig, key: jax.Array, batch: int = 1):
+    agent = make_agent(cfg)
+    rgb, goal = dummy_inputs(cfg, batch)
+    return agent.init(key, rgb, goal, initial_carry(cfg, batch), jnp.zeros((batch,), bool))
+
+
+def count_params(cfg: AgentConfig) -> dict:
+    """Parameter counts by part, via jax.eval_shape (nothing is allocated)."""
+    shapes = jax.eval_shape(lambda k: init_params(cfg, k), jax.random.PRNGKey(0))["params"]
+    size = lambda t: sum(int(jnp.prod(jnp.array(x.shape))) for x in jax.tree.leaves(t))
+    enc = shapes["encoder"]
+    parts = {"backbone": size(enc["backbone"]), "compressor": size(enc["compress_0"]) + size(enc["compress_1"]),
+             "goal": size(enc["goal"]), "fusion": size(enc["fusion_0"]) + size(enc["fusion_1"]),
+             "core": size(shapes["core"]), "heads": size(shapes["heads"])}
+    parts["total"] = sum(parts.values())
+    return parts

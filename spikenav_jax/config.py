@@ -1,0 +1,116 @@
+"""Frozen agent configurations with the `smoke`, `cpu` and `paper` presets."""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from spikenav_jax.neurons import DEFAULT_ALPHA, SURROGATES
+
+MODELS = ("spikingnav", "annnav", "sse_only", "spn_only", "lif_gru")
+# which encoder and which recurrent core each variant composes
+VARIANTS = {"annnav": ("ann", "gru"), "sse_only": ("sse", "gru"), "spn_only": ("ann", "spn"),
+            "spikingnav": ("sse", "spn"), "lif_gru": ("sse", "lif_gru")}
+
+
+class AgentConfigError(ValueError):
+    """An agent option is unknown or out of range (the message names it)."""
+
+
+@dataclass(frozen=True)
+class BackboneConfig:
+    """A ResNet ending in a 7x7 map. stem "imagenet": 7x7/2 conv + 3x3/2 max-pool (224 ->
+    56); "small": 3x3/2 conv (56 -> 28)."""
+
+    stem: str = "imagenet"
+    stem_width: int = 64
+    widths: tuple[int, ...] = (64, 128, 256, 512)
+    blocks: tuple[int, ...] = (2, 2, 2, 2)
+    strides: tuple[int, ...] = (1, 2, 2, 2)
+    input_size: int = 224
+
+    @property
+    def out_channels(self) -> int:
+        return self.widths[-1]
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    model: str = "spikingnav"
+    task: str = "objectnav"
+    backbone: BackboneConfig = field(default_factory=BackboneConfig)
+    time_steps: int = 4  # T, the spiking backbone's internal steps (direct encoding)
+    backbone_leak: float = 0.5  # LIF neurons of the SSE (fixed; the sweep is over the SPN's)
+    backbone_threshold: float = 1.0
+    hidden: int = 512  # recurrent state size (GRU and SPN)
+    leak: float = 0.5  # the SPN's lambda, in (0, 1)
+    threshold: float = 1.0  # the SPN's theta, > 0
+    surrogate: str = "atan"
+    alpha: float = DEFAULT_ALPHA["atan"]
+    compress: tuple[int, int] = (128, 32)  # compressor channels: D_z = 32
+    goal_dim: int = 32  # D_q
+    fusion: tuple[int, int] = (128, 32)
+    num_categories: int = 12
+
+    @property
+    def num_actions(self) -> int:
+        return 4 if self.task == "pointnav" else 6
+
+    @property
+    def encoder(self) -> str:
+        return VARIANTS[self.model][0]
+
+    @property
+    def core(self) -> str:
+        return VARIANTS[self.model][1]
+
+    @property
+    def d_in(self) -> int:
+        return 7 * 7 * self.fusion[-1]
+
+
+_PRESETS = {
+    "smoke": dict(backbone=BackboneConfig(stem="small", stem_width=8, widths=(8, 16), blocks=(1, 1),
+                                          strides=(1, 2), input_size=28),
+                  time_steps=2, hidden=32, compress=(16, 8), goal_dim=8, fusion=(16, 8)),
+    "cpu": dict(backbone=BackboneConfig(stem="small", stem_width=16, widths=(16, 32, 64),
+                                        blocks=(1, 1, 1), strides=(1, 2, 2), input_size=56),
+                hidden=256),
+    "paper": dict(),
+}
+
+
+def check(cfg: AgentConfig) -> AgentConfig:
+    rules = [
+        (cfg.model in MODELS, "model", f"one of {MODELS}"),
+        (cfg.task in ("pointnav", "objectnav"), "task", "pointnav or objectnav"),
+        (0 < cfg.leak < 1, "leak", "in (0, 1)"),
+        (cfg.threshold > 0, "threshold", "> 0"),
+        (0 < cfg.backbone_leak < 1, "backbone_leak", "in (0, 1)"),
+        (cfg.backbone_threshold > 0, "backbone_threshold", "> 0"),
+        (cfg.surrogate in SURROGATES, "surrogate", f"one of {SURROGATES}"),
+        (cfg.alpha > 0, "alpha", "> 0"),
+        (cfg.time_steps >= 1, "time_steps", ">= 1"),
+        (cfg.hidden >= 1, "hidden", ">= 1"),
+        (cfg.backbone.stem in ("imagenet", "small"), "stem", "imagenet or small"),
+        (len(cfg.backbone.widths) == len(cfg.backbone.blocks) == len(cfg.backbone.strides),
+         "widths/blocks/strides", "of equal length"),
+    ]
+    for ok, name, allowed in rules:
+        if not ok:
+            raise AgentConfigError(f"{name} must be {allowed}, got {getattr(cfg, name, None)!r}"
+                                   if hasattr(cfg, name) else f"{name} must be {allowed}")
+    return cfg
+
+
+def resolve(model: str = "spikingnav", task: str = "objectnav", preset: str = "cpu",
+            **overrides) -> AgentConfig:
+    if preset not in _PRESETS:
+        raise AgentConfigError(f"preset must be one of {tuple(_PRESETS)}, got {preset!r}")
+    base = AgentConfig(model=model, task=task, **_PRESETS[preset])
+    names = {f.name for f in dataclasses.fields(AgentConfig)}
+    bad = sorted(set(overrides) - names)
+    if bad:
+        raise AgentConfigError(f"unknown agent option {bad[0]!r}; allowed: {sorted(names)}")
+    if "surrogate" in overrides and "alpha" not in overrides:
+        overrides["alpha"] = DEFAULT_ALPHA.get(overrides["surrogate"], 1.0)
+    return check(dataclasses.replace(base, **overrides))

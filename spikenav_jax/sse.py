@@ -1,0 +1,92 @@
+"""The Spiking Sensing Encoder and its ANN twin (RobustNav's encoder).
+
+    rgb (B, H, W, 3) uint8 --backbone--> features --compressor (1x1: 128, 32)-->
+    concat(goal feature tiled to 7x7: 32) --fusion (1x1: 128, 32)--> flatten r (B, 1568)
+
+`features` is the (frozen) backbone alone, so PPO can store its output and never rerun
+it; `fuse` is the trained rest. In the SSE the compressor and fusion stay spiking over
+the backbone's T steps (LIF after each conv but the last); the T steps are collapsed at
+the very end by averaging the last conv's output over T (a rate readout), so r is
+real-valued like the ANN's. The ANN encoder uses ReLUs (compressor conv-ReLU-conv-ReLU,
+fusion conv-ReLU-conv), exactly RobustNav's.
+"""
+from __future__ import annotations
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from spikenav_jax import backbones, neurons
+from spikenav_jax.config import AgentConfig
+
+
+class GoalEncoder(nn.Module):
+    """ObjectNav: Embedding(12, D_q) of the category; PointNav: Linear(2, D_q) of (rho, phi)."""
+
+    cfg: AgentConfig
+
+    @nn.compact
+    def __call__(self, goal):
+        if self.cfg.task == "objectnav":
+            return nn.Embed(self.cfg.num_categories, self.cfg.goal_dim, name="embed")(goal.astype(jnp.int32))
+        return nn.Dense(self.cfg.goal_dim, name="linear")(goal.astype(jnp.float32))
+
+
+def _tile(g, like):  # (B, D) -> (..., B, 7, 7, D) matching like's leading axes
+    return jnp.broadcast_to(g[..., None, None, :], like.shape[:-1] + (g.shape[-1],))
+
+
+class ANNEncoder(nn.Module):
+    cfg: AgentConfig
+
+    def setup(self):
+        c = self.cfg
+        self.backbone = backbones.ResNet(c.backbone)
+        self.compress = [nn.Conv(n, (1, 1)) for n in c.compress]
+        self.goal = GoalEncoder(c)
+        self.fusion = [nn.Conv(n, (1, 1)) for n in c.fusion]
+
+    def features(self, rgb, train: bool = False):
+        """(B, H, W, 3) uint8 -> (B, 7, 7, C) backbone features."""
+        return self.backbone(backbones.normalise(rgb), train)
+
+    def fuse(self, feats, goal):
+        """(B, 7, 7, C) features, goal (B,) or (B, 2) -> r (B, D_in)."""
+        x = nn.relu(self.compress[1](nn.relu(self.compress[0](feats))))
+        x = jnp.concatenate([x, _tile(self.goal(goal), x)], -1)
+        x = self.fusion[1](nn.relu(self.fusion[0](x)))
+        return x.reshape(x.shape[0], -1)
+
+    def __call__(self, rgb, goal, train: bool = False):
+        return self.fuse(self.features(rgb, train), goal)
+
+
+class SSE(nn.Module):
+    cfg: AgentConfig
+
+    def setup(self):
+        c = self.cfg
+        self.backbone = backbones.SpikingResNet(c.backbone, c.time_steps, c.backbone_leak,
+                                                c.backbone_threshold, c.surrogate, c.alpha)
+        self.compress = [nn.Conv(n, (1, 1)) for n in c.compress]
+        self.goal = GoalEncoder(c)
+        self.fusion = [nn.Conv(n, (1, 1)) for n in c.fusion]
+
+    def _lif(self, x):
+        c = self.cfg
+        return neurons.lif_run(x, c.backbone_leak, c.backbone_threshold, c.surrogate, c.alpha)
+
+    def features(self, rgb, train: bool = False):
+        """(B, H, W, 3) uint8 -> (T, B, 7, 7, C) binary spikes."""
+        return self.backbone(backbones.normalise(rgb), train)
+
+    def fuse(self, spikes, goal):
+        """(T, B, 7, 7, C) spikes, goal (B,) or (B, 2) -> r (B, D_in)."""
+        x = self._lif(self.compress[1](self._lif(self.compress[0](spikes))))
+        x = jnp.concatenate([x, _tile(self.goal(goal), x)], -1)
+        x = self.fusion[1](self._lif(self.fusion[0](x)))
+        x = x.mean(0)  # collapse T: rate readout of the last (non-spiking) layer
+        return x.reshape(x.shape[0], -1)
+
+    def __call__(self, rgb, goal, train: bool = False):
+        return self.fuse(self.features(rgb, train), goal)

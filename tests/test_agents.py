@@ -1,0 +1,166 @@
+"""Neurons, the SPN and the five variants, against numpy and closed forms."""
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from spikenav_jax import agents, config, neurons
+from spikenav_jax.spn import spn_cell
+
+
+def np_spn(w_r, w_h, rs, leak, threshold):
+    """The SPN equations in numpy over a sequence rs (L, ..., D_in)."""
+    u = np.zeros(rs.shape[1:-1] + (w_h.shape[0],))
+    out = []
+    for r in rs:
+        v = leak * u + r @ w_r + u @ w_h
+        s = (v - threshold >= 0).astype(float)
+        u = v * (1 - s)
+        out.append((v, s, u))
+    return out
+
+
+@pytest.mark.parametrize("batch", [(), (3,), (2, 4)])
+def test_spn_cell_matches_numpy(batch):
+    rng = np.random.default_rng(0)
+    w_r = rng.normal(0, 0.5, (6, 5))
+    w_h = rng.normal(0, 0.3, (5, 5))
+    rs = rng.normal(0, 1, (7,) + batch + (6,))
+    want = np_spn(w_r, w_h, rs, 0.7, 0.8)
+    u = jnp.zeros(batch + (5,))
+    for r, (v_w, s_w, u_w) in zip(rs, want):
+        v, s, u = spn_cell(jnp.asarray(w_r, jnp.float32), jnp.asarray(w_h, jnp.float32),
+                           jnp.asarray(r, jnp.float32), u, 0.7, 0.8)
+        np.testing.assert_allclose(np.asarray(v), v_w, rtol=1e-4, atol=1e-5)
+        np.testing.assert_array_equal(np.asarray(s), s_w)
+        np.testing.assert_allclose(np.asarray(u), u_w, rtol=1e-4, atol=1e-5)
+    assert 0 < np.mean([w[1].mean() for w in want]) < 1  # some spikes, not all
+
+
+def test_reset_semantics_u_is_v_without_spike_and_zero_with():
+    v_in = jnp.array([-1.0, 0.2, 0.99, 1.0, 3.0])
+    v, s, u = neurons.lif_step(jnp.zeros(5), v_in, 0.5, 1.0)
+    np.testing.assert_array_equal(np.asarray(s), [0, 0, 0, 1, 1])
+    np.testing.assert_array_equal(np.asarray(u), np.asarray(v) * np.array([1, 1, 1, 0, 0]))
+    np.testing.assert_array_equal(np.asarray(v), np.asarray(v_in))  # from rest, v = input
+
+
+@pytest.mark.parametrize("kind, alpha", [("atan", 2.0), ("sigmoid", 4.0), ("rectangular", 1.0)])
+def test_surrogate_gradients_match_their_closed_forms(kind, alpha):
+    x = jnp.linspace(-2, 2, 41)
+    g = jax.vmap(jax.grad(lambda z: neurons.spike(z, kind, alpha)))(x)
+    xs = np.asarray(x, float)
+    if kind == "atan":
+        want = alpha / 2 / (1 + (math.pi / 2 * alpha * xs) ** 2)
+    elif kind == "sigmoid":
+        sig = 1 / (1 + np.exp(-alpha * xs))
+        want = alpha * sig * (1 - sig)
+    else:
+        want = np.where(np.abs(xs) < alpha / 2, 1 / alpha, 0.0)
+    np.testing.assert_allclose(np.asarray(g), want, rtol=2e-4, atol=1e-7)  # float32 arithmetic
+    np.testing.assert_array_equal(np.asarray(neurons.spike(x, kind, alpha)), (xs >= 0).astype(float))
+
+
+def test_gradients_reach_w_r_and_w_h_through_the_spikes():
+    rng = np.random.default_rng(1)
+    w_r = jnp.asarray(rng.normal(0, 0.5, (6, 5)), jnp.float32)
+    w_h = jnp.asarray(rng.normal(0, 0.3, (5, 5)), jnp.float32)
+    rs = jnp.asarray(rng.normal(0, 1, (6, 4, 6)), jnp.float32)
+
+    def loss(w_r, w_h):
+        u = jnp.zeros((4, 5))
+        total = 0.0
+        for r in rs:
+            _, s, u = spn_cell(w_r, w_h, r, u, 0.6, 0.5)
+            total = total + s.sum()  # through the spikes only
+        return total
+
+    g_r, g_h = jax.grad(loss, argnums=(0, 1))(w_r, w_h)
+    assert np.abs(np.asarray(g_r)).sum() > 0 and np.abs(np.asarray(g_h)).sum() > 0
+
+
+def test_leak_and_threshold_may_be_traced_and_vmapped():
+    x = jnp.ones((3,))
+    f = jax.vmap(lambda lk, th: neurons.lif_run(jnp.stack([x] * 4) * 0.6, lk, th))
+    s = f(jnp.array([0.2, 0.9]), jnp.array([1.0, 1.0]))
+    # leak 0.2: v = 0.6, 0.72, 0.744, ... never fires; leak 0.9: 0.6, 1.14 -> fires at step 2
+    assert np.asarray(s[0]).sum() == 0 and np.asarray(s[1, 1]).all()
+
+
+def test_configs_refuse_bad_leak_and_threshold():
+    for bad in (dict(leak=0.0), dict(leak=1.0), dict(threshold=0.0), dict(threshold=-1.0)):
+        with pytest.raises(config.AgentConfigError, match=next(iter(bad))):
+            config.resolve("spikingnav", "objectnav", "smoke", **bad)
+    with pytest.raises(config.AgentConfigError, match="unknown agent option"):
+        config.resolve("spikingnav", "objectnav", "smoke", leek=0.5)
+
+
+@pytest.fixture(scope="module")
+def built():
+    """Each variant at the smoke preset: config, agent, params, features of 2 frames."""
+    out = {}
+    for model in config.MODELS:
+        for task in ("objectnav", "pointnav"):
+            cfg = config.resolve(model, task, "smoke")
+            agent = agents.make_agent(cfg)
+            params = agents.init_params(cfg, jax.random.PRNGKey(0), 2)
+            rgb = jax.random.randint(jax.random.PRNGKey(1), (2, 28, 28, 3), 0, 256).astype(jnp.uint8)
+            out[model, task] = (cfg, agent, params, rgb)
+    return out
+
+
+@pytest.mark.parametrize("model", config.MODELS)
+@pytest.mark.parametrize("task", ["objectnav", "pointnav"])
+def test_output_shapes_of_every_variant(built, model, task):
+    cfg, agent, params, rgb = built[model, task]
+    feats = agent.apply(params, rgb, method=agent.features)
+    if cfg.encoder == "sse":
+        assert feats.shape == (cfg.time_steps, 2, 7, 7, cfg.backbone.out_channels)
+        assert set(np.unique(np.asarray(feats))) <= {0.0, 1.0}  # binary spikes
+    else:
+        assert feats.shape == (2, 7, 7, cfg.backbone.out_channels)
+    goal = jnp.array([3, 7]) if task == "objectnav" else jnp.array([[1.0, 0.3], [2.0, -1.0]])
+    carry, (logits, value) = agent.apply(params, agents.initial_carry(cfg, 2), feats, goal,
+                                         jnp.zeros(2, bool), method=agent.step)
+    assert logits.shape == (2, cfg.num_actions) and value.shape == (2,)
+    assert all(c.shape == (2, cfg.hidden) for c in jax.tree.leaves(carry))
+
+
+@pytest.mark.parametrize("model", ["spikingnav", "annnav", "lif_gru"])
+def test_done_resets_only_the_agents_that_are_done(built, model):
+    cfg, agent, params, rgb = built[model, "objectnav"]
+    feats = agent.apply(params, rgb, method=agent.features)
+    goal = jnp.array([1, 2])
+    busy = jax.tree.map(lambda c: c + 0.3, agents.initial_carry(cfg, 2))
+    fresh = agents.initial_carry(cfg, 2)
+    step = lambda carry, reset: agent.apply(params, carry, feats, goal, reset, method=agent.step)
+    mixed, out_mixed = step(busy, jnp.array([True, False]))
+    from_zero, out_zero = step(fresh, jnp.array([False, False]))
+    kept, out_kept = step(busy, jnp.array([False, False]))
+    for m, z, k in zip(jax.tree.leaves(mixed), jax.tree.leaves(from_zero), jax.tree.leaves(kept)):
+        np.testing.assert_allclose(np.asarray(m[0]), np.asarray(z[0]), atol=1e-6)  # reset
+        np.testing.assert_allclose(np.asarray(m[1]), np.asarray(k[1]), atol=1e-6)  # untouched
+
+
+def test_unroll_equals_stepping(built):
+    cfg, agent, params, rgb = built["spikingnav", "objectnav"]
+    feats = agent.apply(params, rgb, method=agent.features)
+    seq = jnp.stack([feats, feats[:, ::-1], feats])  # (L=3, T, B, ...)
+    goals = jnp.array([[1, 2]] * 3)
+    resets = jnp.array([[True, True], [False, True], [False, False]])
+    carry, (logits, values) = agent.apply(params, agents.initial_carry(cfg, 2), seq, goals, resets,
+                                          method=agent.unroll)
+    c = agents.initial_carry(cfg, 2)
+    for t in range(3):
+        c, (lg, v) = agent.apply(params, c, seq[t], goals[t], resets[t], method=agent.step)
+        np.testing.assert_allclose(np.asarray(logits[t]), np.asarray(lg), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(carry), np.asarray(c), atol=1e-5)
+
+
+def test_paper_preset_parameter_counts_are_the_papers():
+    spiking = agents.count_params(config.resolve("spikingnav", "objectnav", "paper"))["total"]
+    ann = agents.count_params(config.resolve("annnav", "objectnav", "paper"))["total"]
+    assert spiking == pytest.approx(12.1e6, rel=0.05)
+    assert ann == pytest.approx(14.0e6, rel=0.05)
