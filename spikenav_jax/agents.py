@@ -28,7 +28,7 @@ import jax.numpy as jnp
 from spikenav_jax.config import AgentConfig
 from spikenav_jax.lif_gru import LIFGRU
 from spikenav_jax.spn import SPN
-from spikenav_jax.sse import SSE, ANNEncoder
+from spikenav_jax.sse import Encoder
 
 
 class Heads(nn.Module):
@@ -48,7 +48,7 @@ class Agent(nn.Module):
 
     def setup(self):
         c = self.cfg
-        self.encoder = SSE(c) if c.encoder == "sse" else ANNEncoder(c)
+        self.encoder = Encoder(c)
         if c.core == "spn":
             self.core = SPN(c.hidden, c.surrogate, c.alpha)
         elif c.core == "lif_gru":

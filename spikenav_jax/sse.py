@@ -36,56 +36,45 @@ def _tile(g, like):  # (B, D) -> (..., B, 7, 7, D) matching like's leading axes
     return jnp.broadcast_to(g[..., None, None, :], like.shape[:-1] + (g.shape[-1],))
 
 
-class ANNEncoder(nn.Module):
+class Encoder(nn.Module):
+    """The SSE when cfg.encoder == "sse", else RobustNav's ANN encoder: the same layers,
+    with LIF neurons over T steps in place of ReLUs."""
+
     cfg: AgentConfig
+
+    @property
+    def spiking(self) -> bool:
+        return self.cfg.encoder == "sse"
 
     def setup(self):
         c = self.cfg
-        self.backbone = backbones.ResNet(c.backbone)
+        if self.spiking:
+            self.backbone = backbones.SpikingResNet(c.backbone, c.time_steps, c.backbone_leak,
+                                                    c.backbone_threshold, c.surrogate, c.alpha)
+        else:
+            self.backbone = backbones.ResNet(c.backbone)
         self.compress = [nn.Conv(n, (1, 1)) for n in c.compress]
         self.goal = GoalEncoder(c)
         self.fusion = [nn.Conv(n, (1, 1)) for n in c.fusion]
 
+    def _act(self, x):
+        c = self.cfg
+        if self.spiking:
+            return neurons.lif_run(x, c.backbone_leak, c.backbone_threshold, c.surrogate, c.alpha)
+        return nn.relu(x)
+
     def features(self, rgb, train: bool = False):
-        """(B, H, W, 3) uint8 -> (B, 7, 7, C) backbone features."""
+        """(B, H, W, 3) uint8 -> backbone output: (T, B, 7, 7, C) binary spikes (SSE) or
+        (B, 7, 7, C) ReLU features (ANN)."""
         return self.backbone(backbones.normalise(rgb), train)
 
     def fuse(self, feats, goal):
-        """(B, 7, 7, C) features, goal (B,) or (B, 2) -> r (B, D_in)."""
-        x = nn.relu(self.compress[1](nn.relu(self.compress[0](feats))))
+        """Backbone output, goal (B,) category or (B, 2) (rho, phi) -> r (B, D_in)."""
+        x = self._act(self.compress[1](self._act(self.compress[0](feats))))
         x = jnp.concatenate([x, _tile(self.goal(goal), x)], -1)
-        x = self.fusion[1](nn.relu(self.fusion[0](x)))
-        return x.reshape(x.shape[0], -1)
-
-    def __call__(self, rgb, goal, train: bool = False):
-        return self.fuse(self.features(rgb, train), goal)
-
-
-class SSE(nn.Module):
-    cfg: AgentConfig
-
-    def setup(self):
-        c = self.cfg
-        self.backbone = backbones.SpikingResNet(c.backbone, c.time_steps, c.backbone_leak,
-                                                c.backbone_threshold, c.surrogate, c.alpha)
-        self.compress = [nn.Conv(n, (1, 1)) for n in c.compress]
-        self.goal = GoalEncoder(c)
-        self.fusion = [nn.Conv(n, (1, 1)) for n in c.fusion]
-
-    def _lif(self, x):
-        c = self.cfg
-        return neurons.lif_run(x, c.backbone_leak, c.backbone_threshold, c.surrogate, c.alpha)
-
-    def features(self, rgb, train: bool = False):
-        """(B, H, W, 3) uint8 -> (T, B, 7, 7, C) binary spikes."""
-        return self.backbone(backbones.normalise(rgb), train)
-
-    def fuse(self, spikes, goal):
-        """(T, B, 7, 7, C) spikes, goal (B,) or (B, 2) -> r (B, D_in)."""
-        x = self._lif(self.compress[1](self._lif(self.compress[0](spikes))))
-        x = jnp.concatenate([x, _tile(self.goal(goal), x)], -1)
-        x = self.fusion[1](self._lif(self.fusion[0](x)))
-        x = x.mean(0)  # collapse T: rate readout of the last (non-spiking) layer
+        x = self.fusion[1](self._act(self.fusion[0](x)))
+        if self.spiking:
+            x = x.mean(0)  # collapse T: rate readout of the last (non-spiking) layer
         return x.reshape(x.shape[0], -1)
 
     def __call__(self, rgb, goal, train: bool = False):
