@@ -34,6 +34,7 @@ class Frame:
     rgb: jax.Array  # (H, W, 3) uint8
     depth: jax.Array  # (H, W, 1) float32 metres, clipped to max_depth_m
     visible: jax.Array  # (N,) bool: at least one pixel of object n is in view
+    pixels: jax.Array  # (N,) int32: how many pixels object n covers
 
 
 def intrinsics(cam: CameraConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -295,9 +296,9 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     light = 0.5 + 0.5 * jnp.exp(-depth / 5.0)  # distance falloff
     rgb = jnp.clip(rgb * light[..., None], 0, 255).astype(jnp.uint8)
 
-    # --- which objects have at least one pixel on screen
-    shown = jnp.stack([jnp.any(surf == 3 + k, axis=0) for k in range(cam.sprites_per_column)], -1)
-    hits = (idx[..., None] == jnp.arange(scene.obj_kind.shape[0])) & shown[..., None]
-    visible = jnp.any(hits, axis=(0, 1))
+    # --- how many pixels of each object are on screen
+    shown = jnp.stack([jnp.sum(surf == 3 + k, axis=0) for k in range(cam.sprites_per_column)], -1)  # (W, K)
+    hits = jnp.where(idx[..., None] == jnp.arange(scene.obj_kind.shape[0]), shown[..., None], 0)
+    pixels = jnp.sum(hits, axis=(0, 1)).astype(jnp.int32)
     depth = jnp.minimum(depth, cam.max_depth_m)[..., None].astype(jnp.float32)
-    return Frame(rgb=rgb, depth=depth, visible=visible)
+    return Frame(rgb=rgb, depth=depth, visible=pixels > 0, pixels=pixels)

@@ -1,0 +1,69 @@
+"""Pretrains a backbone on the in-world recognition task and saves an orbax checkpoint.
+
+    python -m experiments.pretrain --backbone snn --preset cpu
+
+The checkpoint goes to runs/backbones/{ann,snn}_{hash}/ (the hash covers the backbone,
+neuron, camera, data and training configs), where RL finds it; an existing one is
+reused (its accuracy re-measured) unless --force.
+"""
+from __future__ import annotations
+
+import time
+
+import envs
+from envs import recognition
+from experiments import cli
+from spikenav_jax import config, pretrain
+
+
+def main():
+    p = cli.parser("pretrain", __doc__.splitlines()[0])
+    p.add_argument("--backbone", choices=("ann", "snn"), required=True)
+    p.add_argument("--steps", type=int, default=None, help="training steps (default: the preset's)")
+    p.add_argument("--force", action="store_true", help="retrain even if a checkpoint exists")
+    args = p.parse_args()
+    preset = cli.resolve_preset(args)
+    if args.steps is not None and args.steps < 1:
+        raise cli.UsageError("--steps must be >= 1")
+    spiking = args.backbone == "snn"
+    cfg = config.resolve("spikingnav" if spiking else "annnav", "objectnav", preset)
+    size = cfg.backbone.input_size
+    env_cfg = envs.resolve("objectnav", preset, width=size, height=size)
+    pre = pretrain.PRESETS[preset]
+    if args.steps is not None:
+        pre = pretrain.PretrainConfig(**{**pre.__dict__, "steps": args.steps})
+    rec = recognition.PRESETS[preset]
+    key = pretrain.checkpoint_key(cfg, spiking, env_cfg.world_hash() + f"/{size}", preset, pre)
+    path = args.out or pretrain.checkpoint_dir(key, spiking)
+    timings = {}
+    t0 = time.perf_counter()
+    data = {s: recognition.build(env_cfg, rec, s, seed=args.seed) for s in ("train", "val", "test")}
+    timings["data_s"] = time.perf_counter() - t0
+    print(f"recognition views: " + ", ".join(f"{s} {len(d['label'])}" for s, d in data.items()))
+    if (path / "meta.json").exists() and not args.force:
+        variables, meta = pretrain.load(path, cfg, spiking)
+        print(f"found checkpoint {path}")
+    else:
+        t0 = time.perf_counter()
+        every = max(1, pre.steps // 10)
+        log = lambda step, loss: print(f"  step {step + 1}/{pre.steps}  loss {loss:.3f}  "
+                                       f"({(step + 1) / (time.perf_counter() - t0):.1f} steps/s)",
+                                       flush=True) if (step + 1) % every == 0 else None
+        variables = pretrain.train(cfg, spiking, data["train"], pre, seed=args.seed, progress=log)
+        timings["train_s"] = time.perf_counter() - t0
+        meta = {"backbone": args.backbone, "preset": preset, "key": key, "steps": pre.steps}
+    acc = {s: pretrain.accuracy(cfg, spiking, variables, d) for s, d in data.items()}
+    chance = {s: float((d["label"] == recognition.NONE).mean()) for s, d in data.items()}
+    meta.update(accuracy=acc, none_fraction=chance)
+    path.mkdir(parents=True, exist_ok=True)
+    pretrain.save(path, variables, meta)
+    print(f"{args.backbone} backbone: accuracy train {acc['train']:.3f}, val {acc['val']:.3f}, "
+          f"test {acc['test']:.3f} (always 'none': {chance['test']:.3f}); checkpoint {path}")
+    results = {"backbone": args.backbone, "checkpoint": str(path), "accuracy": acc,
+               "none_fraction": chance, "timings": timings}
+    cli.finish(args, path, {"agent": cfg, "env": env_cfg.to_dict(), "pretrain": pre,
+                            "recognition": rec.__dict__}, results)
+
+
+if __name__ == "__main__":
+    cli.main_guard(main)

@@ -1,0 +1,138 @@
+"""Backbone pretraining on the in-world recognition task, and its checkpoints.
+
+No ImageNet weights can be had here, so each backbone learns on `envs.recognition`
+views: backbone -> global average pool (and mean over T for the spiking one) ->
+linear classifier over the 12 categories + none. Adam, cross-entropy, BatchNorm in
+training mode; the checkpoint (orbax) holds the backbone's params and batch stats and
+is found again by the hash of everything that determines it (`checkpoint_dir`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import orbax.checkpoint as ocp
+
+from envs import recognition
+from spikenav_jax import backbones
+from spikenav_jax.config import AgentConfig
+
+DEFAULT_ROOT = Path("runs") / "backbones"
+
+
+@dataclass(frozen=True)
+class PretrainConfig:
+    steps: int = 600
+    batch: int = 64
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+
+
+PRESETS = {"smoke": PretrainConfig(steps=8, batch=16), "cpu": PretrainConfig(),
+           "paper": PretrainConfig(steps=20000, batch=128)}
+
+
+class Classifier(nn.Module):
+    cfg: AgentConfig
+    spiking: bool
+
+    @nn.compact
+    def __call__(self, rgb, train: bool = False):
+        c = self.cfg
+        if self.spiking:
+            feats = backbones.SpikingResNet(c.backbone, c.time_steps, c.backbone_leak, c.backbone_threshold,
+                                            c.surrogate, c.alpha, name="backbone")(backbones.normalise(rgb), train)
+            pooled = feats.mean(axis=(0, 2, 3))  # firing rate per channel
+        else:
+            feats = backbones.ResNet(c.backbone, name="backbone")(backbones.normalise(rgb), train)
+            pooled = feats.mean(axis=(1, 2))
+        return nn.Dense(len(recognition.LABELS), name="head")(pooled)
+
+
+def checkpoint_key(cfg: AgentConfig, spiking: bool, env_key: str, rec: str, pre: PretrainConfig) -> str:
+    what = {"backbone": dataclasses.asdict(cfg.backbone), "spiking": spiking, "env": env_key, "rec": rec,
+            "pretrain": dataclasses.asdict(pre)}
+    if spiking:
+        what.update(T=cfg.time_steps, leak=cfg.backbone_leak, threshold=cfg.backbone_threshold,
+                    surrogate=cfg.surrogate, alpha=cfg.alpha)
+    return hashlib.sha1(json.dumps(what, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def checkpoint_dir(key: str, spiking: bool, root: Path = DEFAULT_ROOT) -> Path:
+    return (root / f"{'snn' if spiking else 'ann'}_{key}").resolve()
+
+
+def train(cfg: AgentConfig, spiking: bool, data: dict, pre: PretrainConfig, seed: int = 0,
+          progress=None) -> dict:
+    """Trains the classifier; returns its variables (params, batch_stats)."""
+    model = Classifier(cfg, spiking)
+    rgb, label = data["rgb"], data["label"]
+    variables = model.init(jax.random.PRNGKey(seed), jnp.asarray(rgb[:2]), train=False)
+    opt = optax.adamw(optax.cosine_decay_schedule(pre.lr, pre.steps), weight_decay=pre.weight_decay)
+    state = (variables["params"], variables["batch_stats"], opt.init(variables["params"]))
+
+    @jax.jit
+    def update(state, x, y):
+        params, stats, opt_state = state
+
+        def loss_fn(p):
+            logits, new = model.apply({"params": p, "batch_stats": stats}, x, train=True,
+                                      mutable=["batch_stats"])
+            return optax.softmax_cross_entropy_with_integer_labels(logits, y).mean(), new["batch_stats"]
+
+        (loss, stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
+        updates, opt_state = opt.update(grads, opt_state, params)
+        return (optax.apply_updates(params, updates), stats, opt_state), loss
+
+    rng = np.random.default_rng(seed)
+    for step in range(pre.steps):
+        i = rng.integers(0, len(label), pre.batch)
+        x = rgb[i][:, :, ::-1] if rng.random() < 0.5 else rgb[i]  # left-right flips
+        state, loss = update(state, jnp.asarray(x), jnp.asarray(label[i]))
+        if progress is not None:
+            progress(step, float(loss))
+    return {"params": state[0], "batch_stats": state[1]}
+
+
+def accuracy(cfg: AgentConfig, spiking: bool, variables: dict, data: dict, batch: int = 128) -> float:
+    model = Classifier(cfg, spiking)
+    predict = jax.jit(lambda x: jnp.argmax(model.apply(variables, x, train=False), -1))
+    hits = sum(int((np.asarray(predict(jnp.asarray(data["rgb"][i:i + batch]))) ==
+                    data["label"][i:i + batch]).sum()) for i in range(0, len(data["label"]), batch))
+    return hits / len(data["label"])
+
+
+def save(path: Path, variables: dict, meta: dict) -> None:
+    """Writes the checkpoint, then meta.json last: a folder without it is incomplete."""
+    ckpt = ocp.StandardCheckpointer()
+    ckpt.save(path / "variables", variables, force=True)
+    ckpt.wait_until_finished()
+    tmp = path / ".meta.json.tmp"
+    tmp.write_text(json.dumps(meta, indent=1))
+    tmp.replace(path / "meta.json")
+
+
+def load(path: Path, cfg: AgentConfig, spiking: bool) -> tuple[dict, dict]:
+    """(variables, meta) of a checkpoint; a missing, truncated or foreign one raises."""
+    from envs.config import ConfigError
+
+    meta_file = path / "meta.json"
+    if not meta_file.exists():
+        raise ConfigError(f"checkpoint {path}: missing or incomplete (no meta.json)")
+    meta = json.loads(meta_file.read_text())
+    model = Classifier(cfg, spiking)
+    size = cfg.backbone.input_size
+    target = jax.eval_shape(lambda: model.init(jax.random.PRNGKey(0), jnp.zeros((1, size, size, 3), jnp.uint8)))
+    try:
+        variables = ocp.StandardCheckpointer().restore(path / "variables", target)
+    except Exception as err:  # orbax raises several types for damaged or mismatched trees
+        raise ConfigError(f"checkpoint {path}: unreadable for this config ({type(err).__name__})") from None
+    return variables, meta

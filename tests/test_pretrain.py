@@ -1,0 +1,74 @@
+"""The recognition data set and backbone pretraining with its orbax checkpoints."""
+import shutil
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from envs import recognition
+from envs.config import ConfigError
+from spikenav_jax import config, pretrain
+
+
+def test_label_is_the_category_with_most_pixels():
+    kinds = jnp.array([3, 3, 7, 13, -1])  # two basketballs, a laptop, a distractor, empty
+    pixels = jnp.array([30, 25, 50, 400, 0])
+    assert int(recognition.label_of(pixels, kinds, 1000, 0.01)) == 3  # 55 > 50; distractor ignored
+    assert int(recognition.label_of(pixels, kinds, 100000, 0.01)) == recognition.NONE  # too small
+
+
+@pytest.fixture(scope="module")
+def data():
+    cfg = envs.resolve("objectnav", "smoke", width=28, height=28)
+    rec = recognition.PRESETS["smoke"]
+    return {s: recognition.build(cfg, rec, s) for s in ("train", "val", "test")}
+
+
+def test_recognition_splits(data):
+    for split, d in data.items():
+        assert d["rgb"].shape[1:] == (28, 28, 3) and d["rgb"].dtype == np.uint8
+        assert ((d["label"] >= 0) & (d["label"] <= recognition.NONE)).all()
+    assert len(np.unique(data["train"]["label"])) > 2  # several classes, not only none
+    scenes = [set(d["scene"].tolist()) for d in data.values()]
+    assert not (scenes[0] & scenes[1]) and not (scenes[1] & scenes[2]) and not (scenes[0] & scenes[2])
+    again = recognition.build(envs.resolve("objectnav", "smoke", width=28, height=28),
+                              recognition.PRESETS["smoke"], "val")
+    assert np.array_equal(again["rgb"], data["val"]["rgb"])
+
+
+@pytest.mark.parametrize("spiking", [False, True])
+def test_checkpoint_round_trip_reproduces_accuracy(data, tmp_path, spiking):
+    cfg = config.resolve("spikingnav" if spiking else "annnav", "objectnav", "smoke")
+    pre = pretrain.PretrainConfig(steps=3, batch=8)
+    variables = pretrain.train(cfg, spiking, data["train"], pre)
+    acc = pretrain.accuracy(cfg, spiking, variables, data["test"])
+    path = tmp_path / "ckpt"
+    pretrain.save(path, variables, {"accuracy": {"test": acc}})
+    loaded, meta = pretrain.load(path, cfg, spiking)
+    assert pretrain.accuracy(cfg, spiking, loaded, data["test"]) == acc == meta["accuracy"]["test"]
+    # a checkpoint of another backbone config is refused
+    other = config.resolve("spikingnav" if spiking else "annnav", "objectnav", "cpu")
+    with pytest.raises(ConfigError, match="unreadable for this config"):
+        pretrain.load(path, other, spiking)
+    # a truncated one (no meta.json: the save did not finish) is refused
+    (path / "meta.json").unlink()
+    with pytest.raises(ConfigError, match="incomplete"):
+        pretrain.load(path, cfg, spiking)
+    shutil.rmtree(path / "variables")
+    (path / "meta.json").write_text("{}")
+    with pytest.raises(ConfigError, match="unreadable"):
+        pretrain.load(path, cfg, spiking)
+
+
+def test_checkpoint_key_changes_with_what_determines_it():
+    cfg = config.resolve("spikingnav", "objectnav", "smoke")
+    pre = pretrain.PRESETS["smoke"]
+    base = pretrain.checkpoint_key(cfg, True, "w", "smoke", pre)
+    assert base == pretrain.checkpoint_key(cfg, True, "w", "smoke", pre)
+    assert base != pretrain.checkpoint_key(cfg, False, "w", "smoke", pre)
+    assert base != pretrain.checkpoint_key(config.resolve("spikingnav", "objectnav", "smoke", time_steps=3),
+                                           True, "w", "smoke", pre)
+    # the SPN's leak and threshold do not touch the backbone: same checkpoint
+    assert base == pretrain.checkpoint_key(config.resolve("spikingnav", "objectnav", "smoke", leak=0.9),
+                                           True, "w", "smoke", pre)
