@@ -27,6 +27,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy.special import ndtri
 
 NAMES = ("speckle_noise", "defocus_blur", "motion_blur", "low_lighting", "spatter", "camera_crack")
 ALL = NAMES + ("lower_fov",)  # the seven of the paper; lower_fov is a renderer setting
@@ -155,15 +156,18 @@ def _gaussian_blur(x: jax.Array, sy: float, sx: float) -> jax.Array:
 
 # --- the corruptions: (key, x float (H, W, 3) in [0, 1], severity, scene_id) -> float ---
 
+_NORMAL_QUANTILES = ndtri((np.arange(65536) + 0.5) / 65536).astype(np.float32)
+
+
 def fast_normal(key, shape) -> jax.Array:
-    """Standard normals by Box-Muller from 16-bit uniforms: one 32-bit draw per two
-    values, no erfinv. Tails are cut at 4.9 sigma, which no corruption can see."""
+    """Standard normals by inverse CDF from 16-bit uniforms: one 32-bit random word per
+    two values and a table lookup (the 65536 normal quantiles), no transcendental per
+    value. Exact up to the 16-bit grid; tails end at 4.3 sigma, beyond what any
+    corruption can show after clipping."""
     n = int(np.prod(shape))
     bits = jax.random.bits(key, ((n + 1) // 2,), jnp.uint32)
-    u1 = ((bits >> 16).astype(jnp.float32) + 0.5) / 65536.0
-    u2 = ((bits & 0xFFFF).astype(jnp.float32) + 0.5) / 65536.0
-    r = jnp.sqrt(-2.0 * jnp.log(u1))
-    z = jnp.concatenate([r * jnp.cos(2 * jnp.pi * u2), r * jnp.sin(2 * jnp.pi * u2)])
+    table = jnp.asarray(_NORMAL_QUANTILES)
+    z = jnp.concatenate([table[bits >> 16], table[bits & 0xFFFF]])
     return z[:n].reshape(shape)
 
 
@@ -196,19 +200,19 @@ def motion_angle(key) -> jax.Array:
 
 def motion_blur_at(x: jax.Array, taps: np.ndarray, angle_deg: jax.Array) -> jax.Array:
     """out(p) = sum_k taps[k] x(p - round(k (cos a, sin a))), edges replicated; the
-    angle is measured in the image plane, x to the right and y up."""
-    h, w = x.shape[:2]
+    angle is measured in the image plane, x to the right and y up. Each tap is one
+    shifted window of the edge-padded image (a dynamic slice, not a per-pixel gather)."""
+    h, w, c = x.shape
+    m = len(taps) - 1
+    padded = jnp.pad(x, ((m, m), (m, m), (0, 0)), mode="edge")
     a = jnp.deg2rad(angle_deg)
-    rows, cols = jnp.arange(h)[:, None], jnp.arange(w)[None, :]
     out = jnp.zeros_like(x)
     for k, wk in enumerate(taps):
         if wk == 0:
             continue
         dx = jnp.round(k * jnp.cos(a)).astype(jnp.int32)
-        dy = jnp.round(k * jnp.sin(a)).astype(jnp.int32)
-        r = jnp.clip(rows + dy, 0, h - 1)  # image rows grow downward: +dy is "up" - k sin a
-        c = jnp.clip(cols - dx, 0, w - 1)
-        out = out + wk * x[r, c]
+        dy = jnp.round(k * jnp.sin(a)).astype(jnp.int32)  # rows grow downward: +dy reads below
+        out = out + wk * jax.lax.dynamic_slice(padded, (m + dy, m - dx, 0), (h, w, c))
     return out
 
 
