@@ -3,8 +3,9 @@
     python -m experiments.pretrain --backbone snn --preset cpu
 
 The checkpoint goes to runs/backbones/{ann,snn}_{hash}/ (the hash covers the backbone,
-neuron, camera, data and training configs), where RL finds it; an existing one is
-reused (its accuracy re-measured) unless --force.
+neuron, camera, data and training configs), where RL finds it; an existing one (there,
+or shipped in spikenav_jax/data/backbones/) is reused, its accuracy re-measured, unless
+--force.
 """
 from __future__ import annotations
 
@@ -34,13 +35,15 @@ def main():
         pre = pretrain.PretrainConfig(**{**pre.__dict__, "steps": args.steps})
     rec = recognition.PRESETS[preset]
     key = pretrain.checkpoint_key(cfg, spiking, env_cfg.world_hash() + f"/{size}", preset, pre)
-    path = args.out or pretrain.checkpoint_dir(key, spiking)
+    found = None if args.force or args.out else pretrain.find(key, spiking)
+    path = args.out or found or pretrain.checkpoint_dir(key, spiking)
     timings = {}
     t0 = time.perf_counter()
     data = {s: recognition.build(env_cfg, rec, s, seed=args.seed) for s in ("train", "val", "test")}
     timings["data_s"] = time.perf_counter() - t0
     print(f"recognition views: " + ", ".join(f"{s} {len(d['label'])}" for s, d in data.items()))
-    if (path / "meta.json").exists() and not args.force:
+    trained = not ((path / "meta.json").exists() and not args.force)
+    if not trained:
         variables, meta = pretrain.load(path, cfg, spiking)
         print(f"found checkpoint {path}")
     else:
@@ -55,14 +58,16 @@ def main():
     acc = {s: pretrain.accuracy(cfg, spiking, variables, d) for s, d in data.items()}
     chance = {s: float((d["label"] == recognition.NONE).mean()) for s, d in data.items()}
     meta.update(accuracy=acc, none_fraction=chance)
-    path.mkdir(parents=True, exist_ok=True)
-    pretrain.save(path, variables, meta)
+    if trained:
+        path.mkdir(parents=True, exist_ok=True)
+        pretrain.save(path, variables, meta)
     print(f"{args.backbone} backbone: accuracy train {acc['train']:.3f}, val {acc['val']:.3f}, "
           f"test {acc['test']:.3f} (always 'none': {chance['test']:.3f}); checkpoint {path}")
     results = {"backbone": args.backbone, "checkpoint": str(path), "accuracy": acc,
                "none_fraction": chance, "timings": timings}
-    cli.finish(args, path, {"agent": cfg, "env": env_cfg.to_dict(), "pretrain": pre,
-                            "recognition": rec.__dict__}, results)
+    shipped = path.resolve().is_relative_to(pretrain.SHIPPED_ROOT.resolve())  # read-only
+    cli.finish(args, None if shipped else path, {"agent": cfg, "env": env_cfg.to_dict(), "pretrain": pre,
+                                                 "recognition": rec.__dict__}, results)
 
 
 if __name__ == "__main__":

@@ -26,6 +26,8 @@ from spikenav_jax import backbones
 from spikenav_jax.config import AgentConfig
 
 DEFAULT_ROOT = Path("runs") / "backbones"
+SHIPPED_ROOT = Path(__file__).parent / "data" / "backbones"  # checkpoints made by
+# `python -m experiments.pretrain --preset cpu`, shipped so a fresh clone need not retrain
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,15 @@ def checkpoint_key(cfg: AgentConfig, spiking: bool, env_key: str, rec: str, pre:
 
 def checkpoint_dir(key: str, spiking: bool, root: Path = DEFAULT_ROOT) -> Path:
     return (root / f"{'snn' if spiking else 'ann'}_{key}").resolve()
+
+
+def find(key: str, spiking: bool, root: Path = DEFAULT_ROOT) -> Path | None:
+    """A finished checkpoint for `key`: in `root` (runs/backbones) or among the shipped."""
+    for base in (root, SHIPPED_ROOT):
+        path = checkpoint_dir(key, spiking, base)
+        if (path / "meta.json").exists():
+            return path
+    return None
 
 
 def train(cfg: AgentConfig, spiking: bool, data: dict, pre: PretrainConfig, seed: int = 0,

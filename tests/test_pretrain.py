@@ -72,3 +72,21 @@ def test_checkpoint_key_changes_with_what_determines_it():
     # the SPN's leak and threshold do not touch the backbone: same checkpoint
     assert base == pretrain.checkpoint_key(config.resolve("spikingnav", "objectnav", "smoke", leak=0.9),
                                            True, "w", "smoke", pre)
+
+
+@pytest.mark.parametrize("backbone", ["ann", "snn"])
+def test_shipped_cpu_checkpoint_reproduces_its_accuracy(backbone):
+    """The committed `cpu` checkpoints (made by `python -m experiments.pretrain
+    --backbone {ann,snn} --preset cpu`) load, and give their recorded test accuracy."""
+    spiking = backbone == "snn"
+    cfg = config.resolve("spikingnav" if spiking else "annnav", "objectnav", "cpu")
+    env_cfg = envs.resolve("objectnav", "cpu", width=56, height=56)
+    key = pretrain.checkpoint_key(cfg, spiking, env_cfg.world_hash() + "/56", "cpu", pretrain.PRESETS["cpu"])
+    path = pretrain.checkpoint_dir(key, spiking, pretrain.SHIPPED_ROOT)
+    if not (path / "meta.json").exists():
+        pytest.skip(f"no shipped {backbone} checkpoint {path.name}")
+    variables, meta = pretrain.load(path, cfg, spiking)
+    test = recognition.build(env_cfg, recognition.PRESETS["cpu"], "test")
+    acc = pretrain.accuracy(cfg, spiking, variables, test)
+    assert acc == pytest.approx(meta["accuracy"]["test"], abs=1e-9)
+    assert acc > meta["none_fraction"]["test"] + 0.05  # better than always answering "none"
