@@ -83,8 +83,7 @@ def test_shipped_cpu_checkpoint_reproduces_its_accuracy(backbone):
     env_cfg = envs.resolve("objectnav", "cpu", width=56, height=56)
     key = pretrain.checkpoint_key(cfg, spiking, env_cfg.world_hash() + "/56", "cpu", pretrain.PRESETS["cpu"])
     path = pretrain.checkpoint_dir(key, spiking, pretrain.SHIPPED_ROOT)
-    if not (path / "meta.json").exists():
-        pytest.skip(f"no shipped {backbone} checkpoint {path.name}")
+    assert (path / "meta.json").exists(), f"shipped checkpoint {path.name} is missing"
     variables, meta = pretrain.load(path, cfg, spiking)
     test = recognition.build(env_cfg, recognition.PRESETS["cpu"], "test")
     acc = pretrain.accuracy(cfg, spiking, variables, test)
