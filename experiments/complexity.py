@@ -1,0 +1,91 @@
+"""Model scale of every variant: parameters (jax.eval_shape, nothing allocated), dense
+MACs and FLOPs per navigation step, effective MACs/ACs at measured spike rates, 45 nm
+energy, and XLA's own FLOP count as a cross-check.
+
+    python -m experiments.complexity --preset paper --json
+
+Spike rates are measured on rendered val observations; the `cpu` preset uses the
+shipped pretrained backbones when they exist, other presets their initial weights (the
+line printed per model says which).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import envs
+from envs import episodes, render
+from experiments import cli
+from spikenav_jax import agents, complexity, config, pretrain
+
+PAPER = {"spikingnav": {"params_m": 12.1, "gflops": 0.97}, "annnav": {"params_m": 14.0, "gflops": 4.21}}
+
+
+def observations(cfg, batch: int):
+    """`batch` rendered val-set start views at the backbone's input size, with goals."""
+    size = cfg.backbone.input_size
+    env_cfg = envs.resolve(cfg.task, "smoke" if size < 56 else "cpu", width=size, height=size)
+    pool = episodes.eval_set(env_cfg, "val")
+    ep = episodes.take(pool, jnp.arange(batch) * 7 % episodes.pool_size(pool))
+    draw = jax.vmap(lambda sc, p, y: render.render(sc, p, y, jnp.float32(30.0), env_cfg.camera, env_cfg.scene).rgb)
+    goal = ep.goal_cat if cfg.task == "objectnav" else jnp.stack([ep.shortest, ep.start_yaw * 0], -1)
+    return draw(ep.scene, ep.start_pos, ep.start_yaw), goal
+
+
+def with_pretrained(cfg, variables, preset: str):
+    """Replaces the backbone's weights with the shipped/pretrained ones when present."""
+    spiking = cfg.encoder == "sse"
+    size = cfg.backbone.input_size
+    env_key = envs.resolve("objectnav", preset, width=size, height=size).world_hash() + f"/{size}"
+    key = pretrain.checkpoint_key(config.resolve("spikingnav" if spiking else "annnav", "objectnav", preset),
+                                  spiking, env_key, preset, pretrain.PRESETS[preset])
+    path = pretrain.find(key, spiking)
+    if path is None:
+        return variables, "initial weights"
+    ckpt, _ = pretrain.load(path, cfg, spiking)
+    params = dict(variables["params"])
+    enc = dict(params["encoder"])
+    enc["backbone"] = ckpt["params"]["backbone"]
+    params["encoder"] = enc
+    stats = dict(variables["batch_stats"])
+    stats["encoder"] = {**stats["encoder"], "backbone": ckpt["batch_stats"]["backbone"]}
+    return {"params": params, "batch_stats": stats}, f"pretrained backbone {path.name}"
+
+
+def main():
+    p = cli.parser("complexity", __doc__.splitlines()[0])
+    p.add_argument("--task", choices=("objectnav", "pointnav"), default="objectnav")
+    p.add_argument("--batch", type=int, default=4, help="observations the spike rates are measured on")
+    args = p.parse_args()
+    preset = cli.resolve_preset(args)
+    if args.batch < 1:
+        raise cli.UsageError("--batch must be >= 1")
+    results = {}
+    for model in config.MODELS:
+        cfg = config.resolve(model, args.task, preset)
+        variables = agents.init_params(cfg, jax.random.PRNGKey(args.seed))
+        variables, weights = with_pretrained(cfg, variables, preset)
+        rgb, goal = observations(cfg, args.batch)
+        rows = complexity.inventory(cfg, variables, rgb, goal)
+        row = {"params": agents.count_params(cfg), **complexity.summary(rows),
+               "xla_flops": complexity.xla_flops(cfg, variables, rgb, goal), "weights": weights,
+               "layers": rows}
+        results[model] = row
+        print(f"{model:10s} params {row['params']['total'] / 1e6:6.2f} M  dense {row['dense_flops'] / 1e9:7.3f} GFLOPs"
+              f" (XLA {row['xla_flops'] / 1e9:7.3f})  effective {row['effective_macs'] / 1e6:8.1f} M MACs"
+              f" + {row['effective_acs'] / 1e6:8.1f} M ACs  {row['energy_uj']:7.2f} uJ  [{weights}]", flush=True)
+    a, s = results["annnav"], results["spikingnav"]
+    results["ratio"] = {"annnav_over_spikingnav_dense_flops": a["dense_flops"] / s["dense_flops"],
+                        "annnav_flops_over_spikingnav_effective_ops": a["dense_flops"] / (2 * s["effective_ops"]),
+                        "paper": PAPER["annnav"]["gflops"] / PAPER["spikingnav"]["gflops"]}
+    print(f"ANNNav / SpikingNav: dense FLOPs {results['ratio']['annnav_over_spikingnav_dense_flops']:.2f}, "
+          f"ANNNav FLOPs / SpikingNav effective ops x2 "
+          f"{results['ratio']['annnav_flops_over_spikingnav_effective_ops']:.2f}; the paper's 4.21 G / 0.97 G = "
+          f"{results['ratio']['paper']:.2f}")
+    out = args.out or cli.default_out("complexity", args.task, preset)
+    cli.finish(args, out, {"preset": preset, "task": args.task, "batch": args.batch}, results)
+
+
+if __name__ == "__main__":
+    cli.main_guard(main)
