@@ -76,13 +76,14 @@ def main():
               f" (XLA {row['xla_flops'] / 1e9:7.3f})  effective {row['effective_macs'] / 1e6:8.1f} M MACs"
               f" + {row['effective_acs'] / 1e6:8.1f} M ACs  {row['energy_uj']:7.2f} uJ  [{weights}]", flush=True)
     a, s = results["annnav"], results["spikingnav"]
+    # the paper sets ANNNav's FLOPs against SpikingNav's effective operations (MACs + ACs)
     results["ratio"] = {"annnav_over_spikingnav_dense_flops": a["dense_flops"] / s["dense_flops"],
-                        "annnav_flops_over_spikingnav_effective_ops": a["dense_flops"] / (2 * s["effective_ops"]),
+                        "annnav_flops_over_spikingnav_effective_ops": a["dense_flops"] / s["effective_ops"],
                         "paper": PAPER["annnav"]["gflops"] / PAPER["spikingnav"]["gflops"]}
-    print(f"ANNNav / SpikingNav: dense FLOPs {results['ratio']['annnav_over_spikingnav_dense_flops']:.2f}, "
-          f"ANNNav FLOPs / SpikingNav effective ops x2 "
-          f"{results['ratio']['annnav_flops_over_spikingnav_effective_ops']:.2f}; the paper's 4.21 G / 0.97 G = "
-          f"{results['ratio']['paper']:.2f}")
+    print(f"ANNNav {a['dense_flops'] / 1e9:.2f} GFLOPs / SpikingNav {s['effective_ops'] / 1e9:.2f} G effective ops "
+          f"= {results['ratio']['annnav_flops_over_spikingnav_effective_ops']:.2f} (the paper's 4.21 G / 0.97 G = "
+          f"{results['ratio']['paper']:.2f}); dense FLOPs ratio "
+          f"{results['ratio']['annnav_over_spikingnav_dense_flops']:.2f} (T = {config.resolve('spikingnav', args.task, preset).time_steps} steps)")
     out = args.out or cli.default_out("complexity", args.task, preset)
     cli.finish(args, out, {"preset": preset, "task": args.task, "batch": args.batch}, results)
 
