@@ -2,6 +2,7 @@
 
     python -m experiments.bench env --json        # batched env step, several batch sizes
     python -m experiments.bench corruptions       # each corruption beside the render, per frame
+    python -m experiments.bench models            # encoder forward frames/s vs the measured peak
     XLA_FLAGS=--xla_force_host_platform_device_count=2 python -m experiments.bench env
 
 With several devices the agent batch is sharded across them (data parallel).
@@ -133,7 +134,47 @@ def bench_corruptions(args, preset: str) -> dict:
     return results
 
 
-BENCHES = {"env": bench_env, "corruptions": bench_corruptions}
+def peak_gflops(seconds: float) -> dict:
+    """This machine's measured peak: a large f32 matmul and a 3x3 convolution."""
+    a = jnp.ones((2048, 2048), jnp.float32)
+    mm = _throughput(lambda x: x @ x, (a,), 1, seconds) * 2 * 2048**3 / 1e9
+    x = jnp.ones((256, 28, 28, 64), jnp.float32)
+    k = jnp.ones((3, 3, 64, 64), jnp.float32) * 0.01
+    conv = lambda x: jax.lax.conv_general_dilated(x, k, (1, 1), "SAME", dimension_numbers=("NHWC", "HWIO", "NHWC"))
+    cv = _throughput(conv, (x,), 1, seconds) * 2 * 256 * 28 * 28 * 64 * 64 * 9 / 1e9
+    return {"matmul_gflops": mm, "conv_gflops": cv}
+
+
+def bench_models(args, preset: str) -> dict:
+    """Forward frames/s of each encoder (backbone + compressor + fusion), batch 256, and
+    the fraction of the measured peak it reaches (dense FLOPs / time / peak)."""
+    from spikenav_jax import agents, complexity, config
+
+    batch = args.batches[0] if args.batches != [1, 256, 1024, 4096] else 256
+    peak = peak_gflops(args.seconds)
+    print(f"  peak: matmul {peak['matmul_gflops']:.1f} GFLOP/s, conv {peak['conv_gflops']:.1f} GFLOP/s", flush=True)
+    results = {"batch": batch, "preset": preset, "peak": peak, "encoders": {}}
+    for model, name in (("annnav", "ann"), ("spikingnav", "sse")):
+        cfg = config.resolve(model, "objectnav", preset)
+        agent = agents.make_agent(cfg)
+        variables = agents.init_params(cfg, jax.random.PRNGKey(0))
+        size = cfg.backbone.input_size
+        rgb = jax.random.randint(jax.random.PRNGKey(1), (batch, size, size, 3), 0, 256).astype(jnp.uint8)
+        goal = jnp.zeros((batch,), jnp.int32)
+        encode = lambda v, x, g: agent.apply(v, agent.apply(v, x, method=agent.features), g,
+                                             method=lambda m, f, g: m.encoder.fuse(f, g))
+        fps = _throughput(encode, (variables, rgb, goal), batch, args.seconds)
+        rows = complexity.inventory(cfg, variables, rgb[:2], goal[:2])
+        flops = sum(2 * r["dense_macs"] for r in rows if r["layer"].startswith("encoder/"))
+        achieved = fps * flops / 1e9
+        results["encoders"][name] = {"fps": fps, "dense_flops_per_frame": flops, "gflops": achieved,
+                                     "fraction_of_conv_peak": achieved / peak["conv_gflops"]}
+        print(f"  {name} encoder: {fps:8.0f} frames/s, {achieved:6.1f} GFLOP/s = "
+              f"{achieved / peak['conv_gflops']:.0%} of the conv peak", flush=True)
+    return results
+
+
+BENCHES = {"env": bench_env, "corruptions": bench_corruptions, "models": bench_models}
 
 
 def main():
