@@ -4,6 +4,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from envs.config import ConfigError
 from spikenav_jax.neurons import DEFAULT_ALPHA, SURROGATES
 
 MODELS = ("spikingnav", "annnav", "sse_only", "spn_only", "lif_gru")
@@ -12,8 +13,9 @@ VARIANTS = {"annnav": ("ann", "gru"), "sse_only": ("sse", "gru"), "spn_only": ("
             "spikingnav": ("sse", "spn"), "lif_gru": ("sse", "lif_gru")}
 
 
-class AgentConfigError(ValueError):
-    """An agent option is unknown or out of range (the message names it)."""
+class AgentConfigError(ConfigError):
+    """An agent option is unknown or out of range (the message names it); commands
+    report it in one line with exit status 2, like every ConfigError."""
 
 
 @dataclass(frozen=True)
