@@ -97,16 +97,21 @@ def bench_env(args, preset: str) -> dict:
     return results
 
 
-def _throughput(fn, args, frames: int, min_seconds: float) -> float:
-    """Frames per second of a jitted fn(*args) -> array (compile excluded)."""
+def _throughput(fn, args, frames: int, min_seconds: float, repeats: int = 3) -> float:
+    """Frames per second of a jitted fn(*args) -> array (compile excluded): the best of
+    `repeats` timings of min_seconds / repeats each, since this machine is shared."""
     f = jax.jit(fn)
     jax.block_until_ready(f(*args))
-    calls, t0 = 0, time.perf_counter()
-    while True:
-        jax.block_until_ready(f(*args))
-        calls += 1
-        if time.perf_counter() - t0 >= min_seconds:
-            return frames * calls / (time.perf_counter() - t0)
+    best = 0.0
+    for _ in range(repeats):
+        calls, t0 = 0, time.perf_counter()
+        while True:
+            jax.block_until_ready(f(*args))
+            calls += 1
+            if time.perf_counter() - t0 >= min_seconds / repeats:
+                break
+        best = max(best, frames * calls / (time.perf_counter() - t0))
+    return best
 
 
 def bench_corruptions(args, preset: str) -> dict:

@@ -72,4 +72,5 @@ def lif_run(currents: jax.Array, leak, threshold, kind: str = "atan", alpha: flo
         _, s, u = lif_step(u, c, leak, threshold, kind, alpha)
         return u, s
 
-    return jax.lax.scan(step, u0, currents)[1]
+    # T is small (4): unrolled, XLA fuses the LIF updates with the convolutions around them
+    return jax.lax.scan(step, u0, currents, unroll=True)[1]
