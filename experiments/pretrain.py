@@ -41,7 +41,7 @@ def main():
     t0 = time.perf_counter()
     data = {s: recognition.build(env_cfg, rec, s, seed=args.seed) for s in ("train", "val", "test")}
     timings["data_s"] = time.perf_counter() - t0
-    print(f"recognition views: " + ", ".join(f"{s} {len(d['label'])}" for s, d in data.items()))
+    print("recognition views: " + ", ".join(f"{s} {len(d['label'])}" for s, d in data.items()))
     trained = not ((path / "meta.json").exists() and not args.force)
     if not trained:
         variables, meta = pretrain.load(path, cfg, spiking)

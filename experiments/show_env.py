@@ -6,7 +6,6 @@ depth) and a GIF of the shortest-path follower walking one episode.
 from __future__ import annotations
 
 import jax
-import jax.numpy as jnp
 import matplotlib
 
 matplotlib.use("Agg")
@@ -44,11 +43,10 @@ def walk(env, episode, max_steps: int):
 
 
 def draw_map(ax, sc, ep, states, cfg):
-    kind, room = np.asarray(sc.kind), np.asarray(sc.room)
+    kind = np.asarray(sc.kind)
     g, cell = kind.shape[0], cfg.scene.cell_m
-    rgb = np.ones((g, g, 3))
     floor = catalog.FLOOR_MATERIALS[np.asarray(sc.floor_mat), :3] / 255
-    rgb[:] = 0.55 + 0.45 * floor
+    rgb = 0.55 + 0.45 * floor  # each room's floor colour, lightened
     rgb[kind == scene_lib.WALL] = 0.15
     rgb[kind == scene_lib.TALL] = (0.45, 0.3, 0.2)
     rgb[kind == scene_lib.LOW] = (0.7, 0.55, 0.4)

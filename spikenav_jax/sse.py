@@ -13,7 +13,6 @@ fusion conv-ReLU-conv), exactly RobustNav's.
 from __future__ import annotations
 
 import flax.linen as nn
-import jax
 import jax.numpy as jnp
 
 from spikenav_jax import backbones, neurons

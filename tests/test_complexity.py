@@ -1,7 +1,6 @@
 """Layer inventory and operation counts against hand-computed MACs."""
 import jax
 import jax.numpy as jnp
-import numpy as np
 import pytest
 
 from spikenav_jax import agents, complexity, config

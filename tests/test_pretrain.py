@@ -26,7 +26,7 @@ def data():
 
 
 def test_recognition_splits(data):
-    for split, d in data.items():
+    for d in data.values():
         assert d["rgb"].shape[1:] == (28, 28, 3) and d["rgb"].dtype == np.uint8
         assert ((d["label"] >= 0) & (d["label"] <= recognition.NONE)).all()
     assert len(np.unique(data["train"]["label"])) > 2  # several classes, not only none

@@ -1,5 +1,4 @@
 """Success, SPL, rewards and collisions, worked out by hand on drawn maps."""
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest

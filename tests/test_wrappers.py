@@ -70,7 +70,7 @@ def test_flip_mirrors_the_world(objectnav):
     assert np.array_equal(np.asarray(f1.obs["rgb"]), np.asarray(r1.obs["rgb"])[:, ::-1])
 
 
-def test_flip_negates_pointnav_phi(pointnav):
+def test_flip_negates_pointnav_phi():
     obs = {"rgb": jnp.zeros((2, 3, 3), jnp.uint8), "goal": jnp.array([2.0, 0.5])}
     out = wrappers.flip_obs(obs, jnp.array(True), pointnav=True)
     np.testing.assert_allclose(np.asarray(out["goal"]), [2.0, -0.5])
