@@ -146,7 +146,7 @@ _PRESETS = {
         scene=SceneConfig(size_m=4.0, min_rooms=2, max_rooms=3, min_room_m=1.5,
                           max_objects=12, furniture_per_room=(0, 1),
                           categories_per_scene=(3, 5), distractors=(1, 2)),
-        camera=CameraConfig(width=32, height=32),
+        camera=CameraConfig(width=28, height=28),  # the smoke backbone's input
         pool=PoolConfig(scenes=2, episodes_per_scene=4, min_geodesic_m=0.75,
                         eval_scenes=2, eval_episodes_per_scene=4),
     ),

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import time
 
-import envs
 from envs import recognition
 from experiments import cli
 from spikenav_jax import config, pretrain
@@ -28,13 +27,7 @@ def main():
         raise cli.UsageError("--steps must be >= 1")
     spiking = args.backbone == "snn"
     cfg = config.resolve("spikingnav" if spiking else "annnav", "objectnav", preset)
-    size = cfg.backbone.input_size
-    env_cfg = envs.resolve("objectnav", preset, width=size, height=size)
-    pre = pretrain.PRESETS[preset]
-    if args.steps is not None:
-        pre = pretrain.PretrainConfig(**{**pre.__dict__, "steps": args.steps})
-    rec = recognition.PRESETS[preset]
-    key = pretrain.checkpoint_key(cfg, spiking, env_cfg.world_hash() + f"/{size}", preset, pre)
+    key, env_cfg, pre, rec = pretrain.setup(cfg, spiking, preset, args.steps)
     found = None if args.force or args.out else pretrain.find(key, spiking)
     path = args.out or found or pretrain.checkpoint_dir(key, spiking)
     timings = {}

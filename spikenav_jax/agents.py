@@ -62,11 +62,13 @@ class Agent(nn.Module):
 
     def step(self, carry, feats, goal, reset, leak=None, threshold=None):
         """One navigation step for B agents. Returns (carry, (logits (B, A), value (B,)))."""
+        return self._core_step(carry, self.encoder.fuse(feats, goal), reset, leak, threshold)
+
+    def _core_step(self, carry, r, reset, leak, threshold):
         c = self.cfg
         leak = c.leak if leak is None else leak
         threshold = c.threshold if threshold is None else threshold
         carry = jax.tree.map(lambda x: jnp.where(reset[:, None], 0.0, x), carry)
-        r = self.encoder.fuse(feats, goal)
         if c.core == "gru":
             carry, h = self.core(carry, r)
         else:
@@ -76,13 +78,26 @@ class Agent(nn.Module):
 
     def unroll(self, carry, feats, goal, reset, leak=None, threshold=None):
         """Steps over the leading (navigation time) axis of feats/goal/reset (L, ...),
-        resetting each agent's state where `reset`. Returns (carry, (logits, values))."""
+        resetting each agent's state where `reset`. Returns (carry, (logits, values)).
+
+        The encoder's fusion does not depend on the recurrent state, so it runs once
+        over all L x B steps (large matrix products); only the core is scanned."""
+        length, batch = reset.shape
+        merge = lambda x: x.reshape((length * batch,) + x.shape[2:])
+        if self.encoder.spiking:  # (L, T, B, ...) -> (T, L * B, ...)
+            f = jnp.moveaxis(feats, 1, 0)
+            f = f.reshape(f.shape[:1] + (length * batch,) + f.shape[3:])
+        else:
+            f = merge(feats)
+        r = self.encoder.fuse(f, merge(goal))
+        r = r.reshape((length, batch) + r.shape[1:])
+
         def body(mdl, carry, xs):
-            f, g, r = xs
-            return mdl.step(carry, f, g, r, leak, threshold)
+            r_t, reset_t = xs
+            return mdl._core_step(carry, r_t, reset_t, leak, threshold)
 
         scan = nn.scan(body, variable_broadcast="params", split_rngs={"params": False})
-        return scan(self, carry, (feats, goal, reset))
+        return scan(self, carry, (r, reset))
 
     def __call__(self, rgb, goal, carry, reset):
         return self.step(carry, self.features(rgb), goal, reset)
@@ -121,3 +136,27 @@ def count_params(cfg: AgentConfig) -> dict:
              "core": size(shapes["core"]), "heads": size(shapes["heads"])}
     parts["total"] = sum(parts.values())
     return parts
+
+
+def split_frozen(variables: dict) -> tuple[dict, dict]:
+    """Agent variables -> (trainable params, frozen backbone variables).
+
+    The backbone is frozen during RL: its params and BatchNorm statistics go to the
+    second tree (shaped like the agent's variables, so `agent.apply(frozen, rgb,
+    method=agent.features)` works), everything else is trained."""
+    params = dict(variables["params"])
+    encoder = dict(params.get("encoder", {}))
+    backbone = encoder.pop("backbone", None)
+    params["encoder"] = encoder
+    frozen = {}
+    if backbone is not None:
+        frozen = {"params": {"encoder": {"backbone": backbone}},
+                  "batch_stats": {"encoder": {"backbone": variables["batch_stats"]["encoder"]["backbone"]}}}
+    return params, frozen
+
+
+def frozen_from_pretrained(pretrained: dict) -> dict:
+    """A pretrained classifier's variables (`pretrain.Classifier`) -> the agent's frozen
+    backbone variables (the classifier head is dropped)."""
+    return {"params": {"encoder": {"backbone": pretrained["params"]["backbone"]}},
+            "batch_stats": {"encoder": {"backbone": pretrained["batch_stats"]["backbone"]}}}

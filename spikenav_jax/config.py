@@ -8,9 +8,10 @@ from envs.config import ConfigError
 from spikenav_jax.neurons import DEFAULT_ALPHA, SURROGATES
 
 MODELS = ("spikingnav", "annnav", "sse_only", "spn_only", "lif_gru")
-# which encoder and which recurrent core each variant composes
+BASELINES = ("blind",)  # evaluated beside every trained model, not a model of the paper's
+# which encoder and which recurrent core each variant composes ("none": goal sensor only)
 VARIANTS = {"annnav": ("ann", "gru"), "sse_only": ("sse", "gru"), "spn_only": ("ann", "spn"),
-            "spikingnav": ("sse", "spn"), "lif_gru": ("sse", "lif_gru")}
+            "spikingnav": ("sse", "spn"), "lif_gru": ("sse", "lif_gru"), "blind": ("none", "gru")}
 
 
 class AgentConfigError(ConfigError):
@@ -83,7 +84,7 @@ _PRESETS = {
 
 def check(cfg: AgentConfig) -> AgentConfig:
     rules = [
-        (cfg.model in MODELS, "model", f"one of {MODELS}"),
+        (cfg.model in MODELS + BASELINES, "model", f"one of {MODELS}"),
         (cfg.task in ("pointnav", "objectnav"), "task", "pointnav or objectnav"),
         (0 < cfg.leak < 1, "leak", "in (0, 1)"),
         (cfg.threshold > 0, "threshold", "> 0"),

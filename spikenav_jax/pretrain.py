@@ -147,3 +147,44 @@ def load(path: Path, cfg: AgentConfig, spiking: bool) -> tuple[dict, dict]:
     except Exception as err:  # orbax raises several types for damaged or mismatched trees
         raise ConfigError(f"checkpoint {path}: unreadable for this config ({type(err).__name__})") from None
     return variables, meta
+
+
+def setup(cfg: AgentConfig, spiking: bool, preset: str, steps: int | None = None):
+    """(checkpoint key, recognition env config, PretrainConfig, recognition config) of the
+    backbone that `cfg` at `preset` uses (recognition is always on ObjectNav's world)."""
+    import envs
+
+    size = cfg.backbone.input_size
+    env_cfg = envs.resolve("objectnav", preset, width=size, height=size)
+    pre = PRESETS[preset] if steps is None else dataclasses.replace(PRESETS[preset], steps=steps)
+    key = checkpoint_key(cfg, spiking, env_cfg.world_hash() + f"/{size}", preset, pre)
+    return key, env_cfg, pre, recognition.PRESETS[preset]
+
+
+def obtain(cfg: AgentConfig, preset: str, seed: int = 0, log=print) -> tuple[dict | None, dict]:
+    """The frozen backbone of `cfg` (pretrained classifier variables): a finished
+    checkpoint if one exists (runs/backbones or shipped), else pretrained now and saved.
+    Returns (variables or None for the blind baseline, info {"path", "pretrain_s"})."""
+    if cfg.encoder == "none":
+        return None, {"path": None, "pretrain_s": 0.0}
+    import time
+
+    spiking = cfg.encoder == "sse"
+    key, env_cfg, pre, rec = setup(cfg, spiking, preset)
+    found = find(key, spiking)
+    if found is not None:
+        variables, _ = load(found, cfg, spiking)
+        return variables, {"path": str(found), "pretrain_s": 0.0}
+    log(f"no pretrained {'snn' if spiking else 'ann'} backbone for this config: pretraining "
+        f"({pre.steps} steps)")
+    t0 = time.perf_counter()
+    data = {s: recognition.build(env_cfg, rec, s, seed=seed) for s in ("train", "test")}
+    variables = train(cfg, spiking, data["train"], pre, seed=seed)
+    acc = {s: accuracy(cfg, spiking, variables, d) for s, d in data.items()}
+    path = checkpoint_dir(key, spiking)
+    path.mkdir(parents=True, exist_ok=True)
+    save(path, variables, {"backbone": "snn" if spiking else "ann", "preset": preset, "key": key,
+                           "steps": pre.steps, "accuracy": acc})
+    seconds = time.perf_counter() - t0
+    log(f"pretrained in {seconds:.0f} s: accuracy {acc}; checkpoint {path}")
+    return variables, {"path": str(path), "pretrain_s": seconds}

@@ -37,4 +37,5 @@ class SPN(nn.Module):
         w_r = self.param("w_r", nn.initializers.lecun_normal(), (r_t.shape[-1], self.hidden))
         w_h = self.param("w_h", nn.initializers.orthogonal(scale=0.5), (self.hidden, self.hidden))
         v, s, u = spn_cell(w_r, w_h, r_t, u_prev, leak, threshold, self.surrogate, self.alpha)
+        self.sow("intermediates", "spike_rate", s.mean(-1))  # (...,): read by PPO's logs
         return u, (v, s, u)

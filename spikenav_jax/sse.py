@@ -45,16 +45,24 @@ class Encoder(nn.Module):
     def spiking(self) -> bool:
         return self.cfg.encoder == "sse"
 
+    @property
+    def blind(self) -> bool:
+        return self.cfg.encoder == "none"
+
     def setup(self):
         c = self.cfg
+        self.goal = GoalEncoder(c)
+        if self.blind:
+            return
         if self.spiking:
             self.backbone = backbones.SpikingResNet(c.backbone, c.time_steps, c.backbone_leak,
                                                     c.backbone_threshold, c.surrogate, c.alpha)
         else:
             self.backbone = backbones.ResNet(c.backbone)
-        self.compress = [nn.Conv(n, (1, 1)) for n in c.compress]
-        self.goal = GoalEncoder(c)
-        self.fusion = [nn.Conv(n, (1, 1)) for n in c.fusion]
+        # 1x1 convolutions as per-position Dense layers: the same map, and XLA's CPU dot is
+        # about 3x faster than its 1x1 convolution, forward and backward
+        self.compress = [nn.Dense(n) for n in c.compress]
+        self.fusion = [nn.Dense(n) for n in c.fusion]
 
     def _act(self, x):
         c = self.cfg
@@ -64,11 +72,16 @@ class Encoder(nn.Module):
 
     def features(self, rgb, train: bool = False):
         """(B, H, W, 3) uint8 -> backbone output: (T, B, 7, 7, C) binary spikes (SSE) or
-        (B, 7, 7, C) ReLU features (ANN)."""
+        (B, 7, 7, C) ReLU features (ANN); (B, 0) for the blind baseline."""
+        if self.blind:
+            return jnp.zeros((rgb.shape[0], 0))
         return self.backbone(backbones.normalise(rgb), train)
 
     def fuse(self, feats, goal):
-        """Backbone output, goal (B,) category or (B, 2) (rho, phi) -> r (B, D_in)."""
+        """Backbone output, goal (B,) category or (B, 2) (rho, phi) -> r (B, D_in)
+        (the blind baseline: r is the goal feature alone, (B, D_q))."""
+        if self.blind:
+            return self.goal(goal)
         x = self._act(self.compress[1](self._act(self.compress[0](feats))))
         x = jnp.concatenate([x, _tile(self.goal(goal), x)], -1)
         x = self.fusion[1](self._act(self.fusion[0](x)))

@@ -87,7 +87,8 @@ def test_brax_wrappers_compose(pointnav):
         state = step(state, jnp.full((2,), MOVE_AHEAD, jnp.int32))
         dones.append(np.asarray(state.done).tolist())
     assert dones[2] == [1.0, 1.0] and dones[0] == [0.0, 0.0]
-    assert state.obs["rgb"].shape == (2, 32, 32, 3)
+    size = pointnav.cfg.camera.height, pointnav.cfg.camera.width
+    assert state.obs["rgb"].shape == (2, *size, 3)
 
 
 @pytest.mark.parametrize("task", ["pointnav", "objectnav"])

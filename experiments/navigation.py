@@ -1,0 +1,164 @@
+"""The main job, shared by `experiments.objectnav` and `experiments.pointnav`: pretrain or
+load the backbone, train with PPO (progress, checkpoints, resumable), evaluate clean and
+under the seven corruptions beside a random and a blind agent, write results and figures.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+import envs
+from envs import corruptions
+from envs.episodes import eval_set
+from experiments import cli, figures
+from spikenav_jax import agents, checkpoints, config, evaluate, ppo, pretrain, training
+
+
+@dataclasses.dataclass
+class Trained:
+    agent_cfg: config.AgentConfig
+    env_cfg: envs.EnvConfig
+    ppo_cfg: ppo.PPOConfig
+    params: dict
+    frozen: dict
+    curve: list
+    timings: dict
+    fingerprint: str
+
+
+def env_config(task: str, preset: str, agent_cfg: config.AgentConfig) -> envs.EnvConfig:
+    """The world the agent sees: RGB at its backbone's input size (the blind baseline's
+    camera is the smallest allowed, since it never looks)."""
+    size = agent_cfg.backbone.input_size if agent_cfg.encoder != "none" else 8
+    return envs.resolve(task, preset, width=size, height=size, depth=False)
+
+
+def train_agent(task: str, model: str, preset: str, seed: int, run_dir: Path, resume: bool,
+                log=print, ppo_overrides: dict | None = None, **agent_overrides) -> Trained:
+    """Trains (or resumes, or reloads a finished) `model`; checkpoints in run_dir."""
+    agent_cfg = config.resolve(model, task, preset, **agent_overrides)
+    env_cfg = env_config(task, preset, agent_cfg)
+    ppo_cfg = ppo.resolve(preset, task, **(ppo_overrides or {}))
+    pool_every = ppo_cfg.checkpoint_every
+    variables, info = pretrain.obtain(agent_cfg, preset, seed=0, log=log)
+    frozen = agents.frozen_from_pretrained(variables) if variables is not None else {}
+    fp = checkpoints.fingerprint(cli.to_jsonable(agent_cfg), env_cfg.to_dict(), cli.to_jsonable(ppo_cfg),
+                                 seed, info["path"] and Path(info["path"]).name, pool_every)
+    algo = ppo.PPO(env_cfg, agent_cfg, ppo_cfg)
+    log(f"training {model} on {task}: {ppo_cfg.num_updates} updates of {ppo_cfg.num_envs} agents x "
+        f"{ppo_cfg.rollout} steps ({ppo_cfg.num_updates * ppo_cfg.steps_per_update:,} env steps)")
+    result = training.run(algo, frozen, seed=seed, run_dir=run_dir, resume=resume, fingerprint=fp,
+                          pool_every=pool_every, log=log)
+    timings = {"pretrain_s": info["pretrain_s"], **result.timings}
+    return Trained(agent_cfg, env_cfg, ppo_cfg, jax.device_get(result.state.params), frozen,
+                   result.curve, timings, fp)
+
+
+def blind_baseline(task: str, preset: str, seed: int, ppo_overrides: dict, eval_cfg, pool, key,
+                   log=print) -> dict:
+    """The blind agent (goal sensor + GRU), trained with the same PPO budget once per
+    (task, preset, budget, seed) and cached in runs/baselines/; returns its clean
+    per-episode metrics on `pool`."""
+    probe = config.resolve("blind", task, preset)
+    fp = checkpoints.fingerprint(cli.to_jsonable(probe), cli.to_jsonable(ppo.resolve(preset, task, **ppo_overrides)),
+                                 seed, cli.to_jsonable(eval_cfg), np.asarray(pool.episode_id).tolist())
+    run_dir = Path("runs") / "baselines" / f"blind_{task}_{preset}_{fp}"
+    cached = run_dir / "episodes.json"
+    if cached.exists():
+        log(f"blind baseline: cached in {run_dir}")
+        return {k: np.asarray(v) for k, v in json.loads(cached.read_text()).items()}
+    trained = train_agent(task, "blind", preset, seed, run_dir, resume=True, log=log,
+                          ppo_overrides=ppo_overrides)
+    policy = evaluate.trained_policy(trained.agent_cfg, trained.params, {}, eval_cfg.greedy)
+    runs = evaluate.run_conditions(policy, trained.env_cfg, pool, ("clean",), key, log=log)
+    cli.write_json(cached, runs["clean"])
+    return runs["clean"]
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--model", choices=config.MODELS, default="spikingnav")
+    p.add_argument("--steps", type=int, default=None, help="env steps to train (default: the preset's)")
+    p.add_argument("--num-envs", type=int, default=None, help="parallel agents (default: the preset's)")
+    p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
+    p.add_argument("--leak", type=float, default=None, help="the SPN's leak, in (0, 1)")
+    p.add_argument("--threshold", type=float, default=None, help="the SPN's threshold, > 0")
+    p.add_argument("--sample", action="store_true", help="evaluate with sampled actions (default greedy)")
+    p.add_argument("--split", choices=("val", "test"), default="val", help="evaluation episodes")
+    p.add_argument("--no-baselines", action="store_true", help="skip the random and blind agents")
+
+
+def main(task: str, doc: str) -> None:
+    p = cli.parser(task, doc)
+    add_arguments(p)
+    args = p.parse_args()
+    preset = cli.resolve_preset(args)
+    t_start = time.perf_counter()
+    for name in ("steps", "num_envs"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            raise cli.UsageError(f"--{name.replace('_', '-')} must be an integer >= 1, got {value}")
+    spn = {k: v for k, v in (("leak", args.leak), ("threshold", args.threshold)) if v is not None}
+    over = {k: v for k, v in (("total_steps", args.steps), ("num_envs", args.num_envs)) if v is not None}
+    agent_cfg = config.resolve(args.model, task, preset, **spn)  # validates before any work
+    ppo_cfg = ppo.resolve(preset, task, **over)
+    eval_cfg = dataclasses.replace(evaluate.PRESETS[preset], split=args.split, greedy=not args.sample)
+    out = args.out or cli.default_out(task, args.model, preset, f"seed{args.seed}")
+    if checkpoints.latest(out) is not None and not args.resume:
+        raise cli.UsageError(f"--out {out} already holds a run; pass --resume to continue it, "
+                             "or choose another --out")
+
+    try:
+        trained = train_agent(task, args.model, preset, args.seed, out, args.resume, ppo_overrides=over, **spn)
+    except training.TrainingDiverged as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(1) from None
+    train_steps_s = trained.curve[-1]["steps"] / max(trained.timings["train_s"], 1e-9) \
+        if trained.timings["train_s"] > 0 else None
+
+    t0 = time.perf_counter()
+    pool = evaluate.subset(eval_set(trained.env_cfg, eval_cfg.split), eval_cfg.episodes_per_scene)
+    key = jax.random.PRNGKey(10_000 + args.seed)
+    print(f"evaluating on {int(pool.episode_id.shape[0])} {eval_cfg.split} episodes "
+          f"({'greedy' if eval_cfg.greedy else 'sampled'} actions), clean and under "
+          f"{len(corruptions.ALL)} corruptions at severity {eval_cfg.severity}")
+    policy = evaluate.trained_policy(trained.agent_cfg, trained.params, trained.frozen, eval_cfg.greedy)
+    runs = evaluate.run_conditions(policy, trained.env_cfg, pool, evaluate.CONDITIONS, key,
+                                   eval_cfg.severity, log=print)
+    table = evaluate.summarise(runs, eval_cfg.bootstrap, eval_cfg.ci)
+    timings = dict(trained.timings, eval_s=time.perf_counter() - t0)
+
+    baselines = {}
+    if not args.no_baselines:
+        t0 = time.perf_counter()
+        rand = evaluate.run_conditions(evaluate.random_policy(agent_cfg.num_actions), trained.env_cfg,
+                                       pool, ("clean",), key, log=print)["clean"]
+        blind = blind_baseline(task, preset, args.seed, over, eval_cfg, pool, key)
+        baselines = {name: evaluate.summarise({"clean": m}, eval_cfg.bootstrap, eval_cfg.ci)["clean"]
+                     for name, m in (("random", rand), ("blind", blind))}
+        timings["baselines_s"] = time.perf_counter() - t0
+    timings["total_s"] = time.perf_counter() - t_start
+
+    ci = lambda row, m: f"{row[m]:.3f} [{row[m + '_ci'][0]:.3f}, {row[m + '_ci'][1]:.3f}]"
+    print(f"\n{args.model} on {task} ({preset}, seed {args.seed}, "
+          f"{trained.curve[-1]['steps']:,} steps):")
+    for cond, row in list(table.items()) + [(f"[{k}]", v) for k, v in baselines.items()]:
+        print(f"  {cond:<16} SR {ci(row, 'sr')}   SPL {ci(row, 'spl')}")
+    print("  times: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()))
+
+    out.mkdir(parents=True, exist_ok=True)
+    title = f"{args.model} {task} ({preset}, seed {args.seed})"
+    figures.training_curve(trained.curve, out / "training_curve.png", title)
+    figures.robustness(table, baselines, out / "robustness.png", title)
+    results = {"task": task, "model": args.model, "preset": preset, "seed": args.seed,
+               "split": eval_cfg.split, "greedy": eval_cfg.greedy, "eval": table, "baselines": baselines,
+               "env_steps": trained.curve[-1]["steps"], "train_steps_per_s": train_steps_s,
+               "timings": timings, "curve": trained.curve,
+               "figures": ["training_curve.png", "robustness.png"]}
+    cli.finish(args, out, {"agent": trained.agent_cfg, "env": trained.env_cfg.to_dict(),
+                           "ppo": trained.ppo_cfg, "eval": eval_cfg}, results)

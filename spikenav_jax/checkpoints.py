@@ -1,0 +1,83 @@
+"""Training checkpoints: the whole TrainState (orbax) plus a meta.json written last.
+
+    DIR/checkpoints/00000040/state/      orbax StandardCheckpointer tree
+    DIR/checkpoints/00000040/meta.json   {"fingerprint", "update", "curve", ...}
+
+A folder without meta.json is incomplete (the process died while writing) and is never
+used; a checkpoint whose fingerprint (the hash of every config that shapes the run)
+differs from the run's is refused with a clear error, as is one orbax cannot read.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from pathlib import Path
+
+import jax
+import orbax.checkpoint as ocp
+
+from envs.config import ConfigError
+
+
+class CheckpointError(ConfigError):
+    """A checkpoint is missing, truncated or from another configuration."""
+
+
+def fingerprint(*configs) -> str:
+    """A short hash of JSON-able config objects (dicts of the resolved configs)."""
+    return hashlib.sha1(json.dumps(configs, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _root(run_dir: Path) -> Path:
+    return Path(run_dir) / "checkpoints"
+
+
+def complete(run_dir: Path) -> list[Path]:
+    """Finished checkpoint folders, oldest first."""
+    root = _root(run_dir)
+    if not root.exists():
+        return []
+    return sorted(p for p in root.iterdir() if p.is_dir() and (p / "meta.json").exists())
+
+
+def save(run_dir: Path, state, meta: dict, keep: int = 2) -> Path:
+    """Writes the state, then meta.json; keeps the newest `keep` complete checkpoints."""
+    path = (_root(run_dir) / f"{int(meta['update']):08d}").resolve()
+    if path.exists():
+        shutil.rmtree(path)
+    ckpt = ocp.StandardCheckpointer()
+    ckpt.save(path / "state", jax.device_get(state))
+    ckpt.wait_until_finished()
+    tmp = path / ".meta.json.tmp"
+    tmp.write_text(json.dumps(meta))
+    tmp.replace(path / "meta.json")
+    for old in complete(run_dir)[:-keep]:
+        shutil.rmtree(old, ignore_errors=True)
+    return path
+
+
+def load(path: Path, target, fingerprint_: str):
+    """(state, meta) from one checkpoint folder; `target` is the abstract state
+    (`jax.eval_shape` of the init). Refuses truncated and foreign checkpoints."""
+    path = Path(path).resolve()
+    meta_file = path / "meta.json"
+    if not meta_file.exists():
+        raise CheckpointError(f"checkpoint {path}: incomplete (no meta.json); delete it or start afresh")
+    try:
+        meta = json.loads(meta_file.read_text())
+    except ValueError:
+        raise CheckpointError(f"checkpoint {path}: meta.json is unreadable") from None
+    if meta.get("fingerprint") != fingerprint_:
+        raise CheckpointError(f"checkpoint {path}: made by another configuration "
+                              f"({meta.get('fingerprint')} != {fingerprint_}); use another --out")
+    try:
+        state = ocp.StandardCheckpointer().restore(path / "state", target)
+    except Exception as err:  # orbax raises several types for damaged or mismatched trees
+        raise CheckpointError(f"checkpoint {path}: unreadable ({type(err).__name__})") from None
+    return state, meta
+
+
+def latest(run_dir: Path) -> Path | None:
+    done = complete(run_dir)
+    return done[-1] if done else None

@@ -1,0 +1,186 @@
+"""Evaluation on the fixed val/test episodes, clean and under the corruptions.
+
+    policy = evaluate.trained_policy(agent_cfg, params, frozen)   # or random_policy(...)
+    runs = evaluate.run_conditions(policy, env_cfg, episodes, ("clean",) + corruptions.ALL, key)
+    table = evaluate.summarise(runs)        # SR/SPL means with 95% bootstrap CIs, and "avg"
+
+Every agent plays every episode once, all episodes batched into one jitted
+`while_loop` per camera setting (it stops when every episode has ended or after
+`eval_max_steps`); the image corruption is picked by `lax.switch` inside the same
+program, so the six image corruptions and the clean run share one compile (Lower FOV is
+a camera setting: one more). Episodes, keys and per-frame corruption draws are the same
+for every model, so comparisons are paired.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from envs import corruptions
+from envs.config import ConfigError, EnvConfig
+from envs.episodes import Episode, pool_size, take
+from envs.tasks import NavEnv
+from spikenav_jax import agents
+from spikenav_jax.config import AgentConfig
+
+CONDITIONS = ("clean",) + corruptions.ALL
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    split: str = "val"
+    episodes_per_scene: int | None = None  # None: every episode of the fixed set
+    greedy: bool = True  # argmax actions (else sampled)
+    severity: int = 5
+    bootstrap: int = 2000  # resamples for the 95% confidence intervals
+    ci: float = 0.95
+
+
+PRESETS = {"smoke": EvalConfig(episodes_per_scene=2, bootstrap=200),
+           "cpu": EvalConfig(episodes_per_scene=10),
+           "paper": EvalConfig()}
+
+
+class Policy(NamedTuple):
+    """carry = init(batch); carry, action = act(carry, obs, first, key)."""
+
+    init: Callable
+    act: Callable
+    name: str
+
+
+def trained_policy(cfg: AgentConfig, params: dict, frozen: dict, greedy: bool = True,
+                   leak=None, threshold=None) -> Policy:
+    agent = agents.make_agent(cfg)
+
+    def act(carry, obs, first, key):
+        feats = agent.apply(frozen, obs["rgb"], method=agent.features)
+        carry, (logits, _) = agent.apply({"params": params}, carry, feats, obs["goal"], first,
+                                         leak, threshold, method=agent.step)
+        action = jnp.argmax(logits, -1) if greedy else jax.random.categorical(key, logits)
+        return carry, action
+
+    return Policy(lambda b: agents.initial_carry(cfg, b), act, cfg.model)
+
+
+def random_policy(num_actions: int) -> Policy:
+    """Uniform over the task's actions (End included)."""
+    def act(carry, obs, first, key):
+        return carry, jax.random.randint(key, first.shape, 0, num_actions)
+
+    return Policy(lambda b: jnp.zeros((b,)), act, "random")
+
+
+def subset(pool: Episode, per_scene: int | None) -> Episode:
+    """The first `per_scene` episodes of each scene of a fixed set (None: all)."""
+    if per_scene is None:
+        return pool
+    ids = np.asarray(pool.scene.scene_id)
+    keep = [i for i in range(len(ids)) if (ids[:i] == ids[i]).sum() < per_scene]
+    return take(pool, jnp.asarray(keep))
+
+
+def _condition_env(cfg: EnvConfig, condition: str) -> EnvConfig:
+    if condition not in CONDITIONS:
+        raise ConfigError(f"condition must be one of {CONDITIONS}, got {condition!r}")
+    over = corruptions.env_overrides(condition) if condition == "lower_fov" else {}
+    cam = dataclasses.replace(cfg.camera, **over)
+    task = dataclasses.replace(cfg.task, max_steps=cfg.task.eval_max_steps)
+    return dataclasses.replace(cfg, camera=cam, task=task)
+
+
+def episode_runner(policy: Policy, cfg: EnvConfig, severity: int = 5):
+    """A jitted fn(episodes, key, corruption_index) -> per-episode metrics (E,) dict:
+    success, spl, path_length, shortest_path, episode_length, distance_to_goal.
+    corruption_index 0 is clean, i > 0 is corruptions.NAMES[i - 1]."""
+    env = NavEnv(cfg, pool=None)
+    image = [lambda k, rgb, ids: rgb] + [
+        (lambda name: lambda k, rgb, ids: corruptions.corrupt(name, k, rgb, severity, ids))(n)
+        for n in corruptions.NAMES]
+
+    def see(state, key, index):
+        ids = state.pipeline_state.episode.scene.scene_id
+        rgb = jax.lax.switch(index, image, key, state.obs["rgb"], ids)
+        return {**state.obs, "rgb": rgb}
+
+    @jax.jit
+    def run(pool: Episode, key, index):
+        n = pool_size(pool)
+        k_reset, k_loop = jax.random.split(key)
+        state = jax.vmap(env.reset_to)(pool, jax.random.split(k_reset, n))
+        zero = jax.tree.map(jnp.zeros_like, state.metrics)
+
+        def cond(c):
+            t, _, _, _, ended, _, _ = c
+            return (t < cfg.task.max_steps) & ~jnp.all(ended)
+
+        def body(c):
+            t, state, carry, first, ended, result, key = c
+            key, k_img, k_act = jax.random.split(key, 3)
+            obs = see(state, k_img, index)
+            carry, action = policy.act(carry, obs, first, k_act)
+            state = jax.vmap(env.step)(state, action)
+            newly = (state.done > 0) & ~ended
+            result = jax.tree.map(lambda r, m: jnp.where(newly, m, r), result, state.metrics)
+            return t + 1, state, carry, jnp.zeros_like(first), ended | newly, result, key
+
+        start = (jnp.int32(0), state, policy.init(n), jnp.ones((n,), bool), jnp.zeros((n,), bool),
+                 zero, k_loop)
+        return jax.lax.while_loop(cond, body, start)[5]
+
+    return run
+
+
+def run_conditions(policy: Policy, cfg: EnvConfig, pool: Episode, conditions, key,
+                   severity: int = 5, log=None) -> dict[str, dict]:
+    """{condition: per-episode metrics (numpy, (E,))}; the same key for every condition
+    and every model, so per-episode draws are paired."""
+    out, runners = {}, {}
+    for cond in conditions:
+        ecfg = _condition_env(cfg, cond)
+        if ecfg not in runners:
+            runners[ecfg] = episode_runner(policy, ecfg, severity)
+        index = corruptions.NAMES.index(cond) + 1 if cond in corruptions.NAMES else 0
+        result = runners[ecfg](pool, key, jnp.int32(index))
+        out[cond] = {k: np.asarray(v) for k, v in result.items()}
+        if log is not None:
+            log(f"  {policy.name:<10} {cond:<14} SR {out[cond]['success'].mean():.3f}  "
+                f"SPL {out[cond]['spl'].mean():.3f}")
+    return out
+
+
+def bootstrap_ci(values: np.ndarray, resamples: int, level: float = 0.95, seed: int = 0):
+    """Percentile bootstrap CI of the mean over the leading (episode) axis; values may be
+    (E,) or (E, K), the latter giving the CI of the mean over K of the per-column means
+    with episodes resampled jointly (paired)."""
+    v = np.asarray(values, np.float64)
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(v), (resamples, len(v)))
+    means = v[idx].mean(axis=1)
+    if means.ndim > 1:
+        means = means.mean(axis=-1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)
+
+
+def summarise(runs: dict[str, dict], resamples: int = 2000, level: float = 0.95) -> dict:
+    """{condition: {"sr", "sr_ci", "spl", "spl_ci", "episodes"}}, plus "avg" over the
+    seven corruptions (the paper's Avg.) where all of them were run."""
+    table = {}
+    for cond, m in runs.items():
+        table[cond] = {"episodes": int(len(m["success"]))}
+        for name, key in (("sr", "success"), ("spl", "spl")):
+            table[cond][name] = float(m[key].mean())
+            table[cond][f"{name}_ci"] = bootstrap_ci(m[key], resamples, level)
+    if all(c in runs for c in corruptions.ALL):
+        table["avg"] = {"episodes": table[corruptions.ALL[0]]["episodes"]}
+        for name, key in (("sr", "success"), ("spl", "spl")):
+            cols = np.stack([runs[c][key] for c in corruptions.ALL], -1)
+            table["avg"][name] = float(cols.mean())
+            table["avg"][f"{name}_ci"] = bootstrap_ci(cols, resamples, level)
+    return table

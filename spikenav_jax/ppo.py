@@ -1,0 +1,309 @@
+"""Recurrent PPO, jitted end to end (the PureJaxRL layout: one update is one pure function).
+
+    algo = PPO(env_cfg, agent_cfg, ppo_cfg)
+    state = algo.init(key, pool, frozen)                     # TrainState (a pytree)
+    state, logs = algo.chunk(state, pool, frozen, updates=8) # jitted lax.scan over updates
+
+One update: a rollout of `rollout` steps over `num_envs` agents of the batched env
+(each step: the frozen backbone's features, which are stored; the agent's step; the env
+step), GAE, then `epochs` passes over `minibatches` minibatches formed over agents (never
+over time), each re-running the recurrent core from the carry the rollout started with.
+The backbone is frozen, so the epochs read its stored output and never run it again.
+
+Two flags, kept apart (conflating them is the classic recurrent-PPO bug):
+- `first[t]`: obs_t starts an episode, so the carry is zeroed before step t;
+- `done[t]`: the episode ended with action a_t, so GAE does not bootstrap v_{t+1}.
+first[t + 1] == done[t]: the same event, read at different steps.
+Time-limit truncation is treated as termination (as AllenAct does).
+
+Leak and threshold live in the TrainState as arrays: `jax.vmap(algo.init)` over keys,
+leaks and thresholds, then `jax.vmap` of the update, trains many SPNs in one program.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from envs import wrappers
+from envs.config import ConfigError, EnvConfig
+from envs.tasks import NavEnv
+from spikenav_jax import agents
+from spikenav_jax.config import AgentConfig
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """AllenAct's RoboTHOR settings (PROTOCOL.md) are the defaults."""
+
+    num_envs: int = 60
+    rollout: int = 128
+    epochs: int = 4
+    minibatches: int = 1
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip: float = 0.1  # policy ratio clip, also the value clip
+    value_coef: float = 0.5
+    entropy_coef: float = 0.01
+    lr: float = 3e-4
+    anneal_lr: bool = True  # linear decay to 0 over the run
+    max_grad_norm: float = 0.5
+    adam_eps: float = 1e-5
+    total_steps: int = 75_000_000  # env steps (all agents)
+    chunk: int = 10  # updates per jitted call: progress, logs, checks between chunks
+    checkpoint_every: int = 5  # chunks between checkpoints (and one at the end)
+    flip: bool = True  # mirror-world augmentation
+
+    @property
+    def steps_per_update(self) -> int:
+        return self.num_envs * self.rollout
+
+    @property
+    def num_updates(self) -> int:
+        return max(1, self.total_steps // self.steps_per_update)
+
+
+# The cpu preset departs from AllenAct where a 2-core machine forces it: 16 agents x 64-step
+# rollouts (not 60 x 128) and 4 minibatches, so that ~1M steps still give ~1,000 gradient
+# steps; the `paper` preset is AllenAct's exactly.
+PRESETS = {
+    "smoke": PPOConfig(num_envs=4, rollout=8, epochs=2, minibatches=2, total_steps=4 * 8 * 4,
+                       chunk=2, checkpoint_every=1),
+    "cpu": PPOConfig(num_envs=16, rollout=64, minibatches=4, total_steps=1_000_000, chunk=8,
+                     checkpoint_every=4),
+    "paper": PPOConfig(),
+}
+TOTAL_STEPS = {("paper", "objectnav"): 300_000_000, ("paper", "pointnav"): 75_000_000}
+
+
+def resolve(preset: str, task: str, **overrides) -> PPOConfig:
+    if preset not in PRESETS:
+        raise ConfigError(f"preset must be one of {tuple(PRESETS)}, got {preset!r}")
+    base = PRESETS[preset]
+    if (preset, task) in TOTAL_STEPS:
+        base = dataclasses.replace(base, total_steps=TOTAL_STEPS[preset, task])
+    names = {f.name for f in dataclasses.fields(PPOConfig)}
+    bad = sorted(set(overrides) - names)
+    if bad:
+        raise ConfigError(f"unknown PPO option {bad[0]!r}; allowed: {sorted(names)}")
+    cfg = dataclasses.replace(base, **overrides)
+    rules = [(cfg.num_envs >= 1, "num_envs", "an integer >= 1"),
+             (cfg.rollout >= 1, "rollout", "an integer >= 1"),
+             (cfg.minibatches >= 1 and cfg.num_envs % cfg.minibatches == 0, "minibatches",
+              f"a divisor of num_envs ({cfg.num_envs})"),
+             (cfg.epochs >= 1, "epochs", "an integer >= 1"),
+             (cfg.total_steps >= 1, "total_steps (--steps)", "an integer >= 1"),
+             (0 < cfg.gamma <= 1 and 0 <= cfg.gae_lambda <= 1, "gamma/gae_lambda", "in (0, 1]"),
+             (cfg.clip > 0, "clip", "> 0"), (cfg.lr > 0, "lr", "> 0"),
+             (cfg.chunk >= 1 and cfg.checkpoint_every >= 1, "chunk/checkpoint_every", ">= 1")]
+    for ok, name, allowed in rules:
+        if not ok:
+            raise ConfigError(f"{name} must be {allowed}")
+    return cfg
+
+
+@struct.dataclass
+class Transition:
+    """One rollout step of all agents; fields (B, ...), stacked to (L, B, ...)."""
+
+    feats: jax.Array  # the frozen backbone's output, batch first (SSE spikes as bool)
+    goal: jax.Array
+    first: jax.Array  # (B,) bool: obs_t starts an episode (carry reset before the step)
+    action: jax.Array
+    logp: jax.Array
+    value: jax.Array
+    reward: jax.Array
+    done: jax.Array  # (B,) bool: the episode ended with this action (GAE cut)
+    success: jax.Array  # the finished episode's metrics where done, else 0
+    spl: jax.Array
+    ep_return: jax.Array
+    spike_rate: jax.Array  # (B,) the SPN's firing rate this step (0 for other cores)
+
+
+@struct.dataclass
+class TrainState:
+    params: dict  # trainable agent params (the backbone is apart, frozen)
+    opt_state: optax.OptState
+    env_state: object  # the batched brax State
+    carry: object  # recurrent state (B, hidden) or a tuple of them
+    first: jax.Array  # (B,) bool
+    ep_return: jax.Array  # (B,) running return of each agent's episode
+    key: jax.Array
+    update: jax.Array  # () int32 updates done
+    leak: jax.Array  # () the SPN's leak and threshold (arrays: vmappable)
+    threshold: jax.Array
+
+
+def gae(reward, value, done, last_value, gamma: float, lam: float):
+    """Generalised advantage estimation over the leading time axis (L, B).
+
+    done[t] cuts the bootstrap from value[t + 1] (or last_value at t = L - 1).
+    Returns (advantages, value targets), each (L, B)."""
+    def body(carry, xs):
+        adv, next_value = carry
+        r, v, d = xs
+        keep = 1.0 - d.astype(jnp.float32)
+        delta = r + gamma * next_value * keep - v
+        adv = delta + gamma * lam * keep * adv
+        return (adv, v), adv
+
+    _, adv = jax.lax.scan(body, (jnp.zeros_like(last_value), last_value), (reward, value, done),
+                          reverse=True)
+    return adv, adv + value
+
+
+class PPO:
+    """The algorithm for one (env, agent, PPO) configuration; methods are pure."""
+
+    def __init__(self, env_cfg: EnvConfig, agent_cfg: AgentConfig, cfg: PPOConfig):
+        cam = env_cfg.camera
+        size = agent_cfg.backbone.input_size
+        if agent_cfg.encoder != "none" and (cam.width, cam.height) != (size, size):
+            raise ConfigError(f"camera {cam.width}x{cam.height} must match the backbone's "
+                              f"input {size}x{size}")
+        if env_cfg.task.task != agent_cfg.task:
+            raise ConfigError(f"env task {env_cfg.task.task!r} != agent task {agent_cfg.task!r}")
+        self.env_cfg, self.agent_cfg, self.cfg = env_cfg, agent_cfg, cfg
+        self.agent = agents.make_agent(agent_cfg)
+        self.base = NavEnv(env_cfg, pool=None)
+        steps = cfg.num_updates * cfg.epochs * cfg.minibatches
+        lr = optax.linear_schedule(cfg.lr, 0.0, steps) if cfg.anneal_lr else cfg.lr
+        self.tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
+                              optax.adam(lr, eps=cfg.adam_eps))
+        self.chunk = jax.jit(self._chunk, static_argnums=3)
+
+    # -- pieces ---------------------------------------------------------------------------
+    def env(self, pool):
+        return wrappers.training_env(self.base, pool, flip=self.cfg.flip, batch_size=None)
+
+    @property
+    def _spiking_feats(self) -> bool:
+        return self.agent_cfg.encoder == "sse"
+
+    def features(self, frozen, rgb):
+        """Frozen backbone -> stored form (B, ...): SSE spikes (T, B, ...) -> (B, T, ...) bool."""
+        f = jax.lax.stop_gradient(self.agent.apply(frozen, rgb, method=self.agent.features))
+        return jnp.moveaxis(f, 0, 1).astype(bool) if self._spiking_feats else f
+
+    def _unstore(self, feats, batch_axis: int):
+        """Stored features -> the agent's layout (SSE: time axis before the batch axis)."""
+        if self._spiking_feats:
+            return jnp.moveaxis(feats, batch_axis + 1, batch_axis).astype(jnp.float32)
+        return feats
+
+    def policy(self, params, carry, feats, goal, first, leak, threshold):
+        """One agent step from stored features. Returns (carry, logits, value, spike_rate)."""
+        (carry, (logits, value)), inter = self.agent.apply(
+            {"params": params}, carry, self._unstore(feats, 0), goal, first, leak, threshold,
+            method=self.agent.step, mutable=["intermediates"])
+        rates = inter.get("intermediates", {}).get("core", {}).get("spike_rate")
+        rate = rates[0] if rates else jnp.zeros_like(value)
+        return carry, logits, value, rate
+
+    # -- the algorithm -------------------------------------------------------------------
+    def init(self, key, pool, frozen, leak=None, threshold=None, params=None) -> TrainState:
+        """A fresh TrainState: agent params (trainable part), optimiser, reset agents."""
+        c, a = self.cfg, self.agent_cfg
+        k_params, k_env, k_run = jax.random.split(key, 3)
+        if params is None:
+            params, _ = agents.split_frozen(agents.init_params(a, k_params))
+        env_state = self.env(pool).reset(jax.random.split(k_env, c.num_envs))
+        f32 = lambda x, default: jnp.asarray(default if x is None else x, jnp.float32)
+        return TrainState(params=params, opt_state=self.tx.init(params), env_state=env_state,
+                          carry=agents.initial_carry(a, c.num_envs),
+                          first=jnp.ones((c.num_envs,), bool),
+                          ep_return=jnp.zeros((c.num_envs,)), key=k_run, update=jnp.int32(0),
+                          leak=f32(leak, a.leak), threshold=f32(threshold, a.threshold))
+
+    def rollout(self, state: TrainState, pool, frozen):
+        """`rollout` steps of every agent. Returns (state after, trajectory (L, B, ...),
+        the carry the rollout started from, bootstrap value (B,))."""
+        env = self.env(pool)
+
+        def step(carry, _):
+            env_state, rec, first, ep_return, key = carry
+            key, k_act = jax.random.split(key)
+            obs = env_state.obs
+            feats = self.features(frozen, obs["rgb"])
+            rec, logits, value, rate = self.policy(state.params, rec, feats, obs["goal"], first,
+                                                   state.leak, state.threshold)
+            action = jax.random.categorical(k_act, logits)
+            logp = jnp.take_along_axis(jax.nn.log_softmax(logits), action[:, None], -1)[:, 0]
+            env_state = env.step(env_state, action)
+            done = env_state.done > 0
+            ep_return = ep_return + env_state.reward
+            m = env_state.metrics
+            tr = Transition(feats=feats, goal=obs["goal"], first=first, action=action, logp=logp,
+                            value=value, reward=env_state.reward, done=done,
+                            success=m["success"] * done, spl=m["spl"] * done,
+                            ep_return=ep_return * done, spike_rate=rate)
+            return (env_state, rec, done, jnp.where(done, 0.0, ep_return), key), tr
+
+        start = (state.env_state, state.carry, state.first, state.ep_return, state.key)
+        (env_state, rec, first, ep_return, key), traj = jax.lax.scan(step, start, None,
+                                                                     self.cfg.rollout)
+        obs = env_state.obs
+        _, _, last_value, _ = self.policy(state.params, rec, self.features(frozen, obs["rgb"]),
+                                          obs["goal"], first, state.leak, state.threshold)
+        after = state.replace(env_state=env_state, carry=rec, first=first, ep_return=ep_return,
+                              key=key)
+        return after, traj, state.carry, last_value
+
+    def loss(self, params, carry0, traj: Transition, adv, target, leak, threshold):
+        """The clipped PPO objective on (L, b) sequences, re-running the core from carry0."""
+        c = self.cfg
+        _, (logits, value) = self.agent.apply({"params": params}, carry0,
+                                              self._unstore(traj.feats, 1), traj.goal, traj.first,
+                                              leak, threshold, method=self.agent.unroll)
+        logp_all = jax.nn.log_softmax(logits)
+        logp = jnp.take_along_axis(logp_all, traj.action[..., None], -1)[..., 0]
+        ratio = jnp.exp(logp - traj.logp)
+        pg = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - c.clip, 1 + c.clip) * adv).mean()
+        v_clipped = traj.value + jnp.clip(value - traj.value, -c.clip, c.clip)
+        v_loss = 0.5 * jnp.maximum((value - target) ** 2, (v_clipped - target) ** 2).mean()
+        entropy = -(jnp.exp(logp_all) * logp_all).sum(-1).mean()
+        total = pg + c.value_coef * v_loss - c.entropy_coef * entropy
+        aux = {"policy_loss": pg, "value_loss": v_loss, "entropy": entropy,
+               "approx_kl": ((ratio - 1) - jnp.log(ratio)).mean(),
+               "clip_frac": (jnp.abs(ratio - 1) > c.clip).mean()}
+        return total, aux
+
+    def update(self, state: TrainState, pool, frozen):
+        """One PPO update (rollout, GAE, epochs x minibatches). Returns (state, logs)."""
+        c = self.cfg
+        state, traj, carry0, last_value = self.rollout(state, pool, frozen)
+        adv, target = gae(traj.reward, traj.value, traj.done, last_value, c.gamma, c.gae_lambda)
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        grad_fn = jax.value_and_grad(self.loss, has_aux=True)
+
+        def minibatch(carry, idx):
+            params, opt_state = carry
+            pick = lambda x: jnp.take(x, idx, axis=1)  # agents are axis 1 of (L, B, ...)
+            (total, aux), grads = grad_fn(params, jax.tree.map(lambda x: x[idx], carry0),
+                                          jax.tree.map(pick, traj), pick(adv), pick(target),
+                                          state.leak, state.threshold)
+            updates, opt_state = self.tx.update(grads, opt_state, params)
+            aux = {**aux, "loss": total, "grad_norm": optax.global_norm(grads)}
+            return (optax.apply_updates(params, updates), opt_state), aux
+
+        def epoch(carry, key):
+            perm = jax.random.permutation(key, c.num_envs).reshape(c.minibatches, -1)
+            return jax.lax.scan(minibatch, carry, perm)
+
+        key, k_perm = jax.random.split(state.key)
+        (params, opt_state), aux = jax.lax.scan(epoch, (state.params, state.opt_state),
+                                                jax.random.split(k_perm, c.epochs))
+        state = state.replace(params=params, opt_state=opt_state, key=key, update=state.update + 1)
+        episodes = traj.done.sum()
+        logs = {k: v.mean() for k, v in aux.items()}
+        logs.update(reward=traj.reward.mean(), episodes=episodes, success_sum=traj.success.sum(),
+                    spl_sum=traj.spl.sum(), return_sum=traj.ep_return.sum(),
+                    spike_rate=traj.spike_rate.mean())
+        return state, logs
+
+    def _chunk(self, state: TrainState, pool, frozen, updates: int):
+        return jax.lax.scan(lambda s, _: self.update(s, pool, frozen), state, None, updates)

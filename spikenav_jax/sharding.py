@@ -1,0 +1,37 @@
+"""Data-parallel placement: the agent batch split across all local devices.
+
+    mesh = sharding.mesh()                       # every local device on one "data" axis
+    state = sharding.place(state, mesh)
+
+Per-agent arrays (leading axis num_envs: env states, recurrent carries, flags) are split
+along that axis; parameters and optimiser state are replicated. Jitted PPO then runs
+SPMD: XLA partitions the rollout and the loss by agents and averages the gradients with
+an all-reduce, so one device and N devices give the same update up to float
+reassociation. Many hosts: call `jax.distributed.initialize()` first in each process
+(see the README); `jax.devices()` then spans the hosts and the same code applies.
+"""
+from __future__ import annotations
+
+import jax
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+
+def mesh(devices=None) -> Mesh:
+    return Mesh(np.array(devices if devices is not None else jax.devices()), ("data",))
+
+
+def place(state, mesh_: Mesh):
+    """Puts a `ppo.TrainState` on the mesh: its per-agent fields (env state, carry,
+    flags, returns; leading axis num_envs) split over "data", the rest replicated.
+    num_envs must divide evenly over the devices."""
+    n = mesh_.devices.size
+    num_envs = state.first.shape[0]
+    if num_envs % n:
+        from envs.config import ConfigError
+        raise ConfigError(f"num_envs ({num_envs}) must be a multiple of the device count ({n})")
+    split, whole = NamedSharding(mesh_, P("data")), NamedSharding(mesh_, P())
+    per_agent = lambda tree: jax.tree.map(lambda x: jax.device_put(x, split), tree)
+    return jax.tree.map(lambda x: jax.device_put(x, whole), state).replace(
+        env_state=per_agent(state.env_state), carry=per_agent(state.carry),
+        first=per_agent(state.first), ep_return=per_agent(state.ep_return))

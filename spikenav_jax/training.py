@@ -1,0 +1,145 @@
+"""The training loop around PPO's jitted chunks: pool refreshes, progress, checkpoints,
+divergence checks, resumption.
+
+    result = training.run(algo, frozen, seed=0, run_dir=out, resume=True, log=print)
+    result.state, result.curve, result.timings
+
+Chunks are `cfg.chunk` updates (the last may be shorter); the chunk boundaries, the
+training pool of each chunk (refreshed every `pool_every` chunks with fresh train
+scenes) and every key follow from the update index alone, so a run resumed from a
+checkpoint ends bitwise equal to an uninterrupted one on the same machine.
+"""
+from __future__ import annotations
+
+import functools
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from envs import episodes
+from envs.config import EnvConfig
+from spikenav_jax import checkpoints, sharding
+from spikenav_jax.ppo import PPO, TrainState
+
+
+class TrainingDiverged(RuntimeError):
+    """A NaN or Inf in the loss or the parameters; the last good checkpoint is kept."""
+
+
+@dataclass
+class Result:
+    state: TrainState
+    curve: list[dict]
+    timings: dict = field(default_factory=dict)
+    resumed_from: int | None = None
+
+
+@functools.lru_cache(maxsize=8)
+def _pool(cfg: EnvConfig, round_: int):
+    return episodes.train_pool(cfg, round_)
+
+
+def pool_for(cfg: EnvConfig, chunk_index: int, pool_every: int):
+    """The training pool of a chunk: round chunk_index // pool_every (0: never refreshed)."""
+    return _pool(cfg, chunk_index // pool_every if pool_every > 0 else 0)
+
+
+def schedule(num_updates: int, chunk: int) -> list[tuple[int, int]]:
+    """(first update, length) of every chunk."""
+    return [(u, min(chunk, num_updates - u)) for u in range(0, num_updates, chunk)]
+
+
+def curve_rows(logs: dict, first_update: int, steps_per_update: int) -> list[dict]:
+    """Per-update rows from a chunk's stacked logs (host numpy)."""
+    logs = {k: np.asarray(v) for k, v in logs.items()}
+    rows = []
+    for i in range(len(logs["loss"])):
+        eps = float(logs["episodes"][i])
+        ratio = lambda name: float(logs[name][i]) / eps if eps > 0 else None
+        rows.append({"update": first_update + i + 1, "steps": (first_update + i + 1) * steps_per_update,
+                     "episodes": int(eps), "success": ratio("success_sum"), "spl": ratio("spl_sum"),
+                     "return": ratio("return_sum"),
+                     **{k: float(logs[k][i]) for k in ("reward", "loss", "policy_loss", "value_loss",
+                                                       "entropy", "approx_kl", "clip_frac",
+                                                       "grad_norm", "spike_rate")}})
+    return rows
+
+
+def _finite(state: TrainState, logs: dict) -> bool:
+    ok = bool(np.all(np.isfinite(np.asarray(logs["loss"]))))
+    return ok and all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(state.params))
+
+
+def summary_line(rows: list[dict], window: int = 10) -> str:
+    """Reward and SR/SPL over the episodes of the last `window` updates."""
+    last = rows[-window:]
+    eps = sum(r["episodes"] for r in last)
+    sr = sum((r["success"] or 0) * r["episodes"] for r in last) / eps if eps else float("nan")
+    spl = sum((r["spl"] or 0) * r["episodes"] for r in last) / eps if eps else float("nan")
+    reward = np.mean([r["reward"] for r in last])
+    return f"reward/step {reward:+.4f}  SR {sr:.3f}  SPL {spl:.3f} ({eps} episodes)"
+
+
+def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, resume: bool = False,
+        fingerprint: str = "", pool_every: int = 0, log=print, leak=None, threshold=None,
+        stop_after: int | None = None, devices=None) -> Result:
+    """Trains to `algo.cfg.num_updates` updates. With `run_dir`, checkpoints every
+    `checkpoint_every` chunks and at the end; `resume` continues from the newest
+    complete checkpoint there. `stop_after` (tests) stops after that many chunks,
+    as a kill would. The agent batch is sharded over `devices` (default: all local
+    devices; see `sharding`)."""
+    c = algo.cfg
+    plan = schedule(c.num_updates, c.chunk)
+    t_start = time.perf_counter()
+    init = jax.jit(algo.init)
+    pool0 = pool_for(algo.env_cfg, 0, pool_every)
+    state = None
+    curve: list[dict] = []
+    resumed = None
+    if resume and run_dir is not None and checkpoints.latest(run_dir) is not None:
+        target = jax.eval_shape(init, jax.random.PRNGKey(seed), pool0, frozen, leak, threshold)
+        state, meta = checkpoints.load(checkpoints.latest(run_dir), target, fingerprint)
+        curve, resumed = meta["curve"], int(meta["update"])
+        log(f"resumed from update {resumed} ({checkpoints.latest(run_dir)})")
+    if state is None:
+        state = init(jax.random.PRNGKey(seed), pool0, frozen, leak, threshold)
+    devices = jax.devices() if devices is None else devices
+    if len(devices) > 1:
+        state = sharding.place(state, sharding.mesh(devices))
+    timings = {"compile_s": 0.0, "train_s": 0.0}
+    steps_done = 0
+    for index, (first, length) in enumerate(plan):
+        if first + length <= int(state.update):
+            continue  # done before the checkpoint we resumed from
+        pool = pool_for(algo.env_cfg, index, pool_every)
+        t0 = time.perf_counter()
+        new_state, logs = algo.chunk(state, pool, frozen, length)
+        jax.block_until_ready(logs)
+        dt = time.perf_counter() - t0
+        if not _finite(new_state, logs):
+            raise TrainingDiverged(f"training diverged at update {first + 1}-{first + length}: NaN or Inf "
+                                   f"in the loss or parameters; the last good checkpoint is kept"
+                                   + (f" in {run_dir}/checkpoints" if run_dir else ""))
+        state = new_state
+        rows = curve_rows(logs, first, c.steps_per_update)
+        for r in rows:
+            r["wall_s"] = round(time.perf_counter() - t_start, 2)
+        curve += rows
+        steps_done += length * c.steps_per_update
+        timings["train_s"] += dt
+        done = first + length
+        bar = "#" * int(20 * done / c.num_updates)
+        log(f"[{bar:<20}] update {done}/{c.num_updates}  steps {done * c.steps_per_update:,}  "
+            f"{length * c.steps_per_update / dt:,.0f} steps/s  {summary_line(curve)}")
+        last = index == len(plan) - 1
+        if run_dir is not None and ((index + 1) % c.checkpoint_every == 0 or last):
+            checkpoints.save(run_dir, state, {"fingerprint": fingerprint, "update": done, "curve": curve})
+        if stop_after is not None and index + 1 >= stop_after:
+            break
+    timings["wall_s"] = time.perf_counter() - t_start
+    return Result(state=state, curve=curve, timings=timings, resumed_from=resumed)
+
