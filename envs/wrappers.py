@@ -67,7 +67,11 @@ def flip_obs(obs: dict, flip: jax.Array, pointnav: bool) -> dict:
     out = dict(obs)
     for name in ("rgb", "depth"):
         if name in obs:
-            out[name] = jnp.where(flip, obs[name][:, ::-1], obs[name])
+            # a column gather, not where(flip, x[:, ::-1], x): XLA's CPU fusion would
+            # evaluate the whole fused renderer for both branches (measured 7x slower)
+            w = obs[name].shape[1]
+            cols = jnp.where(flip, jnp.arange(w)[::-1], jnp.arange(w))
+            out[name] = jnp.take(obs[name], cols, axis=1)
     if pointnav:
         out["goal"] = obs["goal"] * jnp.where(flip, jnp.array([1.0, -1.0]), 1.0)
     return out

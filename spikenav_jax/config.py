@@ -77,7 +77,7 @@ _PRESETS = {
                   time_steps=2, hidden=32, compress=(16, 8), goal_dim=8, fusion=(16, 8)),
     "cpu": dict(backbone=BackboneConfig(stem="small", stem_width=16, widths=(16, 32, 64),
                                         blocks=(1, 1, 1), strides=(1, 2, 2), input_size=56),
-                hidden=256),
+                hidden=256, compress=(64, 32), fusion=(64, 32)),
     "paper": dict(),
 }
 

@@ -42,7 +42,7 @@ class EvalConfig:
 
 
 PRESETS = {"smoke": EvalConfig(episodes_per_scene=2, bootstrap=200),
-           "cpu": EvalConfig(episodes_per_scene=10),
+           "cpu": EvalConfig(episodes_per_scene=7),
            "paper": EvalConfig()}
 
 

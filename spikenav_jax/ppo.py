@@ -67,13 +67,13 @@ class PPOConfig:
         return max(1, self.total_steps // self.steps_per_update)
 
 
-# The cpu preset departs from AllenAct where a 2-core machine forces it: 16 agents x 64-step
-# rollouts (not 60 x 128) and 4 minibatches, so that ~1M steps still give ~1,000 gradient
+# The cpu preset departs from AllenAct where a 2-core machine forces it: 32 agents x 64-step
+# rollouts (not 60 x 128) and 4 minibatches, so that 0.5M steps still give ~1,000 gradient
 # steps; the `paper` preset is AllenAct's exactly.
 PRESETS = {
     "smoke": PPOConfig(num_envs=4, rollout=8, epochs=2, minibatches=2, total_steps=4 * 8 * 4,
                        chunk=2, checkpoint_every=1),
-    "cpu": PPOConfig(num_envs=16, rollout=64, minibatches=4, total_steps=1_000_000, chunk=8,
+    "cpu": PPOConfig(num_envs=32, rollout=64, minibatches=4, total_steps=500_000, chunk=8,
                      checkpoint_every=4),
     "paper": PPOConfig(),
 }
