@@ -287,7 +287,7 @@ class PPO:
                                           jax.tree.map(pick, traj), pick(adv), pick(target),
                                           state.leak, state.threshold)
             updates, opt_state = self.tx.update(grads, opt_state, params)
-            aux = {**aux, "loss": total, "grad_norm": optax.global_norm(grads)}
+            aux = {**aux, "loss": total, "grad_norm": optax.tree.norm(grads)}
             return (optax.apply_updates(params, updates), opt_state), aux
 
         def epoch(carry, key):

@@ -1,0 +1,105 @@
+"""The training loop: resume equals uninterrupted (bitwise), determinism, refused
+checkpoints, the divergence guard, and data-parallel sharding over two devices."""
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+import envs
+from spikenav_jax import agents, checkpoints, config, ppo, training
+
+
+@pytest.fixture(scope="module")
+def algo():
+    """The blind smoke PPO: 4 updates in 2 chunks of 2, a checkpoint after each chunk."""
+    a_cfg = config.resolve("blind", "pointnav", "smoke")
+    e_cfg = envs.resolve("pointnav", "smoke", width=8, height=8, depth=False)
+    return ppo.PPO(e_cfg, a_cfg, ppo.resolve("smoke", "pointnav"))
+
+
+def leaves(state):
+    return [np.asarray(x) for x in jax.tree.leaves(state)]
+
+
+def run(algo, run_dir=None, **kw):
+    return training.run(algo, {}, seed=1, run_dir=run_dir, fingerprint="fp", log=lambda *_: None, **kw)
+
+
+def test_same_seed_same_result_and_resume_equals_uninterrupted(algo, tmp_path):
+    whole = run(algo, tmp_path / "whole")
+    again = run(algo)
+    for a, b in zip(leaves(whole.state), leaves(again.state)):
+        np.testing.assert_array_equal(a, b)
+    assert [p.name for p in checkpoints.complete(tmp_path / "whole")] == ["00000002", "00000004"]
+
+    killed = run(algo, tmp_path / "cut", stop_after=1)  # as if killed after the first chunk
+    assert int(killed.state.update) == 2
+    resumed = run(algo, tmp_path / "cut", resume=True)
+    assert resumed.resumed_from == 2
+    for a, b in zip(leaves(whole.state), leaves(resumed.state)):
+        np.testing.assert_array_equal(a, b)
+    strip = lambda curve: [{k: v for k, v in r.items() if k != "wall_s"} for r in curve]
+    assert strip(resumed.curve) == strip(whole.curve)
+
+
+def test_truncated_and_foreign_checkpoints_are_refused(algo, tmp_path):
+    run(algo, tmp_path)
+    last = checkpoints.latest(tmp_path)
+    with pytest.raises(checkpoints.CheckpointError, match="another configuration"):
+        training.run(algo, {}, seed=1, run_dir=tmp_path, resume=True, fingerprint="other",
+                     log=lambda *_: None)
+    for f in (last / "state").rglob("*"):
+        if f.is_file() and f.stat().st_size > 100:
+            f.write_bytes(f.read_bytes()[:20])  # truncate the array data
+    with pytest.raises(checkpoints.CheckpointError, match="unreadable"):
+        run(algo, tmp_path, resume=True)
+    (last / "meta.json").unlink()
+    with pytest.raises(checkpoints.CheckpointError, match="incomplete"):
+        checkpoints.load(last, None, "fp")
+
+
+def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(algo, tmp_path, monkeypatch):
+    real = algo.chunk
+    calls = []
+
+    def poisoned(state, pool, frozen, n):
+        state, logs = real(state, pool, frozen, n)
+        calls.append(n)
+        if len(calls) == 2:
+            logs = {**logs, "loss": logs["loss"] * np.nan}
+        return state, logs
+
+    monkeypatch.setattr(algo, "chunk", poisoned)
+    with pytest.raises(training.TrainingDiverged, match="update 3-4"):
+        run(algo, tmp_path)
+    assert [p.name for p in checkpoints.complete(tmp_path)] == ["00000002"]
+
+
+SHARDED = textwrap.dedent("""
+    import jax, numpy as np, envs
+    from spikenav_jax import config, ppo, training
+    assert len(jax.devices()) == 2
+    a = config.resolve("blind", "pointnav", "smoke")
+    e = envs.resolve("pointnav", "smoke", width=8, height=8, depth=False)
+    algo = ppo.PPO(e, a, ppo.resolve("smoke", "pointnav"))
+    one = training.run(algo, {}, seed=2, log=lambda *_: None, devices=jax.devices()[:1])
+    two = training.run(algo, {}, seed=2, log=lambda *_: None, devices=jax.devices())
+    shards = {len(x.sharding.device_set) for x in jax.tree.leaves(two.state.env_state)}
+    assert shards == {2}, shards
+    for x, y in zip(jax.tree.leaves(one.state.params), jax.tree.leaves(two.state.params)):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=2e-4, atol=2e-6)
+    print("ok")
+""")
+
+
+def test_sharded_over_two_devices_equals_one_device():
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, "-c", SHARDED], capture_output=True, text=True, cwd=root,
+                       env=env, timeout=600)
+    assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr[-3000:]
