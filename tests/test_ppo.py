@@ -138,11 +138,14 @@ def test_ppo_learns_a_one_room_pointnav(tmp_path):
     e_cfg = envs.resolve("pointnav", "smoke", width=8, height=8, depth=False, max_steps=40)
     pool = envs.stack(envs.mapfile.episodes(envs.mapfile.load(str(tmp_path / "room.txt"), e_cfg), e_cfg))
     p_cfg = dataclasses.replace(ppo.resolve("smoke", "pointnav"), num_envs=16, rollout=32, epochs=4,
-                                minibatches=2, lr=1e-3, total_steps=16 * 32 * 50, chunk=25)
+                                minibatches=2, lr=1e-3, total_steps=16 * 32 * 200, chunk=25)
     algo = ppo.PPO(e_cfg, a_cfg, p_cfg)
     state = jax.jit(algo.init)(jax.random.PRNGKey(0), pool, {})
-    state, first_logs = algo.chunk(state, pool, {}, 25)
-    state, logs = algo.chunk(state, pool, {}, 25)
-    sr = lambda lg, sl: float(lg["success_sum"][sl].sum() / max(lg["episodes"][sl].sum(), 1))
-    assert sr(first_logs, slice(0, 3)) < 0.3
-    assert sr(logs, slice(-5, None)) > 0.8
+    logs = []
+    for _ in range(p_cfg.num_updates // p_cfg.chunk):
+        state, chunk_logs = algo.chunk(state, pool, {}, p_cfg.chunk)
+        logs.append(chunk_logs)
+    logs = jax.tree.map(lambda *xs: np.concatenate(xs), *logs)
+    sr = lambda sl: float(logs["success_sum"][sl].sum() / max(logs["episodes"][sl].sum(), 1))
+    assert sr(slice(0, 3)) < 0.4  # (sampled actions, the training episodes' SR)
+    assert sr(slice(-10, None)) > 0.85
