@@ -3,6 +3,7 @@
     python -m experiments.bench env --json        # batched env step, several batch sizes
     python -m experiments.bench corruptions       # each corruption beside the render, per frame
     python -m experiments.bench models            # encoder forward frames/s vs the measured peak
+    python -m experiments.bench train --json      # PPO end to end: env steps/s, time split, memory
     XLA_FLAGS=--xla_force_host_platform_device_count=2 python -m experiments.bench env
 
 With several devices the agent batch is sharded across them (data parallel).
@@ -179,7 +180,75 @@ def bench_models(args, preset: str) -> dict:
     return results
 
 
-BENCHES = {"env": bench_env, "corruptions": bench_corruptions, "models": bench_models}
+def _best_seconds(fn, args, repeats: int = 3) -> float:
+    """The best of `repeats` wall times of an already compiled fn(*args)."""
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def bench_train(args, preset: str) -> dict:
+    """One PPO update of SpikingNav and ANNNav at the preset (its agents, rollout, epochs),
+    end to end, and its parts timed apart on the same inputs: the env alone (random
+    actions), the frozen backbone alone over the rollout's frames, and the PPO epochs
+    (loss, gradients, Adam) on the stored rollout. Backbones with initial weights (the
+    cost of dense compute does not depend on them)."""
+    from spikenav_jax import agents, config, ppo
+
+    results = {"preset": preset, "task": args.task, "models": {}}
+    for model in ("spikingnav", "annnav"):
+        a_cfg = config.resolve(model, args.task, preset)
+        size = a_cfg.backbone.input_size
+        e_cfg = envs.resolve(args.task, preset, width=size, height=size, depth=False)
+        p_cfg = ppo.resolve(preset, args.task)
+        algo = ppo.PPO(e_cfg, a_cfg, p_cfg)
+        pool = envs.train_pool(e_cfg)
+        _, frozen = agents.split_frozen(agents.init_params(a_cfg, jax.random.PRNGKey(0)))
+        state = jax.jit(algo.init)(jax.random.PRNGKey(1), pool, frozen)
+        t0 = time.perf_counter()
+        update = jax.jit(algo.update).lower(state, pool, frozen).compile()
+        compile_s = time.perf_counter() - t0
+        mem = update.memory_analysis()
+        state, _ = update(state, pool, frozen)
+        total = _best_seconds(update, (state, pool, frozen))
+
+        env = algo.env(pool)
+        n, L = p_cfg.num_envs, p_cfg.rollout
+
+        def env_only(s, key):
+            body = lambda s, k: (env.step(s, jax.random.randint(k, (n,), 0, a_cfg.num_actions)), None)
+            return jax.lax.scan(body, s, jax.random.split(key, L))[0].reward
+
+        env_s = _best_seconds(jax.jit(env_only), (state.env_state, jax.random.PRNGKey(2)))
+        frames = jax.random.randint(jax.random.PRNGKey(3), (L, n, size, size, 3), 0, 256).astype(jnp.uint8)
+        backbone = jax.jit(lambda fr: jax.lax.map(lambda x: algo.features(frozen, x), fr))
+        jax.block_until_ready(backbone(frames))
+        backbone_s = _best_seconds(backbone, (frames,))
+        rollout = jax.jit(algo.rollout)
+        jax.block_until_ready(rollout(state, pool, frozen))
+        rollout_s = _best_seconds(rollout, (state, pool, frozen))
+        steps = p_cfg.steps_per_update
+        row = {"env_steps_per_s": steps / total, "update_s": total, "compile_s": compile_s,
+               "split_s": {"env": env_s, "backbone": backbone_s,
+                           "policy_in_rollout": max(rollout_s - env_s - backbone_s, 0.0),
+                           "ppo_epochs": max(total - rollout_s, 0.0)},
+               "xla_memory_mb": (mem.temp_size_in_bytes + mem.argument_size_in_bytes
+                                 + mem.output_size_in_bytes) / 2**20 if mem is not None else None,
+               "peak_rss_mb": _peak_rss_mb(), "num_envs": n, "rollout": L, "epochs": p_cfg.epochs,
+               "minibatches": p_cfg.minibatches}
+        results["models"][model] = row
+        split = ", ".join(f"{k} {v / total:.0%}" for k, v in row["split_s"].items())
+        print(f"  {model:<10} {row['env_steps_per_s']:7.0f} env steps/s  (one update of {steps} steps: "
+              f"{total:.2f} s; {split}; XLA {row['xla_memory_mb'] or 0:.0f} MB, "
+              f"peak RSS {row['peak_rss_mb']:.0f} MB)", flush=True)
+    return results
+
+
+BENCHES = {"env": bench_env, "corruptions": bench_corruptions, "models": bench_models,
+           "train": bench_train}
 
 
 def main():

@@ -49,3 +49,37 @@ def test_bad_input_exits_2_with_one_line(root, tmp_path, args, words):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and words in lines[0], r.stderr
     assert not (tmp_path / "x").exists()  # nothing half-written
+
+
+def test_pointnav_trains_evaluates_and_writes_results(root, tmp_path):
+    out = tmp_path / "pn"
+    r = run("experiments.pointnav", "--preset", "smoke", "--seed", "0", "--out", str(out), "--json", cwd=root)
+    assert r.returncode == 0, r.stderr[-3000:]
+    results = json.loads(r.stdout.strip().splitlines()[-1])
+    assert json.loads((out / "results.json").read_text()) == results
+    from envs import corruptions
+    assert set(results["eval"]) == {"clean", "avg", *corruptions.ALL}
+    assert set(results["baselines"]) == {"random", "blind"}
+    for row in list(results["eval"].values()) + list(results["baselines"].values()):
+        lo, hi = row["sr_ci"]
+        assert 0 <= lo <= row["sr"] <= hi <= 1 and row["episodes"] == results["eval"]["clean"]["episodes"]
+    assert len(results["curve"]) == 4 and results["curve"][-1]["steps"] == results["env_steps"]
+    assert (out / "training_curve.png").stat().st_size > 1000 and (out / "robustness.png").exists()
+    assert (out / "checkpoints").exists() and "ppo" in json.loads((out / "config.json").read_text())["config"]
+    again = run("experiments.pointnav", "--preset", "smoke", "--out", str(out), cwd=root)
+    assert again.returncode == 2 and "--resume" in again.stderr  # an existing run is not overwritten
+
+
+@pytest.mark.parametrize("args, words", [
+    (("--steps", "0"), "--steps must be an integer >= 1"),
+    (("--num-envs", "3"), "minibatches must be a divisor of num_envs (3)"),
+    (("--leak", "1.5"), "leak must be in (0, 1)"),
+    (("--threshold", "0"), "threshold must be > 0"),
+    (("--model", "transformer"), "--model: invalid choice"),
+])
+def test_navigation_bad_input_exits_2_with_one_line(root, tmp_path, args, words):
+    r = run("experiments.objectnav", "--preset", "smoke", *args, "--out", str(tmp_path / "x"), cwd=root)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and words in lines[0], r.stderr
+    assert not (tmp_path / "x").exists()

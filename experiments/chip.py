@@ -1,0 +1,220 @@
+"""The SSE on one Thruster-V2 core: cycles, current and energy per sample, per layer, dense
+and event-driven, calibrated on the paper's measurement; and the operation accounting of
+every variant.
+
+    python -m experiments.chip --preset paper [--checkpoint runs/objectnav/...] [--json]
+
+Inputs: 5 repeats x 128 rendered val observations (each an episode's first view) with
+their target tokens, as the paper measured. Weights: the frozen pretrained backbone
+(initial weights where none exists for the preset, said in the output) and, with
+--checkpoint, the trained compressor/fusion/goal embedding of a navigation run.
+Writes results.json, layers.csv, layers.png.
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import orbax.checkpoint as ocp
+
+import envs
+from envs.episodes import eval_set, take
+from envs.tasks import NavEnv
+from experiments import cli
+from hw import accounting, core, graph
+from spikenav_jax import agents, checkpoints, config, pretrain
+
+
+def sse_fn(cfg: config.AgentConfig):
+    """The deployed module: backbone, target-token encoding and fusion (no policy)."""
+    agent = agents.make_agent(cfg)
+
+    def sse(variables, rgb, goal):
+        feats = agent.apply(variables, rgb, method=agent.features)
+        return agent.apply(variables, feats, goal, method=lambda m, f, g: m.encoder.fuse(f, g))
+
+    return sse
+
+
+def step_fn(cfg: config.AgentConfig):
+    """One whole navigation step of a variant (encoder, core, heads)."""
+    agent = agents.make_agent(cfg)
+
+    def step(variables, rgb, goal):
+        feats = agent.apply(variables, rgb, method=agent.features)
+        carry = agents.initial_carry(cfg, rgb.shape[0])
+        return agent.apply(variables, carry, feats, goal, jnp.zeros((rgb.shape[0],), bool), method=agent.step)
+
+    return step
+
+
+def variables_for(cfg: config.AgentConfig, preset: str, checkpoint=None, log=print):
+    variables = agents.init_params(cfg, jax.random.PRNGKey(0))
+    spiking = cfg.encoder == "sse"
+    found = pretrain.find(pretrain.setup(cfg, spiking, preset)[0], spiking)
+    source = "initial weights (no pretrained backbone for this preset)"
+    if found is not None:
+        pre, _ = pretrain.load(found, cfg, spiking)
+        frozen = agents.frozen_from_pretrained(pre)
+        variables = {"params": {**variables["params"], "encoder": {**variables["params"]["encoder"],
+                                                                   **frozen["params"]["encoder"]}},
+                     "batch_stats": frozen["batch_stats"]}
+        source = f"pretrained backbone {found.name}"
+    if checkpoint is not None:
+        last = checkpoints.latest(checkpoint)
+        if last is None:
+            raise cli.UsageError(f"--checkpoint {checkpoint}: no complete checkpoint there")
+        try:
+            trained = ocp.StandardCheckpointer().restore(last / "state")["params"]
+        except Exception as err:  # orbax raises several types for damaged trees
+            raise cli.UsageError(f"--checkpoint {checkpoint}: unreadable ({type(err).__name__})") from None
+        try:
+            merged = jax.tree.map(lambda a, b: jnp.asarray(b, a.dtype).reshape(a.shape),
+                                  {k: v for k, v in variables["params"].items()},
+                                  {**trained, "encoder": {**trained["encoder"],
+                                                          "backbone": variables["params"]["encoder"]["backbone"]}})
+        except (ValueError, TypeError, KeyError):
+            raise cli.UsageError(f"--checkpoint {checkpoint}: not a {cfg.model} run of this preset") from None
+        variables = {**variables, "params": merged}
+        source += f" + trained weights from {last}"
+    log(f"weights: {source}")
+    return variables, source
+
+
+def observations(cfg: config.AgentConfig, preset: str, batch: int, repeats: int):
+    """repeats x (rgb (batch, H, W, 3) uint8, goal (batch,)): val episodes' first views."""
+    size = cfg.backbone.input_size
+    e_cfg = envs.resolve("objectnav", preset, width=size, height=size, depth=False)
+    pool = eval_set(e_cfg, "val")
+    n = int(pool.episode_id.shape[0])
+    reset = jax.jit(jax.vmap(NavEnv(e_cfg, None).reset_to))
+    out = []
+    for r in range(repeats):
+        idx = (jnp.arange(batch) + r * batch) % n
+        state = reset(take(pool, idx), jax.random.split(jax.random.PRNGKey(r), batch))
+        out.append((state.obs["rgb"], state.obs["goal"]))
+    return out
+
+
+def calibrated_core(log=print) -> tuple[core.CoreConfig, dict]:
+    """The core fitted on the paper-preset SSE (dense mode needs shapes only)."""
+    cfg = config.resolve("spikingnav", "objectnav", "paper")
+    variables = agents.init_params(cfg, jax.random.PRNGKey(0))
+    rgb, goal = agents.dummy_inputs(cfg, 1)
+    layers = graph.inventory(sse_fn(cfg), variables, rgb, goal)
+    fitted = core.calibrate(layers, core.PRESETS["thruster_v2"], batch=1)
+    check = core.estimate(layers, fitted, "dense", 1)
+    log(f"calibration on the paper-preset SSE: efficiency {fitted.efficiency:.4f}, "
+        f"i_compute {fitted.i_compute_ma:.1f} mA (fitted); energy check {check['energy_j']:.3f} J "
+        f"(paper {core.PAPER['energy_j']} J)")
+    return fitted, {"fitted": {"efficiency": fitted.efficiency, "i_compute_ma": fitted.i_compute_ma},
+                    "paper_preset_dense": {k: check[k] for k in ("cycles_per_sample", "current_ma", "energy_j")}}
+
+
+def main():
+    p = cli.parser("chip", __doc__.splitlines()[0])
+    p.add_argument("--checkpoint", default=None, help="a navigation run folder (its trained weights)")
+    p.add_argument("--batch", type=int, default=128)
+    p.add_argument("--repeats", type=int, default=5)
+    args = p.parse_args()
+    if args.batch < 1 or args.repeats < 1:
+        raise cli.UsageError("--batch and --repeats must be >= 1")
+    preset = cli.resolve_preset(args)
+    out = args.out or cli.default_out("chip", preset, f"seed{args.seed}")
+    fitted, calibration = calibrated_core()
+    cfg = config.resolve("spikingnav", "objectnav", preset)
+    variables, source = variables_for(cfg, preset, args.checkpoint)
+    inputs = observations(cfg, preset, args.batch, args.repeats)
+
+    per_mode = {m: [] for m in core.MODES}
+    layers = None
+    for rgb, goal in inputs:
+        layers = graph.inventory(sse_fn(cfg), variables, rgb, goal)
+        for mode in core.MODES:
+            per_mode[mode].append(core.estimate(layers, fitted, mode, args.batch))
+    table = {}
+    for mode, runs in per_mode.items():
+        cyc = np.array([r["cycles_per_sample"] for r in runs])
+        cur = np.array([r["current_ma"] for r in runs])
+        en = np.array([r["energy_j"] for r in runs])
+        table[mode] = {"voltage_v": fitted.voltage_v, "frequency_hz": fitted.frequency_hz,
+                       "cycles_per_sample": float(cyc.mean()), "cycles_std": float(cyc.std()),
+                       "current_ma": float(cur.mean()), "current_std_ma": float(cur.std()),
+                       "energy_j": float(en.mean()), "energy_std_j": float(en.std())}
+    last = per_mode["dense"][-1]["layers"], per_mode["event"][-1]["layers"]
+    rows = [{"layer": d["name"], "kind": d["kind"], "input_spike_rate": d["input_rate"], "binary_input": d["binary"],
+             "dense_cycles": d["cycles"], "dense_energy_j": d["energy_j"], "event_cycles": e["cycles"],
+             "event_energy_j": e["energy_j"]} for d, e in zip(*last)]
+
+    variants = {}
+    for model in config.MODELS:
+        v_cfg = config.resolve(model, "objectnav", preset)
+        v_vars, _ = variables_for(v_cfg, preset, log=lambda *_: None)
+        rgb, goal = inputs[0][0][:8], inputs[0][1][:8]
+        v_layers = graph.inventory(step_fn(v_cfg), v_vars, rgb, goal)
+        variants[model] = {**accounting.operations(v_layers, 8),
+                           **accounting.neurobench(v_layers, v_vars, 8)}
+
+    print(f"\nThruster-V2, one core: the SSE at the {preset} preset ({source})")
+    print(f"  {'':28s} {'paper (measured)':>18s} {'model, dense':>18s} {'model, event':>18s}")
+    def fmt(mode, key, std):
+        scale, unit = _units(table["dense"][key], key)
+        return f"{table[mode][key] / scale:.3f} +- {table[mode][std] / scale:.3f} {unit}"
+
+    for label, paper, key, std in (("cycles per sample", "2.133 +- 0.048 G", "cycles_per_sample", "cycles_std"),
+                                   ("dynamic current", "229.5 +- 4.7 mA", "current_ma", "current_std_ma"),
+                                   ("dynamic energy per sample", "3.92 +- 0.14 J", "energy_j", "energy_std_j")):
+        print(f"  {label:28s} {paper:>18s} {fmt('dense', key, std):>18s} {fmt('event', key, std):>18s}")
+    print("  accounting per navigation step (dense MACs, effective MACs + ACs, 45 nm energy):")
+    for model, v in variants.items():
+        print(f"    {model:<10} {v['dense_macs'] / 1e6:9.2f} M  {v['effective_macs'] / 1e6:9.2f} M + "
+              f"{v['effective_acs'] / 1e6:9.2f} M  {v['energy_45nm_j'] * 1e6:9.2f} uJ  "
+              f"activation sparsity {v['activation_sparsity']:.2f}")
+
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / ".layers.csv.tmp", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    (out / ".layers.csv.tmp").replace(out / "layers.csv")
+    _bar_chart(rows, out / "layers.png", f"SSE ({preset}) on one Thruster-V2 core")
+    results = {"preset": preset, "weights": source, "batch": args.batch, "repeats": args.repeats,
+               "paper": core.PAPER, "core": dataclasses.asdict(fitted), "calibration": calibration,
+               "chip": table, "layers": rows, "variants": variants}
+    cli.finish(args, out, {"agent": cfg, "core": fitted}, results)
+
+
+def _units(value: float, key: str) -> tuple[float, str]:
+    if key == "cycles_per_sample":
+        return (1e9, "G") if value >= 1e8 else (1e6, "M")
+    if key == "energy_j":
+        return (1.0, "J") if value >= 0.1 else (1e-3, "mJ")
+    return 1.0, "mA"
+
+
+def _bar_chart(rows, path, title):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    big = [r for r in rows if r["kind"] in ("conv", "matmul")]
+    x = np.arange(len(big))
+    fig, ax = plt.subplots(2, 1, figsize=(max(8, len(big) * 0.45), 6), sharex=True)
+    ax[0].bar(x - 0.2, [r["dense_cycles"] / 1e6 for r in big], 0.4, label="dense")
+    ax[0].bar(x + 0.2, [r["event_cycles"] / 1e6 for r in big], 0.4, label="event")
+    ax[0].set(ylabel="M cycles / sample", title=title)
+    ax[0].legend()
+    ax[1].bar(x, [r["input_spike_rate"] for r in big], color=["tab:orange" if r["binary_input"] else "tab:gray" for r in big])
+    ax[1].set(ylabel="input nonzero rate\n(orange: spikes)")
+    ax[1].set_xticks(x, [r["layer"].split("/")[-1] for r in big], rotation=70, fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    cli.main_guard(main)

@@ -1,0 +1,240 @@
+"""The layer inventory of a jitted function, read from its jaxpr, with exact activity.
+
+    layers = graph.inventory(fn, *args)      # evaluates fn's jaxpr on args, layer by layer
+
+The jaxpr is interpreted equation by equation (recursing into `scan` bodies, which run
+`length` times, `jit`/`pjit` calls, `custom_vjp`/`custom_jvp` calls and the taken branch
+of `cond`), so each layer's counts are both the static ones (shapes, dense MACs, bytes)
+and the measured ones on these inputs (how many of its inputs were nonzero, and whether
+every input was a binary spike): exact integer counts, not estimates.
+
+Layers (`Layer.kind`):
+- "conv" (`conv_general_dilated`) and "matmul" (`dot_general`): MACs = output elements x
+  the contraction size; the left operand is the activation, the right one the weights.
+- "neuron": a spike nonlinearity (a `custom_vjp` call: the surrogate-gradient Heaviside):
+  one membrane update per input element; its nonzero outputs are the spikes.
+- "pool" (`reduce_window*`): output elements x window size operations.
+- "eltwise": additions and products of whole feature maps (residual sums, BatchNorm's
+  affine) outside neuron scans (a LIF scan's arithmetic is its neurons' update).
+Counts are totals over the call (the whole batch, every repetition); divide by the batch
+for per-sample figures.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import jax
+import numpy as np
+from jax.extend import core as jcore
+
+_ELTWISE = {"add", "sub", "mul", "max", "min"}
+_POOL = {"reduce_window_max", "reduce_window_sum", "reduce_window_min", "reduce_window"}
+
+
+@dataclass
+class Layer:
+    name: str  # module path (from the name stack) or the primitive
+    kind: str  # conv | matmul | neuron | pool | eltwise
+    in_shape: tuple
+    out_shape: tuple
+    weight_shape: tuple = ()
+    count: int = 0  # executions during the call (scan lengths multiply)
+    macs: float = 0.0  # dense multiply-accumulates (or ops), summed over executions
+    inputs: float = 0.0  # input elements seen, summed over executions
+    nonzero: float = 0.0  # of which nonzero
+    outputs_nonzero: float = 0.0  # nonzero outputs (a neuron layer's spikes)
+    outputs: float = 0.0
+    binary: bool = True  # every input seen was 0 or 1
+    weight_bytes: float = 0.0  # per execution
+    in_bytes: float = 0.0  # per execution
+    out_bytes: float = 0.0
+
+    @property
+    def input_rate(self) -> float:
+        return self.nonzero / self.inputs if self.inputs else 0.0
+
+    @property
+    def fan_out(self) -> float:
+        """Operations per input element (MACs / inputs)."""
+        return self.macs / self.inputs if self.inputs else 0.0
+
+
+@dataclass
+class _Recorder:
+    layers: dict = field(default_factory=dict)  # key -> Layer, in first-seen order
+
+    def record(self, key, make, invals, out, macs):
+        layer = self.layers.get(key)
+        if layer is None:
+            layer = self.layers[key] = make()
+        x = np.asarray(invals[0])
+        o = np.asarray(out)
+        layer.count += 1
+        layer.macs += float(macs)
+        layer.inputs += x.size
+        layer.nonzero += float(np.count_nonzero(x))
+        layer.outputs += o.size
+        layer.outputs_nonzero += float(np.count_nonzero(o))
+        layer.binary &= bool(np.all((x == 0) | (x == 1)))
+
+
+def _scope(scope: str, eqn) -> str:
+    """The module path of an equation: name stacks inside a sub-jaxpr are relative to
+    the equation that holds it."""
+    own = str(eqn.source_info.name_stack)
+    return "/".join(s for s in (scope, own) if s)
+
+
+def _name(scope: str, eqn, fallback: str) -> str:
+    return _scope(scope, eqn) or fallback
+
+
+def _nbytes(aval) -> float:
+    return float(np.prod(aval.shape)) * np.dtype(aval.dtype).itemsize
+
+
+def _conv_macs(eqn) -> float:
+    rhs = eqn.invars[1].aval
+    out = eqn.outvars[0].aval
+    out_feature_dim = eqn.params["dimension_numbers"].rhs_spec[0]
+    return float(np.prod(out.shape)) * float(np.prod(rhs.shape)) / rhs.shape[out_feature_dim]
+
+
+def _dot_macs(eqn) -> float:
+    (lc, _), _ = eqn.params["dimension_numbers"]
+    lhs = eqn.invars[0].aval
+    return float(np.prod(eqn.outvars[0].aval.shape)) * float(np.prod([lhs.shape[d] for d in lc]))
+
+
+def _contains_neuron(jaxpr) -> bool:
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name.startswith("custom_vjp_call") or eqn.primitive.name.startswith("custom_jvp_call"):
+            return True
+        for sub in _subjaxprs(eqn):
+            if _contains_neuron(sub):
+                return True
+    return False
+
+
+def _subjaxprs(eqn):
+    for value in eqn.params.values():
+        if isinstance(value, jcore.ClosedJaxpr):
+            yield value.jaxpr
+        elif isinstance(value, jcore.Jaxpr):
+            yield value
+        elif isinstance(value, (tuple, list)):
+            for v in value:
+                if isinstance(v, jcore.ClosedJaxpr):
+                    yield v.jaxpr
+
+
+def _closed(value):
+    return (value.jaxpr, value.consts) if isinstance(value, jcore.ClosedJaxpr) else (value, ())
+
+
+def _eval(jaxpr, consts, args, rec: _Recorder, prefix: tuple, in_neuron_scan: bool, scope: str = ""):
+    env = {}
+
+    def read(v):
+        return v.val if isinstance(v, jcore.Literal) else env[v]
+
+    for var, val in zip(jaxpr.constvars, consts):
+        env[var] = val
+    for var, val in zip(jaxpr.invars, args):
+        env[var] = val
+    for i, eqn in enumerate(jaxpr.eqns):
+        invals = [read(v) for v in eqn.invars]
+        prim = eqn.primitive.name
+        key = prefix + (i,)
+        if prim == "scan":
+            outs = _scan(eqn, invals, rec, key, in_neuron_scan, _scope(scope, eqn))
+        elif prim in ("pjit", "jit", "closed_call", "core_call", "remat", "checkpoint"):
+            sub, sub_consts = _closed(eqn.params.get("jaxpr", eqn.params.get("call_jaxpr")))
+            outs = _eval(sub, sub_consts, invals, rec, key, in_neuron_scan, _scope(scope, eqn))
+        elif prim.startswith("custom_vjp_call") or prim.startswith("custom_jvp_call"):
+            sub, sub_consts = _closed(eqn.params.get("call_jaxpr", eqn.params.get("fun_jaxpr")))
+            outs = _eval(sub, sub_consts, invals, rec, key, True, _scope(scope, eqn))
+            x = eqn.invars[0].aval
+            rec.record(key, lambda: Layer(_name(scope, eqn, "neuron"), "neuron", x.shape, eqn.outvars[0].aval.shape,
+                                          in_bytes=_nbytes(x), out_bytes=_nbytes(eqn.outvars[0].aval)),
+                       invals, outs[0], np.prod(x.shape))
+        elif prim == "cond":
+            branch = eqn.params["branches"][int(np.asarray(invals[0]))]
+            outs = _eval(branch.jaxpr, branch.consts, invals[1:], rec, key, in_neuron_scan, _scope(scope, eqn))
+        elif prim == "while":
+            outs = _while(eqn, invals, rec, key, in_neuron_scan, _scope(scope, eqn))
+        else:
+            outs = eqn.primitive.bind(*invals, **eqn.params)
+            outs = outs if eqn.primitive.multiple_results else [outs]
+            _record_leaf(eqn, invals, outs[0], rec, key, in_neuron_scan, scope)
+        for var, val in zip(eqn.outvars, outs):
+            env[var] = val
+    return [read(v) for v in jaxpr.outvars]
+
+
+def _record_leaf(eqn, invals, out, rec, key, in_neuron_scan, scope):
+    prim = eqn.primitive.name
+    x, o = eqn.invars[0].aval, eqn.outvars[0].aval
+    if prim in ("conv_general_dilated", "dot_general"):
+        w = eqn.invars[1].aval
+        kind = "conv" if prim == "conv_general_dilated" else "matmul"
+        macs = _conv_macs(eqn) if kind == "conv" else _dot_macs(eqn)
+        rec.record(key, lambda: Layer(_name(scope, eqn, kind), kind, x.shape, o.shape, w.shape,
+                                      weight_bytes=_nbytes(w), in_bytes=_nbytes(x), out_bytes=_nbytes(o)),
+                   invals, out, macs)
+    elif prim in _POOL:
+        window = float(np.prod(eqn.params["window_dimensions"]))
+        rec.record(key, lambda: Layer(_name(scope, eqn, "pool"), "pool", x.shape, o.shape,
+                                      in_bytes=_nbytes(x), out_bytes=_nbytes(o)),
+                   invals, out, np.prod(o.shape) * window)
+    elif prim in _ELTWISE and not in_neuron_scan and len(o.shape) >= 3 and np.prod(o.shape[:-1]) > 1 and \
+            all(getattr(v.aval, "shape", ()) == o.shape for v in eqn.invars):
+        rec.record(key, lambda: Layer(_name(scope, eqn, prim), "eltwise", x.shape, o.shape,
+                                      in_bytes=2 * _nbytes(x), out_bytes=_nbytes(o)),
+                   invals, out, np.prod(o.shape))
+
+
+def _scan(eqn, invals, rec, key, in_neuron_scan, scope):
+    p = eqn.params
+    body, body_consts = _closed(p["jaxpr"])
+    nc, ncarry = p["num_consts"], p["num_carry"]
+    consts, carry, xs = invals[:nc], invals[nc:nc + ncarry], invals[nc + ncarry:]
+    neuron = in_neuron_scan or _contains_neuron(body)
+    ys = []
+    order = range(p["length"])[::-1] if p["reverse"] else range(p["length"])
+    for t in order:
+        out = _eval(body, body_consts, list(consts) + list(carry) + [x[t] for x in xs], rec, key, neuron, scope)
+        carry, y = out[:ncarry], out[ncarry:]
+        ys.append(y)
+    if p["reverse"]:
+        ys = ys[::-1]
+    stacked = [jax.numpy.stack([y[j] for y in ys]) for j in range(len(eqn.outvars) - ncarry)]
+    return list(carry) + stacked
+
+
+def _while(eqn, invals, rec, key, in_neuron_scan, scope):
+    p = eqn.params
+    cj, cc = _closed(p["cond_jaxpr"])
+    bj, bc = _closed(p["body_jaxpr"])
+    cn, bn = p["cond_nconsts"], p["body_nconsts"]
+    c_consts, b_consts, carry = invals[:cn], invals[cn:cn + bn], invals[cn + bn:]
+    while bool(np.asarray(_eval(cj, cc, list(c_consts) + list(carry), rec, key + ("cond",), in_neuron_scan, scope)[0])):
+        carry = _eval(bj, bc, list(b_consts) + list(carry), rec, key, in_neuron_scan, scope)
+    return carry
+
+
+def inventory(fn, *args) -> list[Layer]:
+    """Traces fn(*args), then evaluates its jaxpr on args, recording every layer."""
+    closed = jax.make_jaxpr(fn)(*args)
+    rec = _Recorder()
+    _eval(closed.jaxpr, closed.consts, jax.tree.leaves(args), rec, (), False)
+    return list(rec.layers.values())
+
+
+def xla_flops(fn, *args) -> float | None:
+    """XLA's own FLOP count of fn compiled (a scan body counted once: compare on
+    functions whose loops are unrolled)."""
+    cost = jax.jit(fn).lower(*args).compile().cost_analysis()
+    if isinstance(cost, (list, tuple)):
+        cost = cost[0] if cost else None
+    return float(cost["flops"]) if cost and "flops" in cost else None
