@@ -21,6 +21,13 @@ def mesh(devices=None) -> Mesh:
     return Mesh(np.array(devices if devices is not None else jax.devices()), ("data",))
 
 
+def _put(x, sharding):
+    """A global array from a host copy: every process (one per host under
+    `jax.distributed`) supplies the shards its own devices hold."""
+    x = np.asarray(x)
+    return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
+
+
 def place(state, mesh_: Mesh):
     """Puts a `ppo.TrainState` on the mesh: its per-agent fields (env state, carry,
     flags, returns; leading axis num_envs) split over "data", the rest replicated.
@@ -31,7 +38,7 @@ def place(state, mesh_: Mesh):
         from envs.config import ConfigError
         raise ConfigError(f"num_envs ({num_envs}) must be a multiple of the device count ({n})")
     split, whole = NamedSharding(mesh_, P("data")), NamedSharding(mesh_, P())
-    per_agent = lambda tree: jax.tree.map(lambda x: jax.device_put(x, split), tree)
-    return jax.tree.map(lambda x: jax.device_put(x, whole), state).replace(
+    per_agent = lambda tree: jax.tree.map(lambda x: _put(x, split), tree)
+    return jax.tree.map(lambda x: _put(x, whole), state).replace(
         env_state=per_agent(state.env_state), carry=per_agent(state.carry),
         first=per_agent(state.first), ep_return=per_agent(state.ep_return))
