@@ -144,6 +144,9 @@ def main():
                        "cycles_per_sample": float(cyc.mean()), "cycles_std": float(cyc.std()),
                        "current_ma": float(cur.mean()), "current_std_ma": float(cur.std()),
                        "energy_j": float(en.mean()), "energy_std_j": float(en.std())}
+    dense_flops = 2 * sum(l.macs for l in layers if l.kind in ("conv", "matmul")) / args.batch
+    xla = graph.xla_flops(sse_fn(cfg), variables, *inputs[0])
+    xla = xla / args.batch if xla else float("nan")
     last = per_mode["dense"][-1]["layers"], per_mode["event"][-1]["layers"]
     rows = [{"layer": d["name"], "kind": d["kind"], "input_spike_rate": d["input_rate"], "binary_input": d["binary"],
              "dense_cycles": d["cycles"], "dense_energy_j": d["energy_j"], "event_cycles": e["cycles"],
@@ -168,6 +171,8 @@ def main():
                                    ("dynamic current", "229.5 +- 4.7 mA", "current_ma", "current_std_ma"),
                                    ("dynamic energy per sample", "3.92 +- 0.14 J", "energy_j", "energy_std_j")):
         print(f"  {label:28s} {paper:>18s} {fmt('dense', key, std):>18s} {fmt('event', key, std):>18s}")
+    print(f"  dense FLOPs per sample: {dense_flops / 1e9:.4f} G from the inventory, "
+          f"{xla / 1e9:.4f} G by XLA's cost analysis")
     print("  accounting per navigation step (dense MACs, effective MACs + ACs, 45 nm energy):")
     for model, v in variants.items():
         print(f"    {model:<10} {v['dense_macs'] / 1e6:9.2f} M  {v['effective_macs'] / 1e6:9.2f} M + "
@@ -183,7 +188,8 @@ def main():
     _bar_chart(rows, out / "layers.png", f"SSE ({preset}) on one Thruster-V2 core")
     results = {"preset": preset, "weights": source, "batch": args.batch, "repeats": args.repeats,
                "paper": core.PAPER, "core": dataclasses.asdict(fitted), "calibration": calibration,
-               "chip": table, "layers": rows, "variants": variants}
+               "chip": table, "layers": rows,
+               "dense_flops_per_sample": dense_flops, "xla_flops_per_sample": xla, "variants": variants}
     cli.finish(args, out, {"agent": cfg, "core": fitted}, results)
 
 

@@ -63,13 +63,13 @@ def train_agent(task: str, model: str, preset: str, seed: int, run_dir: Path, re
 def blind_baseline(task: str, preset: str, seed: int, ppo_overrides: dict, eval_cfg, pool, key,
                    log=print) -> dict:
     """The blind agent (goal sensor + GRU), trained with the same PPO budget once per
-    (task, preset, budget, seed) and cached in runs/baselines/; returns its clean
-    per-episode metrics on `pool`."""
+    (task, preset, budget, seed) in runs/baselines/ (a finished training is reloaded);
+    returns its clean per-episode metrics on `pool` (cached per evaluation config)."""
     probe = config.resolve("blind", task, preset)
-    fp = checkpoints.fingerprint(cli.to_jsonable(probe), cli.to_jsonable(ppo.resolve(preset, task, **ppo_overrides)),
-                                 seed, cli.to_jsonable(eval_cfg), np.asarray(pool.episode_id).tolist())
+    fp = checkpoints.fingerprint(cli.to_jsonable(probe), cli.to_jsonable(ppo.resolve(preset, task, **ppo_overrides)), seed)
     run_dir = Path("runs") / "baselines" / f"blind_{task}_{preset}_{fp}"
-    cached = run_dir / "episodes.json"
+    episodes = checkpoints.fingerprint(cli.to_jsonable(eval_cfg), np.asarray(pool.episode_id).tolist())
+    cached = run_dir / f"episodes_{episodes}.json"
     if cached.exists():
         log(f"blind baseline: cached in {run_dir}")
         return {k: np.asarray(v) for k, v in json.loads(cached.read_text()).items()}
@@ -88,7 +88,7 @@ def add_arguments(p) -> None:
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
     p.add_argument("--leak", type=float, default=None, help="the SPN's leak, in (0, 1)")
     p.add_argument("--threshold", type=float, default=None, help="the SPN's threshold, > 0")
-    p.add_argument("--sample", action="store_true", help="evaluate with sampled actions (default greedy)")
+    p.add_argument("--greedy", action="store_true", help="evaluate with argmax actions (default: sampled)")
     p.add_argument("--split", choices=("val", "test"), default="val", help="evaluation episodes")
     p.add_argument("--no-baselines", action="store_true", help="skip the random and blind agents")
 
@@ -107,7 +107,7 @@ def main(task: str, doc: str) -> None:
     over = {k: v for k, v in (("total_steps", args.steps), ("num_envs", args.num_envs)) if v is not None}
     agent_cfg = config.resolve(args.model, task, preset, **spn)  # validates before any work
     ppo_cfg = ppo.resolve(preset, task, **over)
-    eval_cfg = dataclasses.replace(evaluate.PRESETS[preset], split=args.split, greedy=not args.sample)
+    eval_cfg = dataclasses.replace(evaluate.PRESETS[preset], split=args.split, greedy=args.greedy)
     out = args.out or cli.default_out(task, args.model, preset, f"seed{args.seed}")
     if checkpoints.latest(out) is not None and not args.resume:
         raise cli.UsageError(f"--out {out} already holds a run; pass --resume to continue it, "

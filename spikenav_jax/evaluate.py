@@ -35,7 +35,7 @@ CONDITIONS = ("clean",) + corruptions.ALL
 class EvalConfig:
     split: str = "val"
     episodes_per_scene: int | None = None  # None: every episode of the fixed set
-    greedy: bool = True  # argmax actions (else sampled)
+    greedy: bool = False  # sampled actions, as AllenAct evaluates (its deterministic_agents is off by default)
     severity: int = 5
     bootstrap: int = 2000  # resamples for the 95% confidence intervals
     ci: float = 0.95

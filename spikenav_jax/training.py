@@ -99,18 +99,19 @@ def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, res
     pool0 = pool_for(algo.env_cfg, 0, pool_every)
     state = None
     curve: list[dict] = []
-    resumed = None
+    resumed, resumed_train_s = None, 0.0
     if resume and run_dir is not None and checkpoints.latest(run_dir) is not None:
         target = jax.eval_shape(init, jax.random.PRNGKey(seed), pool0, frozen, leak, threshold)
         state, meta = checkpoints.load(checkpoints.latest(run_dir), target, fingerprint)
         curve, resumed = meta["curve"], int(meta["update"])
+        resumed_train_s = float(meta.get("train_s", curve[-1]["wall_s"] if curve else 0.0))
         log(f"resumed from update {resumed} ({checkpoints.latest(run_dir)})")
     if state is None:
         state = init(jax.random.PRNGKey(seed), pool0, frozen, leak, threshold)
     devices = jax.devices() if devices is None else devices
     if len(devices) > 1:
         state = sharding.place(state, sharding.mesh(devices))
-    timings = {"compile_s": 0.0, "train_s": 0.0}
+    timings = {"train_s": resumed_train_s}  # chunk time, first compile included, summed over resumes
     steps_done = 0
     for index, (first, length) in enumerate(plan):
         if first + length <= int(state.update):
@@ -137,7 +138,8 @@ def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, res
             f"{length * c.steps_per_update / dt:,.0f} steps/s  {summary_line(curve)}")
         last = index == len(plan) - 1
         if run_dir is not None and ((index + 1) % c.checkpoint_every == 0 or last):
-            checkpoints.save(run_dir, state, {"fingerprint": fingerprint, "update": done, "curve": curve})
+            checkpoints.save(run_dir, state, {"fingerprint": fingerprint, "update": done, "curve": curve,
+                                              "train_s": timings["train_s"]})
         if stop_after is not None and index + 1 >= stop_after:
             break
     timings["wall_s"] = time.perf_counter() - t_start

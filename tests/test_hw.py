@@ -126,3 +126,7 @@ def test_chip_command_writes_its_table(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "experiments.chip", "--preset", "smoke", "--batch", "0",
                           "--out", str(tmp_path / "x")], capture_output=True, text=True, cwd=root, timeout=300)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and not (tmp_path / "x").exists()
+    bad = subprocess.run([sys.executable, "-m", "experiments.chip", "--preset", "smoke", "--checkpoint",
+                          str(tmp_path / "nothing"), "--out", str(tmp_path / "y")], capture_output=True,
+                         text=True, cwd=root, timeout=300)
+    assert bad.returncode == 2 and "no complete checkpoint" in bad.stderr and not (tmp_path / "y").exists()
