@@ -3,6 +3,9 @@
     rgb (B, H, W, 3) uint8 --backbone--> features --compressor (1x1: 128, 32)-->
     concat(goal feature tiled to 7x7: 32) --fusion (1x1: 128, 32)--> flatten r (B, 1568)
 
+(1x1 convolutions are per-position Dense layers: the same map, faster on XLA's CPU.)
+The blind baseline (encoder "none") has no backbone: r is the goal feature alone.
+
 `features` is the (frozen) backbone alone, so PPO can store its output and never rerun
 it; `fuse` is the trained rest. In the SSE the compressor and fusion stay spiking over
 the backbone's T steps (LIF after each conv but the last); the T steps are collapsed at

@@ -1,0 +1,57 @@
+"""The paper's Proposition 1 (spike-pattern preservation) measured along paired streams.
+
+With M = leak I + W_h (acting on the state; here states are row vectors, u @ W_h, so
+its induced infinity norm is the largest column sum of |M|), d_t = W_r (r^_t - r_t):
+
+    budget   B_t = ||M|| B_{t-1} + ||d_t||,   B_{-1} = ||u^_{-1} - u_{-1}||    (tau = 0)
+    margin   m_t = min_i |v_{t,i} - threshold|                                (clean run)
+    if B_j < m_j for every j <= t, the spikes agree at every j <= t, and the actor's
+    logits differ by at most ||W_pi|| B_t  (||W_pi||: largest column sum of |W_pi|).
+
+`paired_run` steps a clean and a perturbed copy of the SPN on the two sensory streams
+(the perturbed copy's state evolves on its own) and returns, per step, the budget, the
+margin, whether the bound certifies preservation up to that step, whether the spikes
+were in fact preserved, and the logit change beside its bound.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from spikenav_jax.spn import spn_cell
+
+
+def state_norm(w_h: jax.Array, leak) -> jax.Array:
+    """||leak I + W_h||_inf for row-vector states (u @ W_h): the largest column sum."""
+    m = leak * jnp.eye(w_h.shape[0]) + w_h
+    return jnp.abs(m).sum(0).max()
+
+
+def head_norm(w_pi: jax.Array) -> jax.Array:
+    """||W_pi||_inf for logits = h @ W_pi: the largest column sum of |W_pi|."""
+    return jnp.abs(w_pi).sum(0).max()
+
+
+def paired_run(w_r, w_h, w_pi, r_clean, r_pert, leak, threshold, u0=None, u0_pert=None) -> dict:
+    """r_clean, r_pert (L, D_in) -> per-step (L,) arrays: budget, margin, certified,
+    preserved, logit_change, logit_bound (all in the SPN's units)."""
+    n = w_h.shape[0]
+    u0 = jnp.zeros((n,)) if u0 is None else u0
+    u0_pert = u0 if u0_pert is None else u0_pert
+    norm_m, norm_pi = state_norm(w_h, leak), head_norm(w_pi)
+
+    def step(carry, rs):
+        u, u_hat, budget, certified = carry
+        r, r_hat = rs
+        v, s, u = spn_cell(w_r, w_h, r, u, leak, threshold)
+        v_hat, s_hat, u_hat = spn_cell(w_r, w_h, r_hat, u_hat, leak, threshold)
+        budget = norm_m * budget + jnp.abs((r_hat - r) @ w_r).max()
+        margin = jnp.abs(v - threshold).min()
+        certified = certified & (budget < margin)
+        out = {"budget": budget, "margin": margin, "certified": certified,
+               "preserved": jnp.all(s == s_hat),
+               "logit_change": jnp.abs((u_hat - u) @ w_pi).max(), "logit_bound": norm_pi * budget}
+        return (u, u_hat, budget, certified), out
+
+    start = (u0, u0_pert, jnp.abs(u0_pert - u0).max(), jnp.array(True))
+    return jax.lax.scan(step, start, (r_clean, r_pert))[1]
