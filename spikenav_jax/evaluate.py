@@ -85,7 +85,8 @@ def subset(pool: Episode, per_scene: int | None) -> Episode:
     return take(pool, jnp.asarray(keep))
 
 
-def _condition_env(cfg: EnvConfig, condition: str) -> EnvConfig:
+def condition_env(cfg: EnvConfig, condition: str) -> EnvConfig:
+    """The evaluation world of a condition: eval episode length, Lower FOV's camera."""
     if condition not in CONDITIONS:
         raise ConfigError(f"condition must be one of {CONDITIONS}, got {condition!r}")
     over = corruptions.env_overrides(condition) if condition == "lower_fov" else {}
@@ -94,19 +95,29 @@ def _condition_env(cfg: EnvConfig, condition: str) -> EnvConfig:
     return dataclasses.replace(cfg, camera=cam, task=task)
 
 
+def image_corrupter(severity: int = 5):
+    """fn(key, rgb (B, H, W, 3), scene_ids (B,), index) with index 0 clean and i > 0
+    corruptions.NAMES[i - 1], chosen by lax.switch: one compiled program for all."""
+    branches = [lambda k, rgb, ids: rgb] + [
+        (lambda name: lambda k, rgb, ids: corruptions.corrupt(name, k, rgb, severity, ids))(n)
+        for n in corruptions.NAMES]
+    return lambda key, rgb, ids, index: jax.lax.switch(index, branches, key, rgb, ids)
+
+
+def condition_index(condition: str) -> int:
+    """The image_corrupter index of a condition (0 for clean and for lower_fov)."""
+    return corruptions.NAMES.index(condition) + 1 if condition in corruptions.NAMES else 0
+
+
 def episode_runner(policy: Policy, cfg: EnvConfig, severity: int = 5):
     """A jitted fn(episodes, key, corruption_index) -> per-episode metrics (E,) dict:
     success, spl, path_length, shortest_path, episode_length, distance_to_goal.
     corruption_index 0 is clean, i > 0 is corruptions.NAMES[i - 1]."""
     env = NavEnv(cfg, pool=None)
-    image = [lambda k, rgb, ids: rgb] + [
-        (lambda name: lambda k, rgb, ids: corruptions.corrupt(name, k, rgb, severity, ids))(n)
-        for n in corruptions.NAMES]
+    image = image_corrupter(severity)
 
     def see(state, key, index):
-        ids = state.pipeline_state.episode.scene.scene_id
-        rgb = jax.lax.switch(index, image, key, state.obs["rgb"], ids)
-        return {**state.obs, "rgb": rgb}
+        return {**state.obs, "rgb": image(key, state.obs["rgb"], state.pipeline_state.episode.scene.scene_id, index)}
 
     @jax.jit
     def run(pool: Episode, key, index):
@@ -142,11 +153,10 @@ def run_conditions(policy: Policy, cfg: EnvConfig, pool: Episode, conditions, ke
     and every model, so per-episode draws are paired."""
     out, runners = {}, {}
     for cond in conditions:
-        ecfg = _condition_env(cfg, cond)
+        ecfg = condition_env(cfg, cond)
         if ecfg not in runners:
             runners[ecfg] = episode_runner(policy, ecfg, severity)
-        index = corruptions.NAMES.index(cond) + 1 if cond in corruptions.NAMES else 0
-        result = runners[ecfg](pool, key, jnp.int32(index))
+        result = runners[ecfg](pool, key, jnp.int32(condition_index(cond)))
         out[cond] = {k: np.asarray(v) for k, v in result.items()}
         if log is not None:
             log(f"  {policy.name:<10} {cond:<14} SR {out[cond]['success'].mean():.3f}  "

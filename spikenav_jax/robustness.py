@@ -55,3 +55,47 @@ def paired_run(w_r, w_h, w_pi, r_clean, r_pert, leak, threshold, u0=None, u0_per
 
     start = (u0, u0_pert, jnp.abs(u0_pert - u0).max(), jnp.array(True))
     return jax.lax.scan(step, start, (r_clean, r_pert))[1]
+
+
+def sensory_streams(agent_cfg, params: dict, frozen: dict, env_cfg, pool, condition: str, steps: int, key,
+                    severity: int = 5) -> dict:
+    """Paired sensory streams over the same physical states: the agent (clean SPN) acts on
+    the clean view; the corrupted view of the same state is encoded too. Returns
+    {"r": (S, E, D_in), "r_hat": (S, E, D_in), "alive": (S, E) bool} for the E episodes
+    of `pool` over at most `steps` steps (alive: the episode had not ended before)."""
+    from envs.tasks import NavEnv
+    from spikenav_jax import agents, evaluate
+
+    agent = agents.make_agent(agent_cfg)
+    clean_cfg = evaluate.condition_env(env_cfg, "clean")
+    env = NavEnv(clean_cfg, pool=None)
+    other = NavEnv(evaluate.condition_env(env_cfg, condition), pool=None)  # Lower FOV renders apart
+    image = evaluate.image_corrupter(severity)
+    index = evaluate.condition_index(condition)
+    encode = lambda rgb, goal: agent.apply({"params": params}, agent.apply(frozen, rgb, method=agent.features),
+                                           goal, method=lambda m, f, g: m.encoder.fuse(f, g))
+
+    @jax.jit
+    def run(pool, key):
+        n = pool.episode_id.shape[0]
+        k_reset, k_loop = jax.random.split(key)
+        state = jax.vmap(env.reset_to)(pool, jax.random.split(k_reset, n))
+
+        def body(c, key):
+            state, carry, ended = c
+            k_img, k_act = jax.random.split(key)
+            obs = state.obs
+            if condition == "lower_fov":
+                rgb_hat = jax.vmap(lambda nav: other.observe(nav)[0]["rgb"])(state.pipeline_state)
+            else:
+                rgb_hat = image(k_img, obs["rgb"], state.pipeline_state.episode.scene.scene_id, index)
+            r, r_hat = encode(obs["rgb"], obs["goal"]), encode(rgb_hat, obs["goal"])
+            carry, (logits, _) = agent.apply({"params": params}, carry, r, jnp.zeros((n,), bool), None, None,
+                                             method=agent._core_step)
+            state = jax.vmap(env.step)(state, jax.random.categorical(k_act, logits))
+            return (state, carry, ended | (state.done > 0)), {"r": r, "r_hat": r_hat, "alive": ~ended}
+
+        start = (state, agents.initial_carry(agent_cfg, n), jnp.zeros((n,), bool))
+        return jax.lax.scan(body, start, jax.random.split(k_loop, steps))[1]
+
+    return run(pool, key)

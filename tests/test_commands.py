@@ -83,3 +83,22 @@ def test_navigation_bad_input_exits_2_with_one_line(root, tmp_path, args, words)
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and words in lines[0], r.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_robustness_study_writes_consistent_tables(root, tmp_path):
+    import csv
+    r = run("experiments.robustness", "--preset", "smoke", "--task", "pointnav", "--corruptions", "spatter",
+            "lower_fov", "--out", str(tmp_path), "--json", cwd=root)
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert set(res["per_corruption"]) == {"spatter", "lower_fov"}
+    rows = list(csv.DictReader((tmp_path / "robustness.csv").open()))
+    for row in rows:
+        want = res["per_corruption"][row["corruption"]]
+        assert float(row["certified"]) == pytest.approx(want["certified"])
+        assert want["certified_but_flipped"] == 0 and want["bound_violations"] == 0  # Proposition 1
+        assert want["certified"] <= want["preserved"] + 1e-9
+    assert (tmp_path / "budget.png").exists()
+    bad = run("experiments.robustness", "--preset", "smoke", "--corruptions", "fog", "--out", str(tmp_path / "x"),
+              cwd=root)
+    assert bad.returncode == 2 and "--corruptions" in bad.stderr and not (tmp_path / "x").exists()

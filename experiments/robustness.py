@@ -1,0 +1,101 @@
+"""The paper's Proposition 1, measured: along paired clean and corrupted streams over the
+same physical states, how often the bound certifies spike preservation, how often the
+spikes were in fact preserved, and the logit change beside its bound.
+
+    python -m experiments.robustness --task objectnav [--corruptions speckle_noise ...] [--json]
+
+The agent (a trained SpikingNav run, found in runs/ or trained first) acts on the clean
+stream; the corrupted view of each state is fed to a second copy of the SPN. Writes
+results.json, robustness.csv (per corruption) and budget.png (budget and margin over
+time in one episode, per corruption).
+"""
+from __future__ import annotations
+
+import csv
+
+import jax
+import numpy as np
+
+from envs import corruptions
+from envs.episodes import eval_set
+from experiments import cli, navigation
+from spikenav_jax import evaluate, robustness
+
+STEPS = {"smoke": 12, "cpu": 100, "paper": 300}  # steps followed per episode
+
+
+def main():
+    p = cli.parser("robustness", __doc__.splitlines()[0])
+    p.add_argument("--task", choices=("pointnav", "objectnav"), default="objectnav")
+    p.add_argument("--model", choices=("spikingnav", "spn_only"), default="spikingnav")
+    p.add_argument("--corruptions", nargs="+", default=list(corruptions.ALL))
+    args = p.parse_args()
+    bad = [c for c in args.corruptions if c not in corruptions.ALL]
+    if bad:
+        raise cli.UsageError(f"--corruptions: {bad[0]!r} is not one of {corruptions.ALL}")
+    preset = cli.resolve_preset(args)
+    out = args.out or cli.default_out("robustness", args.task, args.model, preset, f"seed{args.seed}")
+    run_dir = cli.default_out(args.task, args.model, preset, f"seed{args.seed}")
+    trained = navigation.train_agent(args.task, args.model, preset, args.seed, run_dir, resume=True)
+    eval_cfg = evaluate.PRESETS[preset]
+    pool = evaluate.subset(eval_set(trained.env_cfg, "val"), eval_cfg.episodes_per_scene)
+    core, heads = trained.params["core"], trained.params["heads"]["actor"]["kernel"]
+    pairs = jax.jit(jax.vmap(robustness.paired_run, in_axes=(None, None, None, 1, 1, None, None), out_axes=1))
+
+    table, traces = {}, {}
+    for cond in args.corruptions:
+        streams = robustness.sensory_streams(trained.agent_cfg, trained.params, trained.frozen, trained.env_cfg,
+                                             pool, cond, STEPS[preset], jax.random.PRNGKey(20_000 + args.seed))
+        res = {k: np.asarray(v) for k, v in pairs(core["w_r"], core["w_h"], heads, streams["r"], streams["r_hat"],
+                                                  trained.agent_cfg.leak, trained.agent_cfg.threshold).items()}
+        alive = np.asarray(streams["alive"])
+        cert, pres = res["certified"] & alive, res["preserved"] & alive
+        table[cond] = {"steps": int(alive.sum()), "certified": float(cert.sum() / alive.sum()),
+                       "preserved": float(pres.sum() / alive.sum()),
+                       "certified_but_flipped": int((cert & ~res["preserved"]).sum()),
+                       "budget_median": float(np.median(res["budget"][alive])),
+                       "margin_median": float(np.median(res["margin"][alive])),
+                       "logit_change_median": float(np.median(res["logit_change"][alive])),
+                       "logit_bound_median": float(np.median(res["logit_bound"][alive])),
+                       "bound_violations": int((cert & (res["logit_change"] > res["logit_bound"] * (1 + 1e-5) + 1e-6)).sum())}
+        first = alive[:, 0]
+        traces[cond] = {k: res[k][first, 0].tolist() for k in ("budget", "margin", "preserved")}
+        print(f"  {cond:<14} certified {table[cond]['certified']:.3f}  preserved {table[cond]['preserved']:.3f}  "
+              f"median B {table[cond]['budget_median']:.3g}  median m {table[cond]['margin_median']:.3g}")
+
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / ".robustness.csv.tmp", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=["corruption", *next(iter(table.values()))])
+        writer.writeheader()
+        writer.writerows({"corruption": c, **row} for c, row in table.items())
+    (out / ".robustness.csv.tmp").replace(out / "robustness.csv")
+    _plot(traces, out / "budget.png", f"Proposition 1 along one {args.task} episode ({args.model}, {preset})")
+    results = {"task": args.task, "model": args.model, "preset": preset, "run": str(run_dir),
+               "episodes": int(pool.episode_id.shape[0]), "steps_per_episode": STEPS[preset],
+               "per_corruption": table, "trace_episode_0": traces}
+    cli.finish(args, out, {"agent": trained.agent_cfg, "eval": eval_cfg}, results)
+
+
+def _plot(traces, path, title):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(traces), figsize=(3.2 * len(traces), 3), squeeze=False, sharey=True)
+    for ax, (cond, tr) in zip(axes[0], traces.items()):
+        t = np.arange(len(tr["budget"]))
+        ax.semilogy(t, np.maximum(tr["budget"], 1e-8), label="budget B")
+        ax.semilogy(t, np.maximum(tr["margin"], 1e-8), label="margin m")
+        flips = t[~np.asarray(tr["preserved"], bool)]
+        ax.plot(flips, np.full(len(flips), 1e-7), "rx", ms=4, label="spikes changed")
+        ax.set(title=cond, xlabel="step")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    cli.main_guard(main)
