@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import envs
-from spikenav_jax import agents, checkpoints, config, ppo, training
+from spikenav_jax import checkpoints, config, ppo, training
 
 
 @pytest.fixture(scope="module")
