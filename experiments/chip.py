@@ -131,10 +131,12 @@ def main():
 
     per_mode = {m: [] for m in core.MODES}
     layers = None
-    for rgb, goal in inputs:
+    for r, (rgb, goal) in enumerate(inputs):
         layers = graph.inventory(sse_fn(cfg), variables, rgb, goal)
         for mode in core.MODES:
             per_mode[mode].append(core.estimate(layers, fitted, mode, args.batch))
+        print(f"  repeat {r + 1}/{args.repeats}: dense {per_mode['dense'][-1]['cycles_per_sample'] / 1e6:.1f} M, "
+              f"event {per_mode['event'][-1]['cycles_per_sample'] / 1e6:.1f} M cycles per sample", flush=True)
     table = {}
     for mode, runs in per_mode.items():
         cyc = np.array([r["cycles_per_sample"] for r in runs])

@@ -142,8 +142,19 @@ def _eval(jaxpr, consts, args, rec: _Recorder, prefix: tuple, in_neuron_scan: bo
         env[var] = val
     for var, val in zip(jaxpr.invars, args):
         env[var] = val
+    # free each value after its last use: a paper-size batch's activations would not
+    # all fit in memory at once
+    last_use = {}
+    for i, eqn in enumerate(jaxpr.eqns):
+        for v in eqn.invars:
+            if not isinstance(v, jcore.Literal):
+                last_use[v] = i
+    keep = {v for v in jaxpr.outvars if not isinstance(v, jcore.Literal)}
     for i, eqn in enumerate(jaxpr.eqns):
         invals = [read(v) for v in eqn.invars]
+        for v in eqn.invars:
+            if not isinstance(v, jcore.Literal) and last_use.get(v) == i and v not in keep:
+                env.pop(v, None)
         prim = eqn.primitive.name
         key = prefix + (i,)
         if prim == "scan":
