@@ -104,9 +104,10 @@ def calibrated_core(log=print) -> tuple[core.CoreConfig, dict]:
     cfg = config.resolve("spikingnav", "objectnav", "paper")
     variables = agents.init_params(cfg, jax.random.PRNGKey(0))
     rgb, goal = agents.dummy_inputs(cfg, 1)
-    layers = graph.inventory(sse_fn(cfg), variables, rgb, goal)
-    fitted = core.calibrate(layers, core.PRESETS["thruster_v2"], batch=1)
-    check = core.estimate(layers, fitted, "dense", 1)
+    batch = core.PAPER["batch"]  # weights are streamed once per batch: calibrate at the paper's
+    layers = graph.scale_batch(graph.inventory(sse_fn(cfg), variables, rgb, goal), batch)
+    fitted = core.calibrate(layers, core.PRESETS["thruster_v2"], batch=batch)
+    check = core.estimate(layers, fitted, "dense", batch)
     log(f"calibration on the paper-preset SSE: efficiency {fitted.efficiency:.4f}, "
         f"i_compute {fitted.i_compute_ma:.1f} mA (fitted); energy check {check['energy_j']:.3f} J "
         f"(paper {core.PAPER['energy_j']} J)")
@@ -147,6 +148,7 @@ def main():
                        "current_ma": float(cur.mean()), "current_std_ma": float(cur.std()),
                        "energy_j": float(en.mean()), "energy_std_j": float(en.std())}
     dense_flops = 2 * sum(l.macs for l in layers if l.kind in ("conv", "matmul")) / args.batch
+    valid_flops = 2 * sum(l.valid_macs for l in layers if l.kind in ("conv", "matmul")) / args.batch
     xla = graph.xla_flops(sse_fn(cfg), variables, *inputs[0])
     xla = xla / args.batch if xla else float("nan")
     last = per_mode["dense"][-1]["layers"], per_mode["event"][-1]["layers"]
@@ -173,8 +175,9 @@ def main():
                                    ("dynamic current", "229.5 +- 4.7 mA", "current_ma", "current_std_ma"),
                                    ("dynamic energy per sample", "3.92 +- 0.14 J", "energy_j", "energy_std_j")):
         print(f"  {label:28s} {paper:>18s} {fmt('dense', key, std):>18s} {fmt('event', key, std):>18s}")
-    print(f"  dense FLOPs per sample: {dense_flops / 1e9:.4f} G from the inventory, "
-          f"{xla / 1e9:.4f} G by XLA's cost analysis")
+    print(f"  dense FLOPs per sample: {dense_flops / 1e9:.4f} G from the inventory (full kernels), "
+          f"{valid_flops / 1e9:.4f} G without padding taps, {xla / 1e9:.4f} G by XLA's cost analysis "
+          "(which skips padding taps and adds element-wise ops)")
     print("  accounting per navigation step (dense MACs, effective MACs + ACs, 45 nm energy):")
     for model, v in variants.items():
         print(f"    {model:<10} {v['dense_macs'] / 1e6:9.2f} M  {v['effective_macs'] / 1e6:9.2f} M + "
@@ -191,7 +194,8 @@ def main():
     results = {"preset": preset, "weights": source, "batch": args.batch, "repeats": args.repeats,
                "paper": core.PAPER, "core": dataclasses.asdict(fitted), "calibration": calibration,
                "chip": table, "layers": rows,
-               "dense_flops_per_sample": dense_flops, "xla_flops_per_sample": xla, "variants": variants}
+               "dense_flops_per_sample": dense_flops, "valid_flops_per_sample": valid_flops,
+               "xla_flops_per_sample": xla, "variants": variants}
     cli.finish(args, out, {"agent": cfg, "core": fitted}, results)
 
 

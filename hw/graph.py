@@ -40,6 +40,7 @@ class Layer:
     weight_shape: tuple = ()
     count: int = 0  # executions during the call (scan lengths multiply)
     macs: float = 0.0  # dense multiply-accumulates (or ops), summed over executions
+    valid_macs: float = 0.0  # of which on in-bounds inputs (not padding): XLA's count
     inputs: float = 0.0  # input elements seen, summed over executions
     nonzero: float = 0.0  # of which nonzero
     outputs_nonzero: float = 0.0  # nonzero outputs (a neuron layer's spikes)
@@ -63,7 +64,7 @@ class Layer:
 class _Recorder:
     layers: dict = field(default_factory=dict)  # key -> Layer, in first-seen order
 
-    def record(self, key, make, invals, out, macs):
+    def record(self, key, make, invals, out, macs, valid_macs=None):
         layer = self.layers.get(key)
         if layer is None:
             layer = self.layers[key] = make()
@@ -71,6 +72,7 @@ class _Recorder:
         o = np.asarray(out)
         layer.count += 1
         layer.macs += float(macs)
+        layer.valid_macs += float(macs if valid_macs is None else valid_macs)
         layer.inputs += x.size
         layer.nonzero += float(np.count_nonzero(x))
         layer.outputs += o.size
@@ -98,6 +100,25 @@ def _conv_macs(eqn) -> float:
     out = eqn.outvars[0].aval
     out_feature_dim = eqn.params["dimension_numbers"].rhs_spec[0]
     return float(np.prod(out.shape)) * float(np.prod(rhs.shape)) / rhs.shape[out_feature_dim]
+
+
+def _conv_valid_macs(eqn) -> float:
+    """MACs whose input tap falls inside the image (padding taps excluded), exactly."""
+    p = eqn.params
+    dn = p["dimension_numbers"]
+    lhs, rhs, out = eqn.invars[0].aval, eqn.invars[1].aval, eqn.outvars[0].aval
+    if any(d != 1 for d in p["lhs_dilation"]):
+        return _conv_macs(eqn)
+    pairs = 1.0
+    for i, (n_in, k, o) in enumerate(zip([lhs.shape[d] for d in dn.lhs_spec[2:]],
+                                         [rhs.shape[d] for d in dn.rhs_spec[2:]],
+                                         [out.shape[d] for d in dn.out_spec[2:]])):
+        lo = p["padding"][i][0]
+        s, r = p["window_strides"][i], p["rhs_dilation"][i]
+        pos = np.arange(o)[:, None] * s - lo + np.arange(k)[None, :] * r
+        pairs *= float(((pos >= 0) & (pos < n_in)).sum())
+    batch = lhs.shape[dn.lhs_spec[0]]
+    return batch * pairs * rhs.shape[dn.rhs_spec[1]] * rhs.shape[dn.rhs_spec[0]]
 
 
 def _dot_macs(eqn) -> float:
@@ -190,9 +211,10 @@ def _record_leaf(eqn, invals, out, rec, key, in_neuron_scan, scope):
         w = eqn.invars[1].aval
         kind = "conv" if prim == "conv_general_dilated" else "matmul"
         macs = _conv_macs(eqn) if kind == "conv" else _dot_macs(eqn)
+        valid = _conv_valid_macs(eqn) if kind == "conv" else macs
         rec.record(key, lambda: Layer(_name(scope, eqn, kind), kind, x.shape, o.shape, w.shape,
                                       weight_bytes=_nbytes(w), in_bytes=_nbytes(x), out_bytes=_nbytes(o)),
-                   invals, out, macs)
+                   invals, out, macs, valid)
     elif prim in _POOL:
         window = float(np.prod(eqn.params["window_dimensions"]))
         rec.record(key, lambda: Layer(_name(scope, eqn, "pool"), "pool", x.shape, o.shape,
@@ -232,6 +254,15 @@ def _while(eqn, invals, rec, key, in_neuron_scan, scope):
     while bool(np.asarray(_eval(cj, cc, list(c_consts) + list(carry), rec, key + ("cond",), in_neuron_scan, scope)[0])):
         carry = _eval(bj, bc, list(b_consts) + list(carry), rec, key, in_neuron_scan, scope)
     return carry
+
+
+def scale_batch(layers: list[Layer], factor: int) -> list[Layer]:
+    """The inventory of a batch `factor` times larger (activations scale, weights do not):
+    dense-mode costs need shapes only, so a batch-1 inventory stands for any batch."""
+    import dataclasses
+
+    grow = ("macs", "valid_macs", "inputs", "nonzero", "outputs", "outputs_nonzero", "in_bytes", "out_bytes")
+    return [dataclasses.replace(l, **{f: getattr(l, f) * factor for f in grow}) for l in layers]
 
 
 def inventory(fn, *args) -> list[Layer]:

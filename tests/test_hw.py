@@ -36,6 +36,11 @@ def test_inventory_of_a_tiny_net_matches_hand_counts(tiny):
     layers = graph.inventory(tiny_net, params, x)
     conv, neuron, dense = [l for l in layers if l.kind in ("conv", "neuron", "matmul")]
     assert conv.macs == 2 * 6 * 6 * 4 * 9 and conv.weight_shape == (3, 3, 1, 4)
+    conv_only = lambda k, x: jax.lax.conv_general_dilated(x, k, (1, 1), "SAME",
+                                                          dimension_numbers=("NHWC", "HWIO", "NHWC"))
+    (c,) = graph.inventory(conv_only, params["k"], x)
+    assert 2 * c.valid_macs == graph.xla_flops(conv_only, params["k"], x)  # XLA skips padding taps
+    assert c.valid_macs == 2 * 4 * (4 * 3 + 2 * 2) ** 2  # per side: 4 rows see 3 taps, 2 see 2
     assert dense.macs == 2 * 144 * 5 and dense.weight_bytes == 144 * 5 * 4
     assert conv.nonzero == int((np.asarray(x) != 0).sum()) and conv.binary  # exact, spikes
     y = jax.lax.conv_general_dilated(x, params["k"], (1, 1), "SAME", dimension_numbers=("NHWC", "HWIO", "NHWC"))
@@ -70,8 +75,10 @@ def test_dense_flops_agree_with_xla_on_the_smoke_sse():
     v = agents.init_params(cfg, jax.random.PRNGKey(0))
     rgb, goal = agents.dummy_inputs(cfg, 2)
     layers = graph.inventory(sse_fn(cfg), v, rgb, goal)
-    ours = 2 * sum(l.macs for l in layers if l.kind in ("conv", "matmul"))
-    assert ours == pytest.approx(graph.xla_flops(sse_fn(cfg), v, rgb, goal), rel=0.05)
+    ours = 2 * sum(l.valid_macs for l in layers if l.kind in ("conv", "matmul"))
+    xla = graph.xla_flops(sse_fn(cfg), v, rgb, goal)
+    # XLA adds the element-wise arithmetic (BatchNorm, LIF updates) to the products
+    assert ours < xla < ours * 1.1
 
 
 def layer(macs, rate, binary=True, size=1000):
