@@ -70,7 +70,11 @@ def main():
         writer.writerows({"corruption": c, **row} for c, row in table.items())
     (out / ".robustness.csv.tmp").replace(out / "robustness.csv")
     _plot(traces, out / "budget.png", f"Proposition 1 along one {args.task} episode ({args.model}, {preset})")
-    results = {"task": args.task, "model": args.model, "preset": preset, "run": str(run_dir),
+    norms = {"state_norm": float(robustness.state_norm(core["w_h"], trained.agent_cfg.leak)),
+             "head_norm": float(robustness.head_norm(heads))}
+    print(f"  ||leak I + W_h|| = {norms['state_norm']:.3g} (the budget grows by this factor per step), "
+          f"||W_pi|| = {norms['head_norm']:.3g}")
+    results = {"task": args.task, "model": args.model, "preset": preset, "run": str(run_dir), **norms,
                "episodes": int(pool.episode_id.shape[0]), "steps_per_episode": STEPS[preset],
                "per_corruption": table, "trace_episode_0": traces}
     cli.finish(args, out, {"agent": trained.agent_cfg, "eval": eval_cfg}, results)
