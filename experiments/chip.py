@@ -73,7 +73,7 @@ def variables_for(cfg: config.AgentConfig, preset: str, checkpoint=None, log=pri
             raise cli.UsageError(f"--checkpoint {checkpoint}: unreadable ({type(err).__name__})") from None
         try:
             merged = jax.tree.map(lambda a, b: jnp.asarray(b, a.dtype).reshape(a.shape),
-                                  {k: v for k, v in variables["params"].items()},
+                                  variables["params"],
                                   {**trained, "encoder": {**trained["encoder"],
                                                           "backbone": variables["params"]["encoder"]["backbone"]}})
         except (ValueError, TypeError, KeyError):

@@ -54,7 +54,7 @@ class Policy(NamedTuple):
     name: str
 
 
-def trained_policy(cfg: AgentConfig, params: dict, frozen: dict, greedy: bool = True,
+def trained_policy(cfg: AgentConfig, params: dict, frozen: dict, greedy: bool = False,
                    leak=None, threshold=None) -> Policy:
     agent = agents.make_agent(cfg)
 

@@ -15,6 +15,8 @@ were in fact preserved, and the logit change beside its bound.
 """
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
@@ -62,21 +64,28 @@ def sensory_streams(agent_cfg, params: dict, frozen: dict, env_cfg, pool, condit
     """Paired sensory streams over the same physical states: the agent (clean SPN) acts on
     the clean view; the corrupted view of the same state is encoded too. Returns
     {"r": (S, E, D_in), "r_hat": (S, E, D_in), "alive": (S, E) bool} for the E episodes
-    of `pool` over at most `steps` steps (alive: the episode had not ended before)."""
+    of `pool` over at most `steps` steps (alive: the episode had not ended before).
+    The six image corruptions share one compiled program (Lower FOV is a second)."""
+    from spikenav_jax import evaluate
+
+    run = _stream_runner(agent_cfg, env_cfg, condition == "lower_fov", steps, severity)
+    return run(params, frozen, pool, key, jnp.int32(evaluate.condition_index(condition)))
+
+
+@functools.lru_cache(maxsize=8)
+def _stream_runner(agent_cfg, env_cfg, lower_fov: bool, steps: int, severity: int):
     from envs.tasks import NavEnv
     from spikenav_jax import agents, evaluate
 
     agent = agents.make_agent(agent_cfg)
-    clean_cfg = evaluate.condition_env(env_cfg, "clean")
-    env = NavEnv(clean_cfg, pool=None)
-    other = NavEnv(evaluate.condition_env(env_cfg, condition), pool=None)  # Lower FOV renders apart
+    env = NavEnv(evaluate.condition_env(env_cfg, "clean"), pool=None)
+    other = NavEnv(evaluate.condition_env(env_cfg, "lower_fov"), pool=None)  # Lower FOV renders apart
     image = evaluate.image_corrupter(severity)
-    index = evaluate.condition_index(condition)
-    encode = lambda rgb, goal: agent.apply({"params": params}, agent.apply(frozen, rgb, method=agent.features),
-                                           goal, method=lambda m, f, g: m.encoder.fuse(f, g))
 
     @jax.jit
-    def run(pool, key):
+    def run(params, frozen, pool, key, index):
+        encode = lambda rgb, goal: agent.apply({"params": params}, agent.apply(frozen, rgb, method=agent.features),
+                                               goal, method=lambda m, f, g: m.encoder.fuse(f, g))
         n = pool.episode_id.shape[0]
         k_reset, k_loop = jax.random.split(key)
         state = jax.vmap(env.reset_to)(pool, jax.random.split(k_reset, n))
@@ -85,7 +94,7 @@ def sensory_streams(agent_cfg, params: dict, frozen: dict, env_cfg, pool, condit
             state, carry, ended = c
             k_img, k_act = jax.random.split(key)
             obs = state.obs
-            if condition == "lower_fov":
+            if lower_fov:
                 rgb_hat = jax.vmap(lambda nav: other.observe(nav)[0]["rgb"])(state.pipeline_state)
             else:
                 rgb_hat = image(k_img, obs["rgb"], state.pipeline_state.episode.scene.scene_id, index)
@@ -98,4 +107,4 @@ def sensory_streams(agent_cfg, params: dict, frozen: dict, env_cfg, pool, condit
         start = (state, agents.initial_carry(agent_cfg, n), jnp.zeros((n,), bool))
         return jax.lax.scan(body, start, jax.random.split(k_loop, steps))[1]
 
-    return run(pool, key)
+    return run
