@@ -91,17 +91,31 @@ def write_json(path: Path, obj) -> None:
     tmp.replace(path)
 
 
+def write_csv(path: Path, header: list[str], rows: list[list]) -> None:
+    """A table, written whole or not at all."""
+    import csv
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        writer.writerows(rows)
+    tmp.replace(path)
+
+
 def default_out(name: str, *parts) -> Path:
     return Path("runs") / name / "_".join(str(p) for p in parts)
 
 
-def finish(args, out: Path | None, config: dict, results: dict) -> None:
-    """Writes config.json and results.json into `out`, then the --json line."""
+def finish(args, out: Path | None, config: dict, results: dict, log=print) -> None:
+    """Writes config.json and results.json into `out`, then the --json line (args None:
+    a study's inner job, no line)."""
     if out is not None:
         write_json(out / "config.json", {"config": config, "provenance": provenance()})
         write_json(out / "results.json", results)
-        print(f"wrote {out}/config.json and {out}/results.json")
-    if args.json:
+        log(f"wrote {out}/config.json and {out}/results.json")
+    if args is not None and args.json:
         print(json.dumps(to_jsonable(results), separators=(",", ":")))
 
 

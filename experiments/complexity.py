@@ -4,18 +4,23 @@ energy, and XLA's own FLOP count as a cross-check.
 
     python -m experiments.complexity --preset paper --json
 
+Also the paper's model-scale table (complexity.csv): these counts beside the clean
+PointNav and ObjectNav SR/SPL of the main job's runs it finds in runs/.
+
 Spike rates are measured on rendered val observations; the `cpu` preset uses the
 shipped pretrained backbones when they exist, other presets their initial weights (the
 line printed per model says which).
 """
 from __future__ import annotations
 
+import json
+
 import jax
 import jax.numpy as jnp
 
 import envs
 from envs import episodes, render
-from experiments import cli
+from experiments import cli, navigation
 from spikenav_jax import agents, complexity, config, pretrain
 
 PAPER = {"spikingnav": {"params_m": 12.1, "gflops": 0.97}, "annnav": {"params_m": 14.0, "gflops": 4.21}}
@@ -84,7 +89,32 @@ def main():
           f"{results['ratio']['paper']:.2f}); dense FLOPs ratio "
           f"{results['ratio']['annnav_over_spikingnav_dense_flops']:.2f} (T = {config.resolve('spikingnav', args.task, preset).time_steps} steps)")
     out = args.out or cli.default_out("complexity", args.task, preset)
+    header, rows = scale_table(results, preset, args.seed)
+    cli.write_csv(out / "complexity.csv", header, rows)
+    print(f"\n{'model':<11} {'params M':>8} {'GFLOPs':>7} {'eff. Gops':>9}  PointNav SR/SPL  ObjectNav SR/SPL")
+    for r in rows:
+        nav = lambda i: "   -- / --  " if r[i] == "" else f"{r[i]:.3f} / {r[i + 1]:.3f}"
+        print(f"{r[0]:<11} {r[1]:8.2f} {r[2]:7.3f} {r[3]:9.3f}  {nav(6):>15}  {nav(8):>15}")
+    results["table"] = {"header": header, "rows": rows}
     cli.finish(args, out, {"preset": preset, "task": args.task, "batch": args.batch}, results)
+
+
+def scale_table(results: dict, preset: str, seed: int) -> tuple[list[str], list[list]]:
+    """The paper's model-scale table: params, dense and effective operations a step, and
+    clean SR/SPL of the main job's runs found in runs/ (blank where a run is missing)."""
+    header = ["model", "params_m", "dense_gflops", "effective_gops", "energy_uj", "paper_params_m",
+              "pointnav_sr", "pointnav_spl", "objectnav_sr", "objectnav_spl"]
+    rows = []
+    for model in config.MODELS:
+        row = results[model]
+        nav = []
+        for task in ("pointnav", "objectnav"):
+            found = navigation.run_path(task, model, preset, seed) / "results.json"
+            clean = json.loads(found.read_text())["eval"]["clean"] if found.exists() else None
+            nav += ["", ""] if clean is None else [clean["sr"], clean["spl"]]
+        rows.append([model, row["params"]["total"] / 1e6, row["dense_flops"] / 1e9, row["effective_ops"] / 1e9,
+                     row["energy_uj"], PAPER.get(model, {}).get("params_m", ""), *nav])
+    return header, rows
 
 
 if __name__ == "__main__":

@@ -93,28 +93,24 @@ def add_arguments(p) -> None:
     p.add_argument("--no-baselines", action="store_true", help="skip the random and blind agents")
 
 
-def main(task: str, doc: str) -> None:
-    p = cli.parser(task, doc)
-    add_arguments(p)
-    args = p.parse_args()
-    preset = cli.resolve_preset(args)
-    t_start = time.perf_counter()
-    for name in ("steps", "num_envs"):
-        value = getattr(args, name)
-        if value is not None and value < 1:
-            raise cli.UsageError(f"--{name.replace('_', '-')} must be an integer >= 1, got {value}")
-    spn = {k: v for k, v in (("leak", args.leak), ("threshold", args.threshold)) if v is not None}
-    over = {k: v for k, v in (("total_steps", args.steps), ("num_envs", args.num_envs)) if v is not None}
-    agent_cfg = config.resolve(args.model, task, preset, **spn)  # validates before any work
-    ppo_cfg = ppo.resolve(preset, task, **over)
-    eval_cfg = dataclasses.replace(evaluate.PRESETS[preset], split=args.split, greedy=args.greedy)
-    out = args.out or cli.default_out(task, args.model, preset, f"seed{args.seed}")
-    if checkpoints.latest(out) is not None and not args.resume:
-        raise cli.UsageError(f"--out {out} already holds a run; pass --resume to continue it, "
-                             "or choose another --out")
+def run_path(task: str, model: str, preset: str, seed: int) -> Path:
+    """Where the main job puts a run by default, and where the studies look for it."""
+    return cli.default_out(task, model, preset, f"seed{seed}")
 
+
+def job(task: str, model: str, preset: str, seed: int, out: Path, *, resume: bool = False,
+        ppo_overrides: dict | None = None, spn: dict | None = None, eval_cfg=None,
+        baselines: bool = True, log=print) -> dict:
+    """Train (or resume) `model`, evaluate it clean and under the corruptions (beside the
+    random and blind agents unless `baselines` is off), write results.json, episodes.json
+    (per-episode metrics of every condition, for paired comparisons) and the figures into
+    `out`. Returns the results."""
+    t_start = time.perf_counter()
+    over, spn = dict(ppo_overrides or {}), dict(spn or {})
+    eval_cfg = eval_cfg or evaluate.PRESETS[preset]
+    agent_cfg = config.resolve(model, task, preset, **spn)  # validates before any work
     try:
-        trained = train_agent(task, args.model, preset, args.seed, out, args.resume, ppo_overrides=over, **spn)
+        trained = train_agent(task, model, preset, seed, out, resume, log=log, ppo_overrides=over, **spn)
     except training.TrainingDiverged as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(1) from None
@@ -123,42 +119,89 @@ def main(task: str, doc: str) -> None:
 
     t0 = time.perf_counter()
     pool = evaluate.subset(eval_set(trained.env_cfg, eval_cfg.split), eval_cfg.episodes_per_scene)
-    key = jax.random.PRNGKey(10_000 + args.seed)
-    print(f"evaluating on {int(pool.episode_id.shape[0])} {eval_cfg.split} episodes "
-          f"({'greedy' if eval_cfg.greedy else 'sampled'} actions), clean and under "
-          f"{len(corruptions.ALL)} corruptions at severity {eval_cfg.severity}")
+    key = jax.random.PRNGKey(10_000 + seed)
+    log(f"evaluating on {int(pool.episode_id.shape[0])} {eval_cfg.split} episodes "
+        f"({'greedy' if eval_cfg.greedy else 'sampled'} actions), clean and under "
+        f"{len(corruptions.ALL)} corruptions at severity {eval_cfg.severity}")
     policy = evaluate.trained_policy(trained.agent_cfg, trained.params, trained.frozen, eval_cfg.greedy)
     runs = evaluate.run_conditions(policy, trained.env_cfg, pool, evaluate.CONDITIONS, key,
-                                   eval_cfg.severity, log=print)
+                                   eval_cfg.severity, log=log)
     table = evaluate.summarise(runs, eval_cfg.bootstrap, eval_cfg.ci)
     timings = dict(trained.timings, eval_s=time.perf_counter() - t0)
 
-    baselines = {}
-    if not args.no_baselines:
+    found = {}
+    if baselines:
         t0 = time.perf_counter()
         rand = evaluate.run_conditions(evaluate.random_policy(agent_cfg.num_actions), trained.env_cfg,
-                                       pool, ("clean",), key, log=print)["clean"]
-        blind = blind_baseline(task, preset, args.seed, over, eval_cfg, pool, key)
-        baselines = {name: evaluate.summarise({"clean": m}, eval_cfg.bootstrap, eval_cfg.ci)["clean"]
-                     for name, m in (("random", rand), ("blind", blind))}
+                                       pool, ("clean",), key, log=log)["clean"]
+        blind = blind_baseline(task, preset, seed, over, eval_cfg, pool, key, log=log)
+        found = {name: evaluate.summarise({"clean": m}, eval_cfg.bootstrap, eval_cfg.ci)["clean"]
+                 for name, m in (("random", rand), ("blind", blind))}
         timings["baselines_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
 
     ci = lambda row, m: f"{row[m]:.3f} [{row[m + '_ci'][0]:.3f}, {row[m + '_ci'][1]:.3f}]"
-    print(f"\n{args.model} on {task} ({preset}, seed {args.seed}, "
-          f"{trained.curve[-1]['steps']:,} steps):")
-    for cond, row in list(table.items()) + [(f"[{k}]", v) for k, v in baselines.items()]:
-        print(f"  {cond:<16} SR {ci(row, 'sr')}   SPL {ci(row, 'spl')}")
-    print("  times: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()))
+    log(f"\n{model} on {task} ({preset}, seed {seed}, {trained.curve[-1]['steps']:,} steps):")
+    for cond, row in list(table.items()) + [(f"[{k}]", v) for k, v in found.items()]:
+        log(f"  {cond:<16} SR {ci(row, 'sr')}   SPL {ci(row, 'spl')}")
+    log("  times: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()))
 
     out.mkdir(parents=True, exist_ok=True)
-    title = f"{args.model} {task} ({preset}, seed {args.seed})"
+    title = f"{model} {task} ({preset}, seed {seed})"
     figures.training_curve(trained.curve, out / "training_curve.png", title)
-    figures.robustness(table, baselines, out / "robustness.png", title)
-    results = {"task": task, "model": args.model, "preset": preset, "seed": args.seed,
-               "split": eval_cfg.split, "greedy": eval_cfg.greedy, "eval": table, "baselines": baselines,
+    figures.robustness(table, found, out / "robustness.png", title)
+    cli.write_json(out / "episodes.json", {"episode_id": np.asarray(pool.episode_id), "runs": runs})
+    results = {"task": task, "model": model, "preset": preset, "seed": seed,
+               "split": eval_cfg.split, "greedy": eval_cfg.greedy, "leak": agent_cfg.leak,
+               "threshold": agent_cfg.threshold, "eval": table, "baselines": found,
                "env_steps": trained.curve[-1]["steps"], "train_steps_per_s": train_steps_s,
                "timings": timings, "curve": trained.curve,
                "figures": ["training_curve.png", "robustness.png"]}
-    cli.finish(args, out, {"agent": trained.agent_cfg, "env": trained.env_cfg.to_dict(),
-                           "ppo": trained.ppo_cfg, "eval": eval_cfg}, results)
+    cli.finish(None, out, {"agent": trained.agent_cfg, "env": trained.env_cfg.to_dict(),
+                           "ppo": trained.ppo_cfg, "eval": eval_cfg}, results, log=log)
+    return results
+
+
+def obtain(task: str, model: str, preset: str, seed: int, log=print) -> tuple[dict, dict]:
+    """(results, per-episode runs) of the main job's run of `model`, from runs/ when it is
+    there (a finished job), else trained and evaluated now (without the baselines) at the
+    evaluation preset's settings. A run evaluated otherwise (test split, greedy) is refused:
+    studies compare runs on the same episodes."""
+    out = run_path(task, model, preset, seed)
+    if (out / "results.json").exists() and (out / "episodes.json").exists():
+        results = json.loads((out / "results.json").read_text())
+        want = evaluate.PRESETS[preset]
+        if (results["split"], results["greedy"]) != (want.split, want.greedy):
+            raise cli.UsageError(f"{out} was evaluated on split {results['split']!r} with greedy="
+                                 f"{results['greedy']}; the studies need {want.split!r}, greedy={want.greedy}")
+        log(f"{model} on {task}: found {out}")
+    else:
+        log(f"{model} on {task}: no finished run in {out}; running it")
+        results = job(task, model, preset, seed, out, resume=True, baselines=False, log=log)
+    saved = json.loads((out / "episodes.json").read_text())
+    runs = {c: {k: np.asarray(v) for k, v in m.items()} for c, m in saved["runs"].items()}
+    return results, {"episode_id": np.asarray(saved["episode_id"]), "runs": runs}
+
+
+def main(task: str, doc: str) -> None:
+    p = cli.parser(task, doc)
+    add_arguments(p)
+    args = p.parse_args()
+    preset = cli.resolve_preset(args)
+    for name in ("steps", "num_envs"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            raise cli.UsageError(f"--{name.replace('_', '-')} must be an integer >= 1, got {value}")
+    spn = {k: v for k, v in (("leak", args.leak), ("threshold", args.threshold)) if v is not None}
+    over = {k: v for k, v in (("total_steps", args.steps), ("num_envs", args.num_envs)) if v is not None}
+    config.resolve(args.model, task, preset, **spn)  # bad values exit 2 before any work
+    ppo.resolve(preset, task, **over)
+    eval_cfg = dataclasses.replace(evaluate.PRESETS[preset], split=args.split, greedy=args.greedy)
+    out = args.out or run_path(task, args.model, preset, args.seed)
+    if checkpoints.latest(out) is not None and not args.resume:
+        raise cli.UsageError(f"--out {out} already holds a run; pass --resume to continue it, "
+                             "or choose another --out")
+    results = job(task, args.model, preset, args.seed, out, resume=args.resume, ppo_overrides=over,
+                  spn=spn, eval_cfg=eval_cfg, baselines=not args.no_baselines)
+    if args.json:
+        print(json.dumps(cli.to_jsonable(results), separators=(",", ":")))

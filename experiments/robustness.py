@@ -11,8 +11,6 @@ time in one episode, per corruption).
 """
 from __future__ import annotations
 
-import csv
-
 import jax
 import numpy as np
 
@@ -64,11 +62,9 @@ def main():
               f"median B {table[cond]['budget_median']:.3g}  median m {table[cond]['margin_median']:.3g}")
 
     out.mkdir(parents=True, exist_ok=True)
-    with open(out / ".robustness.csv.tmp", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=["corruption", *next(iter(table.values()))])
-        writer.writeheader()
-        writer.writerows({"corruption": c, **row} for c, row in table.items())
-    (out / ".robustness.csv.tmp").replace(out / "robustness.csv")
+    fields = list(next(iter(table.values())))
+    cli.write_csv(out / "robustness.csv", ["corruption", *fields],
+                  [[c, *(row[k] for k in fields)] for c, row in table.items()])
     _plot(traces, out / "budget.png", f"Proposition 1 along one {args.task} episode ({args.model}, {preset})")
     norms = {"state_norm": float(robustness.state_norm(core["w_h"], trained.agent_cfg.leak)),
              "head_norm": float(robustness.head_norm(heads))}

@@ -42,7 +42,9 @@ def walk(env, episode, max_steps: int):
     return states
 
 
-def draw_map(ax, sc, ep, states, cfg):
+def draw_map(ax, sc, ep, path, cfg):
+    """The top-down map of scene `sc`: rooms, furniture, objects (the episode's targets as
+    stars), the walked `path` ((N, 2) metres) and the start pose."""
     kind = np.asarray(sc.kind)
     g, cell = kind.shape[0], cfg.scene.cell_m
     floor = catalog.FLOOR_MATERIALS[np.asarray(sc.floor_mat), :3] / 255
@@ -61,7 +63,7 @@ def draw_map(ax, sc, ep, states, cfg):
                 color=np.asarray(sc.obj_rgb[n, 1]), mec="k", mew=0.6)
         if k < catalog.NUM_CATEGORIES:
             ax.text(x, y + 0.08, catalog.CATEGORIES[k], fontsize=5, ha="center")
-    path = np.array([np.asarray(s.pipeline_state.pos) for s in states])
+    path = np.asarray(path)
     ax.plot(path[:, 0], path[:, 1], "-", color="tab:blue", lw=1.5)
     x0, y0 = path[0]
     yaw = float(ep.start_yaw)
@@ -78,7 +80,7 @@ def sheet(env, ep, states, path):
     sc, cfg = ep.scene, env.cfg
     fig, axes = plt.subplots(1, 4, figsize=(16, 4.4))
     goal = ("to " + catalog.CATEGORIES[int(ep.goal_cat)]) if int(ep.goal_cat) >= 0 else "to the X"
-    draw_map(axes[0], sc, ep, states, cfg)
+    draw_map(axes[0], sc, ep, [np.asarray(s.pipeline_state.pos) for s in states], cfg)
     axes[0].set_title(f"scene {int(sc.scene_id)}: {cfg.task.task} {goal}")
     field = np.asarray(ep.geo)
     masked = np.ma.masked_invalid(field)
@@ -105,12 +107,9 @@ def sheet(env, ep, states, path):
     plt.close(fig)
 
 
-def gif(states, path, scale: int):
-    frames = []
-    for s in states:
-        img = np.asarray(s.obs["rgb"])
-        img = np.repeat(np.repeat(img, scale, 0), scale, 1)
-        frames.append(Image.fromarray(img))
+def gif(images, path, scale: int):
+    """An animated GIF of uint8 frames (N, H, W, 3), each pixel `scale` x `scale`."""
+    frames = [Image.fromarray(np.repeat(np.repeat(np.asarray(img), scale, 0), scale, 1)) for img in images]
     frames[0].save(path, save_all=True, append_images=frames[1:], duration=150, loop=0)
 
 
@@ -133,7 +132,7 @@ def main():
     out = args.out or cli.default_out("show_env", args.task, preset, f"seed{args.seed}")
     out.mkdir(parents=True, exist_ok=True)
     sheet(env, ep, states, out / "sheet.png")
-    gif(states, out / "walk.gif", scale=max(1, 256 // cfg.camera.width))
+    gif([s.obs["rgb"] for s in states], out / "walk.gif", scale=max(1, 256 // cfg.camera.width))
     last = states[-1].metrics
     results = {"scene": int(ep.scene.scene_id), "steps": len(states) - 1,
                "success": float(last["success"]), "spl": float(last["spl"]),

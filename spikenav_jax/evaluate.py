@@ -14,6 +14,7 @@ for every model, so comparisons are paired.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 from typing import Callable, NamedTuple
 
@@ -47,30 +48,47 @@ PRESETS = {"smoke": EvalConfig(episodes_per_scene=2, bootstrap=200),
 
 
 class Policy(NamedTuple):
-    """carry = init(batch); carry, action = act(carry, obs, first, key)."""
+    """carry = init(batch); carry, action = act(args, carry, obs, first, key).
+
+    `args` (a pytree: weights, leak, threshold) is an input of the compiled episode
+    program, not a constant folded into it, so every agent of one config (a sweep's grid
+    points, a run's checkpoints) shares one compile."""
 
     init: Callable
     act: Callable
     name: str
+    args: object = ()
+
+
+@functools.lru_cache(maxsize=32)
+def _agent_fns(cfg: AgentConfig, greedy: bool):
+    """(init, act) of a trained agent: the same function objects for the same config."""
+    agent = agents.make_agent(cfg)
+
+    def act(args, carry, obs, first, key):
+        feats = agent.apply(args["frozen"], obs["rgb"], method=agent.features)
+        carry, (logits, _) = agent.apply({"params": args["params"]}, carry, feats, obs["goal"], first,
+                                         args["leak"], args["threshold"], method=agent.step)
+        action = jnp.argmax(logits, -1) if greedy else jax.random.categorical(key, logits)
+        return carry, action
+
+    return (lambda b: agents.initial_carry(cfg, b)), act
 
 
 def trained_policy(cfg: AgentConfig, params: dict, frozen: dict, greedy: bool = False,
                    leak=None, threshold=None) -> Policy:
-    agent = agents.make_agent(cfg)
-
-    def act(carry, obs, first, key):
-        feats = agent.apply(frozen, obs["rgb"], method=agent.features)
-        carry, (logits, _) = agent.apply({"params": params}, carry, feats, obs["goal"], first,
-                                         leak, threshold, method=agent.step)
-        action = jnp.argmax(logits, -1) if greedy else jax.random.categorical(key, logits)
-        return carry, action
-
-    return Policy(lambda b: agents.initial_carry(cfg, b), act, cfg.model)
+    """A trained agent; leak/threshold default to the config's (ignored by non-SPN cores)."""
+    init, act = _agent_fns(cfg, greedy)
+    f32 = lambda x, default: jnp.asarray(default if x is None else x, jnp.float32)
+    args = {"params": params, "frozen": frozen, "leak": f32(leak, cfg.leak),
+            "threshold": f32(threshold, cfg.threshold)}
+    return Policy(init, act, cfg.model, args)
 
 
+@functools.lru_cache(maxsize=8)
 def random_policy(num_actions: int) -> Policy:
     """Uniform over the task's actions (End included)."""
-    def act(carry, obs, first, key):
+    def act(args, carry, obs, first, key):
         return carry, jax.random.randint(key, first.shape, 0, num_actions)
 
     return Policy(lambda b: jnp.zeros((b,)), act, "random")
@@ -110,17 +128,27 @@ def condition_index(condition: str) -> int:
 
 
 def episode_runner(policy: Policy, cfg: EnvConfig, severity: int = 5):
-    """A jitted fn(episodes, key, corruption_index) -> per-episode metrics (E,) dict:
-    success, spl, path_length, shortest_path, episode_length, distance_to_goal.
-    corruption_index 0 is clean, i > 0 is corruptions.NAMES[i - 1]."""
-    env = NavEnv(cfg, pool=None)
-    image = image_corrupter(severity)
+    """A jitted fn(episodes, key, corruption_index, policy_args) -> per-episode metrics
+    (E,) dict: success, spl, path_length, shortest_path, episode_length,
+    distance_to_goal. corruption_index 0 is clean, i > 0 is corruptions.NAMES[i - 1].
+    Cached per (policy functions, world, severity)."""
+    return _runner(policy.init, policy.act, cfg, severity)
 
-    def see(state, key, index):
-        return {**state.obs, "rgb": image(key, state.obs["rgb"], state.pipeline_state.episode.scene.scene_id, index)}
+
+def _seer(severity: int):
+    """fn(state, key, index) -> the observation with its RGB corrupted (index 0: clean)."""
+    image = image_corrupter(severity)
+    return lambda state, key, index: {
+        **state.obs, "rgb": image(key, state.obs["rgb"], state.pipeline_state.episode.scene.scene_id, index)}
+
+
+@functools.lru_cache(maxsize=32)
+def _runner(init, act, cfg: EnvConfig, severity: int):
+    env = NavEnv(cfg, pool=None)
+    see = _seer(severity)
 
     @jax.jit
-    def run(pool: Episode, key, index):
+    def run(pool: Episode, key, index, args):
         n = pool_size(pool)
         k_reset, k_loop = jax.random.split(key)
         state = jax.vmap(env.reset_to)(pool, jax.random.split(k_reset, n))
@@ -134,15 +162,61 @@ def episode_runner(policy: Policy, cfg: EnvConfig, severity: int = 5):
             t, state, carry, first, ended, result, key = c
             key, k_img, k_act = jax.random.split(key, 3)
             obs = see(state, k_img, index)
-            carry, action = policy.act(carry, obs, first, k_act)
+            carry, action = act(args, carry, obs, first, k_act)
             state = jax.vmap(env.step)(state, action)
             newly = (state.done > 0) & ~ended
             result = jax.tree.map(lambda r, m: jnp.where(newly, m, r), result, state.metrics)
             return t + 1, state, carry, jnp.zeros_like(first), ended | newly, result, key
 
-        start = (jnp.int32(0), state, policy.init(n), jnp.ones((n,), bool), jnp.zeros((n,), bool),
+        start = (jnp.int32(0), state, init(n), jnp.ones((n,), bool), jnp.zeros((n,), bool),
                  zero, k_loop)
         return jax.lax.while_loop(cond, body, start)[5]
+
+    return run
+
+
+def trace(policy: Policy, cfg: EnvConfig, episode: Episode, condition: str, key, severity: int = 5) -> dict:
+    """One episode played step by step under `condition`, for pictures. Host numpy, cut at
+    the episode's end: pos (N + 1, 2) metres and yaw (N + 1,) radians (start included),
+    clean and seen (corrupted) RGB (N, H, W, 3) uint8, action (N,), and the final metrics."""
+    ecfg = condition_env(cfg, condition)
+    pool = jax.tree.map(lambda x: x[None], episode)
+    out = _tracer(policy.init, policy.act, ecfg, severity)(pool, key, jnp.int32(condition_index(condition)),
+                                                           policy.args)
+    out = jax.tree.map(lambda x: np.asarray(x)[:, 0] if np.ndim(x) > 1 else np.asarray(x), out)
+    done = out.pop("done")
+    n = int(np.argmax(done)) + 1 if done.any() else len(done)
+    metrics = {k: float(v[n - 1]) for k, v in out.pop("metrics").items()}
+    steps = {k: v[:n] for k, v in out.items()}
+    steps["pos"] = np.concatenate([steps["pos"], out["pos_after"][n - 1:n]])
+    steps["yaw"] = np.concatenate([steps["yaw"], out["yaw_after"][n - 1:n]])
+    del steps["pos_after"], steps["yaw_after"]
+    return {**steps, "metrics": metrics}
+
+
+@functools.lru_cache(maxsize=8)
+def _tracer(init, act, cfg: EnvConfig, severity: int):
+    env = NavEnv(cfg, pool=None)
+    see = _seer(severity)
+
+    @jax.jit
+    def run(pool: Episode, key, index, args):
+        k_reset, k_loop = jax.random.split(key)
+        state = jax.vmap(env.reset_to)(pool, k_reset[None])
+
+        def body(c, key):
+            state, carry, first = c
+            k_img, k_act = jax.random.split(key)
+            obs = see(state, k_img, index)
+            carry, action = act(args, carry, obs, first, k_act)
+            after = jax.vmap(env.step)(state, action)
+            rec = {"pos": state.pipeline_state.pos, "yaw": state.pipeline_state.yaw, "clean": state.obs["rgb"],
+                   "seen": obs["rgb"], "action": action, "done": after.done > 0, "metrics": after.metrics,
+                   "pos_after": after.pipeline_state.pos, "yaw_after": after.pipeline_state.yaw}
+            return (after, carry, jnp.zeros_like(first)), rec
+
+        return jax.lax.scan(body, (state, init(1), jnp.ones((1,), bool)),
+                            jax.random.split(k_loop, cfg.task.max_steps))[1]
 
     return run
 
@@ -151,12 +225,10 @@ def run_conditions(policy: Policy, cfg: EnvConfig, pool: Episode, conditions, ke
                    severity: int = 5, log=None) -> dict[str, dict]:
     """{condition: per-episode metrics (numpy, (E,))}; the same key for every condition
     and every model, so per-episode draws are paired."""
-    out, runners = {}, {}
+    out = {}
     for cond in conditions:
-        ecfg = condition_env(cfg, cond)
-        if ecfg not in runners:
-            runners[ecfg] = episode_runner(policy, ecfg, severity)
-        result = runners[ecfg](pool, key, jnp.int32(condition_index(cond)))
+        run = episode_runner(policy, condition_env(cfg, cond), severity)
+        result = run(pool, key, jnp.int32(condition_index(cond)), policy.args)
         out[cond] = {k: np.asarray(v) for k, v in result.items()}
         if log is not None:
             log(f"  {policy.name:<10} {cond:<14} SR {out[cond]['success'].mean():.3f}  "
@@ -176,6 +248,38 @@ def bootstrap_ci(values: np.ndarray, resamples: int, level: float = 0.95, seed: 
         means = means.mean(axis=-1)
     lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
     return float(lo), float(hi)
+
+
+def ratio_ci(numerator: np.ndarray, denominator: np.ndarray, resamples: int, level: float = 0.95,
+             seed: int = 0):
+    """Percentile bootstrap CI of mean(numerator) / mean(denominator), the episodes (rows)
+    resampled jointly; either may be (E,) or (E, K) (then its mean over the K columns).
+    Resamples with a zero denominator are dropped; (None, None) if all are."""
+    num, den = (np.asarray(v, np.float64).reshape(len(v), -1).mean(-1) for v in (numerator, denominator))
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(num), (resamples, len(num)))
+    n, d = num[idx].mean(1), den[idx].mean(1)
+    ratios = n[d > 0] / d[d > 0]
+    if not len(ratios):
+        return None, None
+    lo, hi = np.quantile(ratios, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)
+
+
+def paired_test(a: np.ndarray, b: np.ndarray, resamples: int, level: float = 0.95, seed: int = 0) -> dict:
+    """mean(a) - mean(b) over the same episodes (rows; (E,) or (E, K), K conditions then
+    averaged per episode): the difference, its paired bootstrap CI, and the two-sided
+    p-value of a sign-flip randomisation test (under H0 each episode's difference is as
+    likely negated)."""
+    d = (np.asarray(a, np.float64).reshape(len(a), -1).mean(-1)
+         - np.asarray(b, np.float64).reshape(len(b), -1).mean(-1))
+    rng = np.random.default_rng(seed)
+    observed = d.mean()
+    flips = rng.choice([-1.0, 1.0], (resamples, len(d)))
+    null = (flips * d).mean(1)
+    p = (1 + np.sum(np.abs(null) >= abs(observed) - 1e-12)) / (resamples + 1)
+    return {"diff": float(observed), "diff_ci": bootstrap_ci(d, resamples, level, seed),
+            "p": float(p), "episodes": int(len(d))}
 
 
 def summarise(runs: dict[str, dict], resamples: int = 2000, level: float = 0.95) -> dict:

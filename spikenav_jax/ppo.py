@@ -175,6 +175,12 @@ class PPO:
         self.tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
                               optax.adam(lr, eps=cfg.adam_eps))
         self.chunk = jax.jit(self._chunk, static_argnums=3)
+        # G agents (a sweep's grid points) trained side by side: every leaf of the state
+        # gains a leading G axis; the pool and the backbone are shared.
+        self.grid_chunk = jax.jit(
+            lambda state, pool, frozen, n: jax.vmap(lambda s: self._chunk(s, pool, frozen, n))(state),
+            static_argnums=3)
+        self.grid_init = jax.vmap(self.init, in_axes=(None, None, None, 0, 0))
 
     # -- pieces ---------------------------------------------------------------------------
     def env(self, pool):

@@ -9,6 +9,7 @@ is found again by the hash of everything that determines it (`checkpoint_dir`).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 from dataclasses import dataclass
@@ -113,12 +114,21 @@ def train(cfg: AgentConfig, spiking: bool, data: dict, pre: PretrainConfig, seed
     return {"params": state[0], "batch_stats": state[1]}
 
 
-def accuracy(cfg: AgentConfig, spiking: bool, variables: dict, data: dict, batch: int = 128) -> float:
+@functools.lru_cache(maxsize=8)
+def _predictor(cfg: AgentConfig, spiking: bool):
     model = Classifier(cfg, spiking)
-    predict = jax.jit(lambda x: jnp.argmax(model.apply(variables, x, train=False), -1))
-    hits = sum(int((np.asarray(predict(jnp.asarray(data["rgb"][i:i + batch]))) ==
-                    data["label"][i:i + batch]).sum()) for i in range(0, len(data["label"]), batch))
-    return hits / len(data["label"])
+    return jax.jit(lambda variables, x: jnp.argmax(model.apply(variables, x, train=False), -1))
+
+
+def predictions(cfg: AgentConfig, spiking: bool, variables: dict, rgb: np.ndarray, batch: int = 128) -> np.ndarray:
+    """Predicted labels (V,) int of uint8 views (V, H, W, 3), in batches of `batch`."""
+    predict = _predictor(cfg, spiking)
+    return np.concatenate([np.asarray(predict(variables, jnp.asarray(rgb[i:i + batch])))
+                           for i in range(0, len(rgb), batch)])
+
+
+def accuracy(cfg: AgentConfig, spiking: bool, variables: dict, data: dict, batch: int = 128) -> float:
+    return float((predictions(cfg, spiking, variables, data["rgb"], batch) == data["label"]).mean())
 
 
 def save(path: Path, variables: dict, meta: dict) -> None:

@@ -42,3 +42,15 @@ def place(state, mesh_: Mesh):
     return jax.tree.map(lambda x: _put(x, whole), state).replace(
         env_state=per_agent(state.env_state), carry=per_agent(state.carry),
         first=per_agent(state.first), ep_return=per_agent(state.ep_return))
+
+
+def place_grid(state, mesh_: Mesh):
+    """Puts a grid of TrainStates (every leaf with a leading grid axis G) on the mesh,
+    the grid points split over "data": each device trains G / n of them, no collectives."""
+    n = mesh_.devices.size
+    points = state.update.shape[0]
+    if points % n:
+        from envs.config import ConfigError
+        raise ConfigError(f"the grid's {points} points must be a multiple of the device count ({n})")
+    split = NamedSharding(mesh_, P("data"))
+    return jax.tree.map(lambda x: _put(x, split), state)

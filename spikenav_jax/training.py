@@ -32,8 +32,8 @@ class TrainingDiverged(RuntimeError):
 
 @dataclass
 class Result:
-    state: TrainState
-    curve: list[dict]
+    state: TrainState  # a grid run: every leaf with a leading grid axis
+    curve: list[dict]  # a grid run: one curve per grid point
     timings: dict = field(default_factory=dict)
     resumed_from: int | None = None
 
@@ -91,11 +91,23 @@ def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, res
     `checkpoint_every` chunks and at the end; `resume` continues from the newest
     complete checkpoint there. `stop_after` (tests) stops after that many chunks,
     as a kill would. The agent batch is sharded over `devices` (default: all local
-    devices; see `sharding`)."""
+    devices; see `sharding`).
+
+    Grid mode: `leak` and `threshold` of shape (G,) train G agents in one vmapped program,
+    all from the same seed (common random numbers: the points differ only in the SPN's
+    constants), each equal to its single run; the grid points are split over `devices`."""
     c = algo.cfg
     plan = schedule(c.num_updates, c.chunk)
     t_start = time.perf_counter()
-    init = jax.jit(algo.init)
+    grid = leak is not None and np.ndim(leak) == 1
+    if grid:
+        leak, threshold = (jnp.asarray(np.broadcast_to(x, np.shape(leak)), jnp.float32) for x in (leak, threshold))
+        points = leak.shape[0]
+    init = jax.jit(algo.grid_init if grid else algo.init)
+    chunk = algo.grid_chunk if grid else algo.chunk
+    rows_of = (lambda logs, first: [curve_rows(jax.tree.map(lambda x: x[g], logs), first, c.steps_per_update)
+                                    for g in range(points)]) if grid else \
+        (lambda logs, first: curve_rows(logs, first, c.steps_per_update))
     pool0 = pool_for(algo.env_cfg, 0, pool_every)
     state = None
     curve: list[dict] = []
@@ -110,15 +122,17 @@ def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, res
         state = init(jax.random.PRNGKey(seed), pool0, frozen, leak, threshold)
     devices = jax.devices() if devices is None else devices
     if len(devices) > 1:
-        state = sharding.place(state, sharding.mesh(devices))
+        state = (sharding.place_grid if grid else sharding.place)(state, sharding.mesh(devices))
+    if grid and not curve:
+        curve = [[] for _ in range(points)]
     timings = {"train_s": resumed_train_s}  # chunk time, first compile included, summed over resumes
     steps_done = 0
     for index, (first, length) in enumerate(plan):
-        if first + length <= int(state.update):
+        if first + length <= int(np.asarray(state.update).reshape(-1)[0]):
             continue  # done before the checkpoint we resumed from
         pool = pool_for(algo.env_cfg, index, pool_every)
         t0 = time.perf_counter()
-        new_state, logs = algo.chunk(state, pool, frozen, length)
+        new_state, logs = chunk(state, pool, frozen, length)
         jax.block_until_ready(logs)
         dt = time.perf_counter() - t0
         if not _finite(new_state, logs):
@@ -126,16 +140,22 @@ def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, res
                                    f"in the loss or parameters; the last good checkpoint is kept"
                                    + (f" in {run_dir}/checkpoints" if run_dir else ""))
         state = new_state
-        rows = curve_rows(logs, first, c.steps_per_update)
-        for r in rows:
-            r["wall_s"] = round(time.perf_counter() - t_start, 2)
-        curve += rows
+        rows = rows_of(logs, first)
+        wall = round(time.perf_counter() - t_start, 2)
+        for r in (sum(rows, []) if grid else rows):
+            r["wall_s"] = wall
+        if grid:
+            curve = [old + new for old, new in zip(curve, rows)]
+        else:
+            curve += rows
         steps_done += length * c.steps_per_update
         timings["train_s"] += dt
         done = first + length
         bar = "#" * int(20 * done / c.num_updates)
-        log(f"[{bar:<20}] update {done}/{c.num_updates}  steps {done * c.steps_per_update:,}  "
-            f"{length * c.steps_per_update / dt:,.0f} steps/s  {summary_line(curve)}")
+        speed = length * c.steps_per_update * (points if grid else 1) / dt
+        log(f"[{bar:<20}] update {done}/{c.num_updates}  steps {done * c.steps_per_update:,}"
+            f"{f' x {points} points' if grid else ''}  {speed:,.0f} steps/s  "
+            f"{summary_line(sum(curve, []) if grid else curve)}")
         last = index == len(plan) - 1
         if run_dir is not None and ((index + 1) % c.checkpoint_every == 0 or last):
             checkpoints.save(run_dir, state, {"fingerprint": fingerprint, "update": done, "curve": curve,

@@ -66,6 +66,10 @@ def test_pointnav_trains_evaluates_and_writes_results(root, tmp_path):
     assert len(results["curve"]) == 4 and results["curve"][-1]["steps"] == results["env_steps"]
     assert (out / "training_curve.png").stat().st_size > 1000 and (out / "robustness.png").exists()
     assert (out / "checkpoints").exists() and "ppo" in json.loads((out / "config.json").read_text())["config"]
+    saved = json.loads((out / "episodes.json").read_text())  # per-episode metrics, for paired studies
+    assert set(saved["runs"]) == {"clean", *corruptions.ALL}
+    n = len(saved["episode_id"])
+    assert sum(saved["runs"]["clean"]["success"]) == pytest.approx(results["eval"]["clean"]["sr"] * n)
     again = run("experiments.pointnav", "--preset", "smoke", "--out", str(out), cwd=root)
     assert again.returncode == 2 and "--resume" in again.stderr  # an existing run is not overwritten
 

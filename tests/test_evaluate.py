@@ -15,7 +15,7 @@ MOVE, LEFT, END = 0, 1, 3
 def scripted(actions, name="script"):
     table = jnp.asarray(actions + [END], jnp.int32)
 
-    def act(t, obs, first, key):
+    def act(args, t, obs, first, key):
         return t + 1, table[jnp.minimum(t, len(actions))]
 
     return evaluate.Policy(lambda b: jnp.zeros((b,), jnp.int32), act, name)

@@ -47,6 +47,26 @@ def test_same_seed_same_result_and_resume_equals_uninterrupted(algo, tmp_path):
     assert strip(resumed.curve) == strip(whole.curve)
 
 
+def test_grid_run_equals_single_runs_and_resumes(algo, tmp_path):
+    """Grid mode: each point of a vmapped run is its own single run (same seed), curves per
+    point, and a killed grid run resumes to the uninterrupted result."""
+    single = run(algo)
+    grid = dict(leak=np.array([0.5, 0.9]), threshold=np.array([1.0, 1.0]))
+    whole = run(algo, **grid)
+    assert len(whole.curve) == 2 and all(len(c) == len(single.curve) for c in whole.curve)
+    for g in range(2):
+        point = jax.tree.map(lambda x: np.asarray(x)[g], whole.state)
+        assert float(point.leak) == grid["leak"][g]
+        point = point.replace(leak=single.state.leak, threshold=single.state.threshold)
+        for a, b in zip(leaves(single.state), leaves(point)):
+            np.testing.assert_array_equal(a, b)
+    run(algo, tmp_path, stop_after=1, **grid)
+    resumed = run(algo, tmp_path, resume=True, **grid)
+    assert resumed.resumed_from == 2
+    for a, b in zip(leaves(whole.state), leaves(resumed.state)):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_truncated_and_foreign_checkpoints_are_refused(algo, tmp_path):
     run(algo, tmp_path)
     last = checkpoints.latest(tmp_path)

@@ -1,0 +1,115 @@
+"""The ablation: which spiking part buys what. ANNNav (ANN encoder, GRU), SSE-only (spiking
+encoder, GRU), SPN-only (ANN encoder, spiking policy) and SpikingNav (both), on the same
+ObjectNav episodes, clean and averaged over the seven corruptions.
+
+    python -m experiments.ablation [--task objectnav] [--models annnav sse_only spn_only spikingnav]
+
+Runs come from the main job (runs/{task}/{model}_{preset}_seed{seed}/, trained first
+where missing). Every model is checked to have played the same episodes; each row is
+then set against SpikingNav by a paired test per metric: the mean difference, its paired
+bootstrap 95% CI, and a sign-flip randomisation p-value. Writes ablation.csv (the
+paper's table), ablation.png and results.json.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from envs import corruptions
+from experiments import cli, navigation
+from spikenav_jax import evaluate
+
+MODELS = ("annnav", "sse_only", "spn_only", "spikingnav")
+REFERENCE = "spikingnav"
+METRICS = {"clean_sr": ("clean", "success"), "clean_spl": ("clean", "spl"),
+           "avg_sr": ("avg", "success"), "avg_spl": ("avg", "spl")}
+
+
+def per_episode(runs: dict, condition: str, metric: str) -> np.ndarray:
+    """(E,) for a condition, (E, 7) for "avg" (the seven corruptions)."""
+    if condition == "avg":
+        return np.stack([runs[c][metric] for c in corruptions.ALL], -1)
+    return np.asarray(runs[condition][metric])
+
+
+def compare(found: dict, reference: str, resamples: int, level: float) -> dict:
+    """{model: {metric: paired test of model - reference}} for every other model."""
+    ref = found[reference]["runs"]
+    return {model: {name: evaluate.paired_test(per_episode(saved["runs"], *what), per_episode(ref, *what),
+                                               resamples, level)
+                    for name, what in METRICS.items()}
+            for model, saved in found.items() if model != reference}
+
+
+def figure(table: dict, path, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    models = list(table)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+    for ax, metric in zip(axes, ("sr", "spl")):
+        for k, (cond, colour) in enumerate((("clean", "tab:green"), ("avg", "tab:purple"))):
+            ys = [table[m][cond][metric] for m in models]
+            err = np.array([[y - table[m][cond][f"{metric}_ci"][0], table[m][cond][f"{metric}_ci"][1] - y]
+                            for m, y in zip(models, ys)]).T
+            ax.bar(np.arange(len(models)) + (k - 0.5) * 0.38, ys, 0.38, yerr=err, capsize=3, color=colour,
+                   label="clean" if cond == "clean" else "corrupted (avg of 7)")
+        ax.set_xticks(range(len(models)), models, fontsize=8)
+        ax.set_ylabel(metric.upper())
+        ax.legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main():
+    p = cli.parser("ablation", __doc__.splitlines()[0])
+    p.add_argument("--task", choices=("objectnav", "pointnav"), default="objectnav")
+    p.add_argument("--models", nargs="+", default=list(MODELS),
+                   help=f"models to compare (from {MODELS}; must include {REFERENCE})")
+    args = p.parse_args()
+    bad = [m for m in args.models if m not in MODELS]
+    if bad:
+        raise cli.UsageError(f"--models: {bad[0]!r} is not one of {MODELS}")
+    if REFERENCE not in args.models or len(set(args.models)) < 2:
+        raise cli.UsageError(f"--models must include {REFERENCE} and at least one other model")
+    preset = cli.resolve_preset(args)
+    eval_cfg = evaluate.PRESETS[preset]
+    out = args.out or cli.default_out("ablation", args.task, preset, f"seed{args.seed}")
+    models = list(dict.fromkeys(args.models))
+    found = {m: navigation.obtain(args.task, m, preset, args.seed)[1] for m in models}
+    ids = found[REFERENCE]["episode_id"]
+    for m, saved in found.items():
+        if not np.array_equal(saved["episode_id"], ids):
+            raise cli.UsageError(f"{m}'s run was evaluated on other episodes than {REFERENCE}'s; "
+                                 f"rerun it with the main job's defaults")
+    table = {m: evaluate.summarise(saved["runs"], eval_cfg.bootstrap, eval_cfg.ci) for m, saved in found.items()}
+    tests = compare(found, REFERENCE, eval_cfg.bootstrap, eval_cfg.ci)
+
+    header = ["model", "clean_sr", "clean_sr_lo", "clean_sr_hi", "clean_spl", "avg_sr", "avg_sr_lo", "avg_sr_hi",
+              "avg_spl"] + [f"{k}_minus_{REFERENCE}{s}" for k in METRICS for s in ("", "_p")]
+    rows = []
+    for m in models:
+        c, a = table[m]["clean"], table[m]["avg"]
+        diffs = sum(([tests[m][k]["diff"], tests[m][k]["p"]] if m in tests else ["", ""] for k in METRICS), [])
+        rows.append([m, c["sr"], *c["sr_ci"], c["spl"], a["sr"], *a["sr_ci"], a["spl"], *diffs])
+    out.mkdir(parents=True, exist_ok=True)
+    cli.write_csv(out / "ablation.csv", header, rows)
+    figure(table, out / "ablation.png", f"ablation on {args.task} ({preset}, seed {args.seed}, "
+                                        f"{len(ids)} episodes)")
+    print(f"{'model':<11} {'clean SR':>8} {'SPL':>6} {'avg SR':>7} {'SPL':>6}   vs {REFERENCE}: "
+          f"d(clean SR) p, d(avg SR) p")
+    for m in models:
+        c, a = table[m]["clean"], table[m]["avg"]
+        vs = "" if m not in tests else (f"{tests[m]['clean_sr']['diff']:+.3f} p={tests[m]['clean_sr']['p']:.3f}, "
+                                        f"{tests[m]['avg_sr']['diff']:+.3f} p={tests[m]['avg_sr']['p']:.3f}")
+        print(f"{m:<11} {c['sr']:8.3f} {c['spl']:6.3f} {a['sr']:7.3f} {a['spl']:6.3f}   {vs}")
+    results = {"task": args.task, "preset": preset, "seed": args.seed, "models": models, "reference": REFERENCE,
+               "episode_id": ids, "table": table, "paired_tests": tests, "figures": ["ablation.png"],
+               "csv": "ablation.csv"}
+    cli.finish(args, out, {"task": args.task, "preset": preset, "models": models, "eval": eval_cfg}, results)
+
+
+if __name__ == "__main__":
+    cli.main_guard(main)

@@ -1,0 +1,132 @@
+"""The retention-ratio figure: does a backbone's robustness in recognition carry over to
+navigation? R_ret = P_corrupted / P_clean, for the ANN and SNN backbones.
+
+    python -m experiments.retention [--preset cpu] [--json]
+
+Recognition: each pretrained backbone as a static classifier on the in-world recognition
+test set (`envs.recognition`), clean and under the seven corruptions at severity 5
+(Lower FOV re-renders the same poses with the 39.5 degree camera). Navigation: ObjectNav
+SR of ANNNav and SpikingNav, clean and averaged over the corruptions, from the main
+job's runs in runs/objectnav/ (trained first where missing). Writes retention.csv (the
+table: backbone recognition against navigation), retention.png (R_ret of the two across
+Recognition and Navigation, with 95% bootstrap CIs, episodes and views resampled
+jointly across conditions) and results.json.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import envs
+from envs import corruptions, recognition
+from experiments import cli, navigation
+from spikenav_jax import config, evaluate, pretrain
+
+MODELS = {"ann": "annnav", "snn": "spikingnav"}  # backbone -> the navigator built on it
+SEVERITY = 5
+
+
+def recognition_hits(backbone: str, preset: str, seed: int, log=print) -> dict[str, np.ndarray]:
+    """{condition: (V,) bool, the backbone's test view classified right}; the views are the
+    same poses under every condition."""
+    spiking = backbone == "snn"
+    cfg = config.resolve(MODELS[backbone], "objectnav", preset)
+    variables, _ = pretrain.obtain(cfg, preset, seed=0, log=log)
+    _, env_cfg, _, rec = pretrain.setup(cfg, spiking, preset)
+    data = recognition.build(env_cfg, rec, "test", seed=seed)
+    narrow = envs.resolve("objectnav", preset, width=env_cfg.camera.width, height=env_cfg.camera.height,
+                          **corruptions.env_overrides("lower_fov"))
+    fov = recognition.build(narrow, rec, "test", seed=seed)
+    hits = {}
+    key = jax.random.PRNGKey(30_000 + seed)
+    for cond in evaluate.CONDITIONS:
+        if cond == "lower_fov":
+            rgb, label = fov["rgb"], fov["label"]
+        elif cond == "clean":
+            rgb, label = data["rgb"], data["label"]
+        else:
+            rgb = np.asarray(jax.jit(corruptions.corrupt, static_argnums=(0, 3))(
+                cond, jax.random.fold_in(key, evaluate.condition_index(cond)), jnp.asarray(data["rgb"]),
+                SEVERITY, jnp.asarray(data["scene"])))
+            label = data["label"]
+        hits[cond] = pretrain.predictions(cfg, spiking, variables, rgb) == label
+        log(f"  {backbone} recognition {cond:<14} accuracy {hits[cond].mean():.3f}")
+    return hits
+
+
+def performance(per_item: dict[str, np.ndarray], resamples: int, level: float) -> dict:
+    """Clean and corruption-averaged means with CIs, and R_ret with its CI, from per-item
+    scores (views or episodes) under every condition."""
+    clean = np.asarray(per_item["clean"], float)
+    corrupted = np.stack([np.asarray(per_item[c], float) for c in corruptions.ALL], -1)
+    p_clean, p_corr = float(clean.mean()), float(corrupted.mean())
+    return {"clean": p_clean, "clean_ci": evaluate.bootstrap_ci(clean, resamples, level),
+            "corrupted": p_corr, "corrupted_ci": evaluate.bootstrap_ci(corrupted, resamples, level),
+            "retention": p_corr / p_clean if p_clean > 0 else None,
+            "retention_ci": evaluate.ratio_ci(corrupted, clean, resamples, level), "items": len(clean)}
+
+
+def figure(rows: dict, path, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(4.8, 3.8))
+    for backbone, colour in (("ann", "tab:blue"), ("snn", "tab:red")):
+        ys, lo, hi = [], [], []
+        for part in ("recognition", "navigation"):
+            r = rows[backbone][part]
+            y = np.nan if r["retention"] is None else r["retention"]
+            ci_lo, ci_hi = r["retention_ci"]
+            ys.append(y)
+            lo.append(0.0 if ci_lo is None else y - ci_lo)
+            hi.append(0.0 if ci_hi is None else ci_hi - y)
+        ax.errorbar([0, 1], ys, yerr=[lo, hi], marker="o", capsize=4, color=colour,
+                    label=f"{backbone.upper()} ({MODELS[backbone]})")
+    ax.set_xticks([0, 1], ["Recognition", "Navigation"])
+    ax.set_xlim(-0.3, 1.3)
+    ax.set_ylabel("retention  P_corrupted / P_clean")
+    ax.axhline(1.0, color="grey", lw=0.5, ls=":")
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main():
+    p = cli.parser("retention", __doc__.splitlines()[0])
+    args = p.parse_args()
+    preset = cli.resolve_preset(args)
+    eval_cfg = evaluate.PRESETS[preset]
+    out = args.out or cli.default_out("retention", preset, f"seed{args.seed}")
+    rows = {}
+    for backbone, model in MODELS.items():
+        hits = recognition_hits(backbone, preset, args.seed)
+        results, saved = navigation.obtain("objectnav", model, preset, args.seed)
+        success = {c: saved["runs"][c]["success"] for c in evaluate.CONDITIONS}
+        rows[backbone] = {"model": model, "run_steps": results["env_steps"],
+                          "recognition": performance(hits, eval_cfg.bootstrap, eval_cfg.ci),
+                          "navigation": performance(success, eval_cfg.bootstrap, eval_cfg.ci)}
+    fmt = lambda v: "" if v is None else f"{v:.4f}"
+    lines = []
+    for backbone, row in rows.items():
+        for part, name in (("recognition", "accuracy"), ("navigation", "SR")):
+            r = row[part]
+            lines.append([backbone, row["model"], part, name, fmt(r["clean"]), fmt(r["corrupted"]),
+                          fmt(r["retention"]), *(fmt(v) for v in r["retention_ci"]), r["items"]])
+    out.mkdir(parents=True, exist_ok=True)
+    cli.write_csv(out / "retention.csv", ["backbone", "model", "part", "metric", "clean", "corrupted",
+                                          "retention", "retention_lo", "retention_hi", "items"], lines)
+    figure(rows, out / "retention.png", f"retention ratio ({preset}, seed {args.seed})")
+    print(f"{'':4} {'':12} {'clean':>7} {'corrupted':>9} {'R_ret':>7}")
+    for line in lines:
+        print(f"{line[0]:4} {line[2]:12} {line[4]:>7} {line[5]:>9} {line[6]:>7}")
+    cli.finish(args, out, {"preset": preset, "eval": eval_cfg, "severity": SEVERITY},
+               {"preset": preset, "seed": args.seed, "rows": rows, "figures": ["retention.png"],
+                "table": "retention.csv"})
+
+
+if __name__ == "__main__":
+    cli.main_guard(main)

@@ -1,0 +1,203 @@
+"""The SPN's leak/threshold sweep: one SpikingNav per grid point, trained side by side in
+one vmapped program, each evaluated clean and under the seven corruptions.
+
+    python -m experiments.sweep --task objectnav --leak 0.25 0.5 0.75 0.9 --threshold 0.5 1.0 1.5
+
+Every grid point trains from the same seed (common random numbers: the points differ
+only in the SPN's constants) for the preset's budget (`cpu`: 100k env steps a point,
+a fifth of the main job's). Points are trained in groups of `--group` (default: the
+whole grid in one program; smaller groups bound the memory), split over the local
+devices when there are several. Resumable: a point with a result in `points/` is never
+redone, and a group killed mid-training continues from its last checkpoint.
+
+Writes sweep.csv (one row a point), heatmaps.png (clean SR, corrupted SR, retention
+R = SR_corrupted / SR_clean, and the SPN's spike rate over the last 10% of training),
+results.json (the same matrices, and timings).
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from envs.episodes import eval_set
+from experiments import cli, navigation
+from spikenav_jax import agents, checkpoints, config, evaluate, ppo, pretrain, training
+
+STEPS = {"smoke": None, "cpu": 100_000, "paper": None}  # env steps a point (None: the PPO preset's)
+METRICS = ("clean_sr", "corrupted_sr", "retention", "spike_rate")
+TITLES = {"clean_sr": "clean SR", "corrupted_sr": "corrupted SR (avg of 7)",
+          "retention": "retention SR_corr / SR_clean", "spike_rate": "SPN spike rate"}
+
+
+def point_name(leak: float, threshold: float) -> str:
+    return f"leak{leak:g}_threshold{threshold:g}"
+
+
+def spike_rate(curve: list[dict], tail: float = 0.1) -> float:
+    """Mean SPN firing rate over the last `tail` of training's updates."""
+    rows = curve[-max(1, int(len(curve) * tail)):]
+    return float(np.mean([r["spike_rate"] for r in rows]))
+
+
+def retention(clean: float, corrupted: float) -> float | None:
+    """R_ret = P_corrupt / P_clean (None when the clean SR is 0: undefined)."""
+    return corrupted / clean if clean > 0 else None
+
+
+def train_group(task: str, preset: str, seed: int, points: list[tuple[float, float]], out: Path,
+                ppo_overrides: dict, log=print):
+    """Trains `points` in one vmapped program (checkpointed in out/groups/); returns
+    (agent config, env config, frozen backbone, training Result)."""
+    agent_cfg = config.resolve("spikingnav", task, preset)
+    env_cfg = navigation.env_config(task, preset, agent_cfg)
+    ppo_cfg = ppo.resolve(preset, task, **ppo_overrides)
+    variables, info = pretrain.obtain(agent_cfg, preset, seed=0, log=log)
+    frozen = agents.frozen_from_pretrained(variables)
+    fp = checkpoints.fingerprint(cli.to_jsonable(agent_cfg), env_cfg.to_dict(), cli.to_jsonable(ppo_cfg),
+                                 seed, Path(info["path"]).name, points)
+    leak, threshold = (np.array([p[i] for p in points], np.float32) for i in (0, 1))
+    log(f"training {len(points)} SpikingNavs side by side: {ppo_cfg.num_updates} updates of "
+        f"{ppo_cfg.num_envs} agents x {ppo_cfg.rollout} steps each")
+    result = training.run(ppo.PPO(env_cfg, agent_cfg, ppo_cfg), frozen, seed=seed,
+                          run_dir=out / "groups" / fp, resume=True, fingerprint=fp,
+                          pool_every=ppo_cfg.checkpoint_every, log=log, leak=leak, threshold=threshold)
+    return agent_cfg, env_cfg, frozen, result
+
+
+def evaluate_point(agent_cfg, env_cfg, params, frozen, leak, threshold, eval_cfg, pool, key, log=print) -> dict:
+    """Clean and corrupted SR/SPL of one trained point (every point shares the compiled
+    episode program: weights and constants are its inputs)."""
+    policy = evaluate.trained_policy(agent_cfg, params, frozen, eval_cfg.greedy, leak=leak, threshold=threshold)
+    runs = evaluate.run_conditions(policy, env_cfg, pool, evaluate.CONDITIONS, key, eval_cfg.severity, log=log)
+    return evaluate.summarise(runs, eval_cfg.bootstrap, eval_cfg.ci)
+
+
+def matrices(rows: list[dict], leaks, thresholds) -> dict:
+    """{metric: (len(leaks), len(thresholds)) nested lists, None where undefined}."""
+    at = {(r["leak"], r["threshold"]): r for r in rows}
+    return {m: [[at[(l, t)][m] for t in thresholds] for l in leaks] for m in METRICS}
+
+
+def heatmaps(mats: dict, leaks, thresholds, path: Path, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(METRICS), figsize=(4.2 * len(METRICS), 3.6))
+    for ax, m in zip(axes, METRICS):
+        grid = np.array([[np.nan if v is None else v for v in row] for row in mats[m]], float)
+        im = ax.imshow(grid, cmap="viridis", origin="lower", aspect="auto")
+        for i in range(len(leaks)):
+            for j in range(len(thresholds)):
+                ax.text(j, i, "n/a" if np.isnan(grid[i, j]) else f"{grid[i, j]:.2f}", ha="center",
+                        va="center", color="w", fontsize=9)
+        ax.set_xticks(range(len(thresholds)), [f"{t:g}" for t in thresholds])
+        ax.set_yticks(range(len(leaks)), [f"{v:g}" for v in leaks])
+        ax.set_xlabel("threshold")
+        ax.set_ylabel("leak")
+        ax.set_title(TITLES[m], fontsize=10)
+        fig.colorbar(im, ax=ax, fraction=0.046)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _values(name: str, values: list[float], low: float, high: float | None) -> list[float]:
+    if not values:
+        raise cli.UsageError(f"--{name} needs at least one value")
+    for v in values:
+        if not (v > low and (high is None or v < high)):
+            allowed = f"in ({low:g}, {high:g})" if high is not None else f"> {low:g}"
+            raise cli.UsageError(f"--{name} values must be {allowed}, got {v:g}")
+    if len(set(values)) != len(values):
+        raise cli.UsageError(f"--{name} values must be distinct, got {values}")
+    return [float(v) for v in values]
+
+
+def main():
+    p = cli.parser("sweep", __doc__.splitlines()[0])
+    p.add_argument("--task", choices=("objectnav", "pointnav"), default="objectnav")
+    p.add_argument("--leak", type=float, nargs="+", default=[0.25, 0.5, 0.75, 0.9])
+    p.add_argument("--threshold", type=float, nargs="+", default=[0.5, 1.0, 1.5])
+    p.add_argument("--steps", type=int, default=None, help="env steps a point (default: the preset's)")
+    p.add_argument("--group", type=int, default=None,
+                   help="grid points trained in one program (default: all; fewer use less memory)")
+    args = p.parse_args()
+    preset = cli.resolve_preset(args)
+    leaks = _values("leak", args.leak, 0.0, 1.0)
+    thresholds = _values("threshold", args.threshold, 0.0, None)
+    grid = [(l, t) for l in leaks for t in thresholds]
+    group = args.group or len(grid)
+    if group < 1:
+        raise cli.UsageError(f"--group must be an integer >= 1, got {group}")
+    steps = args.steps if args.steps is not None else STEPS[preset]
+    if steps is not None and steps < 1:
+        raise cli.UsageError(f"--steps must be an integer >= 1, got {steps}")
+    over = {} if steps is None else {"total_steps": steps}
+    ppo.resolve(preset, args.task, **over)
+    out = args.out or cli.default_out("sweep", args.task, preset, f"seed{args.seed}")
+    eval_cfg = evaluate.PRESETS[preset]
+    t_start = time.perf_counter()
+
+    pending = [pt for pt in grid if not (out / "points" / f"{point_name(*pt)}.json").exists()]
+    if len(pending) < len(grid):
+        print(f"{len(grid) - len(pending)} of {len(grid)} grid points already done in {out}/points")
+    timings = {"train_s": 0.0, "eval_s": 0.0}
+    key = jax.random.PRNGKey(10_000 + args.seed)  # the main job's evaluation key: same draws
+    pool = None
+    for g0 in range(0, len(pending), group):
+        points = pending[g0:g0 + group]
+        t0 = time.perf_counter()
+        agent_cfg, env_cfg, frozen, result = train_group(args.task, preset, args.seed, points, out, over)
+        timings["train_s"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        if pool is None:
+            pool = evaluate.subset(eval_set(env_cfg, eval_cfg.split), eval_cfg.episodes_per_scene)
+        params = jax.device_get(result.state.params)
+        for g, (leak, threshold) in enumerate(points):
+            print(f"evaluating leak {leak:g}, threshold {threshold:g}")
+            table = evaluate_point(agent_cfg, env_cfg, jax.tree.map(lambda x: x[g], params), frozen,
+                                   leak, threshold, eval_cfg, pool, key)
+            curve = result.curve[g]
+            row = {"leak": leak, "threshold": threshold, "clean_sr": table["clean"]["sr"],
+                   "clean_sr_ci": table["clean"]["sr_ci"], "corrupted_sr": table["avg"]["sr"],
+                   "corrupted_sr_ci": table["avg"]["sr_ci"], "clean_spl": table["clean"]["spl"],
+                   "corrupted_spl": table["avg"]["spl"],
+                   "retention": retention(table["clean"]["sr"], table["avg"]["sr"]),
+                   "spike_rate": spike_rate(curve), "env_steps": curve[-1]["steps"], "eval": table,
+                   "curve": curve}
+            cli.write_json(out / "points" / f"{point_name(leak, threshold)}.json", row)
+        timings["eval_s"] += time.perf_counter() - t0
+
+    rows = [json.loads((out / "points" / f"{point_name(*pt)}.json").read_text()) for pt in grid]
+    mats = matrices(rows, leaks, thresholds)
+    columns = ["leak", "threshold", "clean_sr", "clean_sr_lo", "clean_sr_hi", "corrupted_sr",
+               "corrupted_sr_lo", "corrupted_sr_hi", "clean_spl", "corrupted_spl", "retention",
+               "spike_rate", "env_steps"]
+    cli.write_csv(out / "sweep.csv", columns, [
+        [r["leak"], r["threshold"], r["clean_sr"], *r["clean_sr_ci"], r["corrupted_sr"], *r["corrupted_sr_ci"],
+         r["clean_spl"], r["corrupted_spl"], "" if r["retention"] is None else r["retention"], r["spike_rate"],
+         r["env_steps"]] for r in rows])
+    title = f"SpikingNav {args.task} sweep ({preset}, seed {args.seed}, {rows[0]['env_steps']:,} steps a point)"
+    heatmaps(mats, leaks, thresholds, out / "heatmaps.png", title)
+    timings["total_s"] = time.perf_counter() - t_start
+    print(f"{'leak':>6} {'thr':>5}  clean SR  corrupted SR  retention  spike rate")
+    for r in rows:
+        ret = "n/a" if r["retention"] is None else f"{r['retention']:.2f}"
+        print(f"{r['leak']:6g} {r['threshold']:5g}  {r['clean_sr']:8.3f}  {r['corrupted_sr']:12.3f}  "
+              f"{ret:>9}  {r['spike_rate']:10.3f}")
+    results = {"task": args.task, "preset": preset, "seed": args.seed, "leaks": leaks, "thresholds": thresholds,
+               "points_trained": len(pending), "matrices": mats, "timings": timings,
+               "figures": ["heatmaps.png"], "table": "sweep.csv"}
+    cli.finish(args, out, {"task": args.task, "preset": preset, "leaks": leaks, "thresholds": thresholds,
+                           "group": group, "ppo": ppo.resolve(preset, args.task, **over), "eval": eval_cfg},
+               results)
+
+
+if __name__ == "__main__":
+    cli.main_guard(main)
