@@ -4,6 +4,7 @@
     python -m experiments.bench corruptions       # each corruption beside the render, per frame
     python -m experiments.bench models            # encoder forward frames/s vs the measured peak
     python -m experiments.bench train --json      # PPO end to end: env steps/s, time split, memory
+    python -m experiments.bench sweep --points 4  # a vmapped leak/threshold grid vs one run after another
     XLA_FLAGS=--xla_force_host_platform_device_count=2 python -m experiments.bench env
 
 With several devices the agent batch is sharded across them (data parallel).
@@ -247,8 +248,69 @@ def bench_train(args, preset: str) -> dict:
     return results
 
 
+class CompileCounter:
+    """Counts XLA backend compiles while active (jax.monitoring's compile event)."""
+
+    def __init__(self):
+        self.count = 0
+        jax.monitoring.register_event_duration_secs_listener(self._on_event)
+
+    def _on_event(self, event: str, seconds: float, **_) -> None:
+        if event == "/jax/core/compile/backend_compile_duration":
+            self.count += 1
+
+
+def bench_sweep(args, preset: str) -> dict:
+    """A leak/threshold sweep of `--points` SpikingNavs, `--updates` PPO updates each, three
+    ways: vmapped over the grid in one program (experiments.sweep), one after another
+    sharing one compiled program (leak and threshold are inputs), and one after another
+    each with its own program (as separate commands would, less process start-up). Wall
+    time includes compiling, as a sweep's does; compiles are counted."""
+    from spikenav_jax import agents, config, ppo, training
+
+    counter = CompileCounter()
+    a_cfg = config.resolve("spikingnav", args.task, preset)
+    size = a_cfg.backbone.input_size
+    e_cfg = envs.resolve(args.task, preset, width=size, height=size, depth=False)
+    base = ppo.resolve(preset, args.task)
+    p_cfg = ppo.resolve(preset, args.task, total_steps=args.updates * base.steps_per_update, chunk=args.updates)
+    _, frozen = agents.split_frozen(agents.init_params(a_cfg, jax.random.PRNGKey(0)))
+    leaks = np.linspace(0.3, 0.9, args.points).astype(np.float32)
+    thresholds = np.ones(args.points, np.float32)
+    quiet = lambda *_: None
+    envs.train_pool(e_cfg)  # the pool is built (and cached) outside the timings
+
+    def timed(fn):
+        before, t0 = counter.count, time.perf_counter()
+        fn()
+        return {"wall_s": time.perf_counter() - t0, "compiles": counter.count - before}
+
+    def grid():
+        r = training.run(ppo.PPO(e_cfg, a_cfg, p_cfg), frozen, leak=leaks, threshold=thresholds, log=quiet)
+        jax.block_until_ready(r.state.params)
+
+    def one_after_another(shared: bool):
+        algo = ppo.PPO(e_cfg, a_cfg, p_cfg)
+        for leak, thr in zip(leaks, thresholds):
+            r = training.run(algo if shared else ppo.PPO(e_cfg, a_cfg, p_cfg), frozen, leak=float(leak),
+                             threshold=float(thr), log=quiet)
+            jax.block_until_ready(r.state.params)
+
+    rows = {"vmapped": timed(grid), "sequential_shared_compile": timed(lambda: one_after_another(True)),
+            "sequential_separate_compiles": timed(lambda: one_after_another(False))}
+    steps = args.points * p_cfg.num_updates * p_cfg.steps_per_update
+    for name, row in rows.items():
+        row["env_steps_per_s"] = steps / row["wall_s"]
+        row["vmapped_speedup"] = row["wall_s"] / rows["vmapped"]["wall_s"]
+        print(f"  {name:<29} {row['wall_s']:7.1f} s  {row['compiles']:3d} compiles  "
+              f"{row['env_steps_per_s']:6.0f} env steps/s  (vmapped is {row['vmapped_speedup']:.2f}x faster)",
+              flush=True)
+    return {"preset": preset, "task": args.task, "points": args.points, "updates_per_point": p_cfg.num_updates,
+            "env_steps": steps, "ways": rows, "peak_rss_mb": _peak_rss_mb()}
+
+
 BENCHES = {"env": bench_env, "corruptions": bench_corruptions, "models": bench_models,
-           "train": bench_train}
+           "train": bench_train, "sweep": bench_sweep}
 
 
 def main():
@@ -258,9 +320,13 @@ def main():
     p.add_argument("--batches", type=int, nargs="+", default=[1, 256, 1024, 4096])
     p.add_argument("--steps", type=int, default=16, help="env steps per jitted call (at most 16k frames)")
     p.add_argument("--seconds", type=float, default=3.0, help="time each setting at least this long")
+    p.add_argument("--points", type=int, default=4, help="sweep: grid points")
+    p.add_argument("--updates", type=int, default=2, help="sweep: PPO updates a point")
     args = p.parse_args()
     if any(b < 1 for b in args.batches) or args.steps < 1 or args.seconds <= 0:
         raise cli.UsageError("--batches and --steps must be >= 1, --seconds > 0")
+    if args.points < 1 or args.updates < 1:
+        raise cli.UsageError("--points and --updates must be >= 1")
     preset = cli.resolve_preset(args)
     results = BENCHES[args.what](args, preset)
     results["provenance"] = cli.provenance()

@@ -61,12 +61,13 @@ def main():
     p = cli.parser("complexity", __doc__.splitlines()[0])
     p.add_argument("--task", choices=("objectnav", "pointnav"), default="objectnav")
     p.add_argument("--batch", type=int, default=4, help="observations the spike rates are measured on")
+    p.add_argument("--models", nargs="+", choices=config.MODELS, default=list(config.MODELS))
     args = p.parse_args()
     preset = cli.resolve_preset(args)
     if args.batch < 1:
         raise cli.UsageError("--batch must be >= 1")
     results = {}
-    for model in config.MODELS:
+    for model in dict.fromkeys(args.models):
         cfg = config.resolve(model, args.task, preset)
         variables = agents.init_params(cfg, jax.random.PRNGKey(args.seed))
         variables, weights = with_pretrained(cfg, variables, preset)
@@ -79,15 +80,9 @@ def main():
         print(f"{model:10s} params {row['params']['total'] / 1e6:6.2f} M  dense {row['dense_flops'] / 1e9:7.3f} GFLOPs"
               f" (XLA {row['xla_flops'] / 1e9:7.3f})  effective {row['effective_macs'] / 1e6:8.1f} M MACs"
               f" + {row['effective_acs'] / 1e6:8.1f} M ACs  {row['energy_uj']:7.2f} uJ  [{weights}]", flush=True)
-    a, s = results["annnav"], results["spikingnav"]
-    # the paper sets ANNNav's FLOPs against SpikingNav's effective operations (MACs + ACs)
-    results["ratio"] = {"annnav_over_spikingnav_dense_flops": a["dense_flops"] / s["dense_flops"],
-                        "annnav_flops_over_spikingnav_effective_ops": a["dense_flops"] / s["effective_ops"],
-                        "paper": PAPER["annnav"]["gflops"] / PAPER["spikingnav"]["gflops"]}
-    print(f"ANNNav {a['dense_flops'] / 1e9:.2f} GFLOPs / SpikingNav {s['effective_ops'] / 1e9:.2f} G effective ops "
-          f"= {results['ratio']['annnav_flops_over_spikingnav_effective_ops']:.2f} (the paper's 4.21 G / 0.97 G = "
-          f"{results['ratio']['paper']:.2f}); dense FLOPs ratio "
-          f"{results['ratio']['annnav_over_spikingnav_dense_flops']:.2f} (T = {config.resolve('spikingnav', args.task, preset).time_steps} steps)")
+    if {"annnav", "spikingnav"} <= set(results):
+        results["ratio"] = ratios(results["annnav"], results["spikingnav"],
+                                  config.resolve("spikingnav", args.task, preset).time_steps)
     out = args.out or cli.default_out("complexity", args.task, preset)
     header, rows = scale_table(results, preset, args.seed)
     cli.write_csv(out / "complexity.csv", header, rows)
@@ -99,13 +94,25 @@ def main():
     cli.finish(args, out, {"preset": preset, "task": args.task, "batch": args.batch}, results)
 
 
+def ratios(a: dict, s: dict, time_steps: int) -> dict:
+    """ANNNav (a) against SpikingNav (s); the paper sets ANNNav's FLOPs against SpikingNav's
+    effective operations (MACs + ACs)."""
+    r = {"annnav_over_spikingnav_dense_flops": a["dense_flops"] / s["dense_flops"],
+         "annnav_flops_over_spikingnav_effective_ops": a["dense_flops"] / s["effective_ops"],
+         "paper": PAPER["annnav"]["gflops"] / PAPER["spikingnav"]["gflops"]}
+    print(f"ANNNav {a['dense_flops'] / 1e9:.2f} GFLOPs / SpikingNav {s['effective_ops'] / 1e9:.2f} G effective ops "
+          f"= {r['annnav_flops_over_spikingnav_effective_ops']:.2f} (the paper's 4.21 G / 0.97 G = {r['paper']:.2f}); "
+          f"dense FLOPs ratio {r['annnav_over_spikingnav_dense_flops']:.2f} (T = {time_steps} steps)")
+    return r
+
+
 def scale_table(results: dict, preset: str, seed: int) -> tuple[list[str], list[list]]:
     """The paper's model-scale table: params, dense and effective operations a step, and
     clean SR/SPL of the main job's runs found in runs/ (blank where a run is missing)."""
     header = ["model", "params_m", "dense_gflops", "effective_gops", "energy_uj", "paper_params_m",
               "pointnav_sr", "pointnav_spl", "objectnav_sr", "objectnav_spl"]
     rows = []
-    for model in config.MODELS:
+    for model in (m for m in config.MODELS if m in results):
         row = results[model]
         nav = []
         for task in ("pointnav", "objectnav"):

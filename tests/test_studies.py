@@ -1,0 +1,136 @@
+"""The paper's studies at the smoke preset: each writes what it says, and what it writes
+agrees with itself and with the runs it read. The studies share one working folder, so
+the navigation runs the retention study trains are the ones the others find."""
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(*args, cwd):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, "-m", *args, "--preset", "smoke", "--json"], capture_output=True,
+                          text=True, cwd=cwd, env=env, timeout=900)
+
+
+def last_json(r):
+    assert r.returncode == 0, r.stderr[-3000:]
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def rows_of(path):
+    return list(csv.DictReader(path.open()))
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    return tmp_path_factory.mktemp("studies")
+
+
+@pytest.fixture(scope="module")
+def retention(work):
+    """The retention study, which trains and evaluates the smoke ANNNav and SpikingNav."""
+    return last_json(run("experiments.retention", "--out", "ret", cwd=work))
+
+
+def test_retention_is_the_ratio_of_the_reported_performances(work, retention):
+    table = rows_of(work / "ret" / "retention.csv")
+    assert len(table) == 4 and (work / "ret" / "retention.png").stat().st_size > 1000
+    for backbone, model in (("ann", "annnav"), ("snn", "spikingnav")):
+        row = retention["rows"][backbone]
+        for part in ("recognition", "navigation"):
+            r = row[part]
+            assert r["retention"] == (pytest.approx(r["corrupted"] / r["clean"]) if r["clean"] > 0 else None)
+            csv_row = next(t for t in table if t["backbone"] == backbone and t["part"] == part)
+            assert float(csv_row["clean"]) == pytest.approx(r["clean"], abs=1e-4)
+        run_dir = work / "runs" / "objectnav" / f"{model}_smoke_seed0"
+        found = json.loads((run_dir / "results.json").read_text())["eval"]
+        assert row["navigation"]["clean"] == pytest.approx(found["clean"]["sr"])
+        assert row["navigation"]["corrupted"] == pytest.approx(found["avg"]["sr"])
+        views = row["recognition"]["items"]
+        assert 0 <= row["recognition"]["clean"] <= 1 and views > 0
+
+
+def test_ablation_rows_are_paired_on_the_same_episodes(work, retention):
+    res = last_json(run("experiments.ablation", "--models", "spikingnav", "annnav", "--out", "abl", cwd=work))
+    table = {r["model"]: r for r in rows_of(work / "abl" / "ablation.csv")}
+    assert set(table) == {"spikingnav", "annnav"} and (work / "abl" / "ablation.png").exists()
+    ids = {m: json.loads((work / "runs" / "objectnav" / f"{m}_smoke_seed0" / "episodes.json").read_text())
+           for m in ("spikingnav", "annnav")}
+    assert ids["spikingnav"]["episode_id"] == ids["annnav"]["episode_id"] == res["episode_id"]
+    test = res["paired_tests"]["annnav"]["clean_spl"]
+    diff = np.mean(ids["annnav"]["runs"]["clean"]["spl"]) - np.mean(ids["spikingnav"]["runs"]["clean"]["spl"])
+    assert test["diff"] == pytest.approx(diff) and 0 < test["p"] <= 1
+    assert float(table["annnav"]["clean_sr"]) == pytest.approx(res["table"]["annnav"]["clean"]["sr"])
+
+
+def test_qualitative_traces_one_episode(work, retention):
+    res = last_json(run("experiments.qualitative", "--corruption", "spatter", "--out", "qual", cwd=work))
+    assert (work / "qual" / "qualitative.png").stat().st_size > 1000
+    from PIL import Image
+    gif = Image.open(work / "qual" / "episode.gif")
+    assert gif.size[0] == 2 * gif.size[1]  # clean | corrupted
+    duration = 0  # identical frames may be merged into one longer frame: count time, not frames
+    for k in range(gif.n_frames):
+        gif.seek(k)
+        duration += gif.info["duration"]
+    assert duration == 150 * res["steps"]
+    assert len(res["path"]) == res["steps"] + 1 and len(res["actions"]) == res["steps"]
+    step = np.linalg.norm(np.diff(np.asarray(res["path"]), axis=0), axis=1)
+    moved = np.asarray(res["actions"]) == 0  # MoveAhead: at most 0.25 m; anything else: no motion
+    assert np.all(step[~moved] < 1e-6) and np.all(step[moved] <= 0.25 + 1e-5)
+    assert res["metrics"]["path_length"] == pytest.approx(step.sum(), abs=1e-4)
+
+
+def test_model_scale_table_reads_the_runs_it_finds(work, retention):
+    res = last_json(run("experiments.complexity", "--batch", "1", "--models", "spikingnav", "annnav", "sse_only",
+                        "--out", "cx", cwd=work))
+    table = {r["model"]: r for r in rows_of(work / "cx" / "complexity.csv")}
+    found = json.loads((work / "runs" / "objectnav" / "spikingnav_smoke_seed0" / "results.json").read_text())
+    assert float(table["spikingnav"]["objectnav_sr"]) == pytest.approx(found["eval"]["clean"]["sr"])
+    assert table["sse_only"]["objectnav_sr"] == "" and table["spikingnav"]["pointnav_sr"] == ""  # no such runs
+    assert float(table["annnav"]["params_m"]) == pytest.approx(res["annnav"]["params"]["total"] / 1e6)
+
+
+def test_sweep_heatmaps_match_the_csv_and_resume_skips_done_points(work):
+    args = ("experiments.sweep", "--leak", "0.5", "0.9", "--threshold", "0.75", "--out", "sw")
+    res = last_json(run(*args, cwd=work))
+    rows = rows_of(work / "sw" / "sweep.csv")
+    assert len(rows) == 2 and res["points_trained"] == 2 and (work / "sw" / "heatmaps.png").exists()
+    for r in rows:
+        i, j = res["leaks"].index(float(r["leak"])), res["thresholds"].index(float(r["threshold"]))
+        for m in ("clean_sr", "corrupted_sr", "spike_rate"):
+            assert float(r[m]) == pytest.approx(res["matrices"][m][i][j])
+        cell = res["matrices"]["retention"][i][j]
+        assert (r["retention"] == "") == (cell is None)
+    points = sorted((work / "sw" / "points").iterdir())
+    stamps = [p.stat().st_mtime_ns for p in points]
+    again = last_json(run(*args, cwd=work))
+    assert again["points_trained"] == 0 and again["matrices"] == res["matrices"]
+    assert [p.stat().st_mtime_ns for p in points] == stamps  # finished points are not redone
+
+
+@pytest.mark.parametrize("module, args, words", [
+    ("sweep", ("--leak", "1.2"), "--leak values must be in (0, 1)"),
+    ("sweep", ("--threshold", "0.5", "0.5"), "--threshold values must be distinct"),
+    ("qualitative", ("--corruption", "fog"), "--corruption: invalid choice"),
+    ("ablation", ("--models", "annnav"), "--models must include spikingnav"),
+])
+def test_study_bad_input_exits_2_with_one_line(module, args, words, tmp_path, monkeypatch, capsys):
+    import importlib
+    from experiments import cli
+    main = importlib.import_module(f"experiments.{module}").main
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", [module, *args, "--preset", "smoke", "--out", "x"])
+    with pytest.raises(SystemExit) as exit_:
+        cli.main_guard(main)
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert exit_.value.code == 2 and len(lines) == 1 and words in lines[0], lines
+    assert not (tmp_path / "x").exists() and not (tmp_path / "runs").exists()
