@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from envs import corruptions
-from experiments import cli, navigation
+from experiments import cli, figures, navigation
 from spikenav_jax import evaluate
 
 MODELS = ("annnav", "sse_only", "spn_only", "spikingnav")
@@ -38,29 +38,6 @@ def compare(found: dict, reference: str, resamples: int, level: float) -> dict:
                                                resamples, level)
                     for name, what in METRICS.items()}
             for model, saved in found.items() if model != reference}
-
-
-def figure(table: dict, path, title: str) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    models = list(table)
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
-    for ax, metric in zip(axes, ("sr", "spl")):
-        for k, (cond, colour) in enumerate((("clean", "tab:green"), ("avg", "tab:purple"))):
-            ys = [table[m][cond][metric] for m in models]
-            err = np.array([[y - table[m][cond][f"{metric}_ci"][0], table[m][cond][f"{metric}_ci"][1] - y]
-                            for m, y in zip(models, ys)]).T
-            ax.bar(np.arange(len(models)) + (k - 0.5) * 0.38, ys, 0.38, yerr=err, capsize=3, color=colour,
-                   label="clean" if cond == "clean" else "corrupted (avg of 7)")
-        ax.set_xticks(range(len(models)), models, fontsize=8)
-        ax.set_ylabel(metric.upper())
-        ax.legend(fontsize=8)
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def main():
@@ -96,7 +73,7 @@ def main():
         rows.append([m, c["sr"], *c["sr_ci"], c["spl"], a["sr"], *a["sr_ci"], a["spl"], *diffs])
     out.mkdir(parents=True, exist_ok=True)
     cli.write_csv(out / "ablation.csv", header, rows)
-    figure(table, out / "ablation.png", f"ablation on {args.task} ({preset}, seed {args.seed}, "
+    figures.ablation_bars(table, out / "ablation.png", f"ablation on {args.task} ({preset}, seed {args.seed}, "
                                         f"{len(ids)} episodes)")
     print(f"{'model':<11} {'clean SR':>8} {'SPL':>6} {'avg SR':>7} {'SPL':>6}   vs {REFERENCE}: "
           f"d(clean SR) p, d(avg SR) p")

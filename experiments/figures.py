@@ -1,4 +1,5 @@
-"""The navigation runs' figures: the training curve and SR/SPL per corruption."""
+"""The figures of the runs and the studies: training curve, SR/SPL per corruption, the
+sweep's heatmaps, the retention lines, the ablation bars."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,6 +9,15 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+
+def save(fig, path: Path, title: str | None = None, fontsize: int = 10, dpi: int = 110) -> None:
+    """Titles, lays out, writes and closes a figure."""
+    if title is not None:
+        fig.suptitle(title, fontsize=fontsize)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
 
 
 def _smooth(steps, values, weights, window: int):
@@ -33,10 +43,7 @@ def training_curve(curve: list[dict], path: Path, title: str) -> None:
     axes[2].plot(steps, [r["value_loss"] for r in curve], label="value loss")
     axes[2].set(xlabel="env steps", title="PPO")
     axes[2].legend()
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path, title, dpi=110)
 
 
 def robustness(table: dict, baselines: dict, path: Path, title: str) -> None:
@@ -56,7 +63,64 @@ def robustness(table: dict, baselines: dict, path: Path, title: str) -> None:
         ax.set(ylabel=metric.upper(), ylim=(0, 1))
         if baselines:
             ax.legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path, title, dpi=110)
+
+
+def sweep_heatmaps(mats: dict, titles: dict, leaks, thresholds, path: Path, title: str) -> None:
+    """One annotated heatmap per metric over the (leak, threshold) grid; None cells read n/a."""
+    fig, axes = plt.subplots(1, len(mats), figsize=(4.2 * len(mats), 3.6))
+    for ax, m in zip(axes, mats):
+        grid = np.array([[np.nan if v is None else v for v in row] for row in mats[m]], float)
+        im = ax.imshow(grid, cmap="viridis", origin="lower", aspect="auto")
+        for i in range(len(leaks)):
+            for j in range(len(thresholds)):
+                missing = np.isnan(grid[i, j])
+                ax.text(j, i, "n/a" if missing else f"{grid[i, j]:.2f}", ha="center", va="center",
+                        color="k" if missing else "w", fontsize=9)
+        ax.set_xticks(range(len(thresholds)), [f"{t:g}" for t in thresholds])
+        ax.set_yticks(range(len(leaks)), [f"{v:g}" for v in leaks])
+        ax.set_xlabel("threshold")
+        ax.set_ylabel("leak")
+        ax.set_title(titles[m], fontsize=10)
+        fig.colorbar(im, ax=ax, fraction=0.046)
+    save(fig, path, title, dpi=110)
+
+
+def retention_lines(rows: dict, models: dict, path: Path, title: str) -> None:
+    """R_ret of each backbone across Recognition and Navigation, with CI bars."""
+    fig, ax = plt.subplots(figsize=(4.8, 3.8))
+    for backbone, colour in (("ann", "tab:blue"), ("snn", "tab:red")):
+        ys, lo, hi = [], [], []
+        for part in ("recognition", "navigation"):
+            r = rows[backbone][part]
+            y = np.nan if r["retention"] is None else r["retention"]
+            ci_lo, ci_hi = r["retention_ci"]
+            ys.append(y)
+            lo.append(0.0 if ci_lo is None else y - ci_lo)
+            hi.append(0.0 if ci_hi is None else ci_hi - y)
+        ax.errorbar([0, 1], ys, yerr=[lo, hi], marker="o", capsize=4, color=colour,
+                    label=f"{backbone.upper()} ({models[backbone]})")
+    ax.set_xticks([0, 1], ["Recognition", "Navigation"])
+    ax.set_xlim(-0.3, 1.3)
+    ax.set_ylabel("retention  P_corrupted / P_clean")
+    ax.axhline(1.0, color="grey", lw=0.5, ls=":")
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=9)
+    save(fig, path, dpi=120)
+
+
+def ablation_bars(table: dict, path: Path, title: str) -> None:
+    """Clean and corruption-averaged SR and SPL of each model, with CI bars."""
+    models = list(table)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+    for ax, metric in zip(axes, ("sr", "spl")):
+        for k, (cond, colour) in enumerate((("clean", "tab:green"), ("avg", "tab:purple"))):
+            ys = [table[m][cond][metric] for m in models]
+            err = np.array([[y - table[m][cond][f"{metric}_ci"][0], table[m][cond][f"{metric}_ci"][1] - y]
+                            for m, y in zip(models, ys)]).T
+            ax.bar(np.arange(len(models)) + (k - 0.5) * 0.38, ys, 0.38, yerr=err, capsize=3, color=colour,
+                   label="clean" if cond == "clean" else "corrupted (avg of 7)")
+        ax.set_xticks(range(len(models)), models, fontsize=8)
+        ax.set_ylabel(metric.upper())
+        ax.legend(fontsize=8)
+    save(fig, path, title, fontsize=10, dpi=120)

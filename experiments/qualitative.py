@@ -14,7 +14,7 @@ import numpy as np
 
 from envs import catalog, tasks
 from envs.episodes import eval_set, take
-from experiments import cli, navigation, show_env
+from experiments import cli, figures, navigation, show_env
 from spikenav_jax import evaluate
 
 FRAMES = 8  # frames in the strip
@@ -26,9 +26,7 @@ def strip_steps(n: int, k: int = FRAMES) -> list[int]:
 
 
 def figure(ep, tr: dict, env_cfg, condition: str, path, title: str) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # experiments.figures has set the Agg backend
 
     picks = strip_steps(len(tr["action"]))
     cols = 4
@@ -50,10 +48,7 @@ def figure(ep, tr: dict, env_cfg, condition: str, path, title: str) -> None:
         a.set_title(f"step {t}: {tasks.ACTION_NAMES[int(tr['action'][t])]}", fontsize=7)
         a.set_xticks([])
         a.set_yticks([])
-    fig.suptitle(f"{title} under {condition}", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    figures.save(fig, path, f"{title} under {condition}")
 
 
 def main():

@@ -20,7 +20,7 @@ import numpy as np
 
 import envs
 from envs import corruptions, recognition
-from experiments import cli, navigation
+from experiments import cli, figures, navigation
 from spikenav_jax import config, evaluate, pretrain
 
 MODELS = {"ann": "annnav", "snn": "spikingnav"}  # backbone -> the navigator built on it
@@ -67,34 +67,6 @@ def performance(per_item: dict[str, np.ndarray], resamples: int, level: float) -
             "retention_ci": evaluate.ratio_ci(corrupted, clean, resamples, level), "items": len(clean)}
 
 
-def figure(rows: dict, path, title: str) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(4.8, 3.8))
-    for backbone, colour in (("ann", "tab:blue"), ("snn", "tab:red")):
-        ys, lo, hi = [], [], []
-        for part in ("recognition", "navigation"):
-            r = rows[backbone][part]
-            y = np.nan if r["retention"] is None else r["retention"]
-            ci_lo, ci_hi = r["retention_ci"]
-            ys.append(y)
-            lo.append(0.0 if ci_lo is None else y - ci_lo)
-            hi.append(0.0 if ci_hi is None else ci_hi - y)
-        ax.errorbar([0, 1], ys, yerr=[lo, hi], marker="o", capsize=4, color=colour,
-                    label=f"{backbone.upper()} ({MODELS[backbone]})")
-    ax.set_xticks([0, 1], ["Recognition", "Navigation"])
-    ax.set_xlim(-0.3, 1.3)
-    ax.set_ylabel("retention  P_corrupted / P_clean")
-    ax.axhline(1.0, color="grey", lw=0.5, ls=":")
-    ax.legend(fontsize=8)
-    ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
 def main():
     p = cli.parser("retention", __doc__.splitlines()[0])
     args = p.parse_args()
@@ -119,7 +91,7 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
     cli.write_csv(out / "retention.csv", ["backbone", "model", "part", "metric", "clean", "corrupted",
                                           "retention", "retention_lo", "retention_hi", "items"], lines)
-    figure(rows, out / "retention.png", f"retention ratio ({preset}, seed {args.seed})")
+    figures.retention_lines(rows, MODELS, out / "retention.png", f"retention ratio ({preset}, seed {args.seed})")
     print(f"{'':4} {'':12} {'clean':>7} {'corrupted':>9} {'R_ret':>7}")
     for line in lines:
         print(f"{line[0]:4} {line[2]:12} {line[4]:>7} {line[5]:>9} {line[6]:>7}")

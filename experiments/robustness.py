@@ -16,7 +16,7 @@ import numpy as np
 
 from envs import corruptions
 from envs.episodes import eval_set
-from experiments import cli, navigation
+from experiments import cli, figures, navigation
 from spikenav_jax import evaluate, robustness
 
 STEPS = {"smoke": 12, "cpu": 100, "paper": 300}  # steps followed per episode
@@ -77,10 +77,7 @@ def main():
 
 
 def _plot(traces, path, title):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # experiments.figures has set the Agg backend
 
     fig, axes = plt.subplots(1, len(traces), figsize=(3.2 * len(traces), 3), squeeze=False, sharey=True)
     for ax, (cond, tr) in zip(axes[0], traces.items()):
@@ -91,10 +88,7 @@ def _plot(traces, path, title):
         ax.plot(flips, np.full(len(flips), 1e-7), "rx", ms=4, label="spikes changed")
         ax.set(title=cond, xlabel="step")
     axes[0][0].legend(fontsize=7)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    figures.save(fig, path, title)
 
 
 if __name__ == "__main__":

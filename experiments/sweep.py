@@ -24,7 +24,7 @@ import jax
 import numpy as np
 
 from envs.episodes import eval_set
-from experiments import cli, navigation
+from experiments import cli, figures, navigation
 from spikenav_jax import agents, checkpoints, config, evaluate, ppo, pretrain, training
 
 STEPS = {"smoke": None, "cpu": 100_000, "paper": None}  # env steps a point (None: the PPO preset's)
@@ -80,31 +80,6 @@ def matrices(rows: list[dict], leaks, thresholds) -> dict:
     """{metric: (len(leaks), len(thresholds)) nested lists, None where undefined}."""
     at = {(r["leak"], r["threshold"]): r for r in rows}
     return {m: [[at[(l, t)][m] for t in thresholds] for l in leaks] for m in METRICS}
-
-
-def heatmaps(mats: dict, leaks, thresholds, path: Path, title: str) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(METRICS), figsize=(4.2 * len(METRICS), 3.6))
-    for ax, m in zip(axes, METRICS):
-        grid = np.array([[np.nan if v is None else v for v in row] for row in mats[m]], float)
-        im = ax.imshow(grid, cmap="viridis", origin="lower", aspect="auto")
-        for i in range(len(leaks)):
-            for j in range(len(thresholds)):
-                ax.text(j, i, "n/a" if np.isnan(grid[i, j]) else f"{grid[i, j]:.2f}", ha="center",
-                        va="center", color="w", fontsize=9)
-        ax.set_xticks(range(len(thresholds)), [f"{t:g}" for t in thresholds])
-        ax.set_yticks(range(len(leaks)), [f"{v:g}" for v in leaks])
-        ax.set_xlabel("threshold")
-        ax.set_ylabel("leak")
-        ax.set_title(TITLES[m], fontsize=10)
-        fig.colorbar(im, ax=ax, fraction=0.046)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def _values(name: str, values: list[float], low: float, high: float | None) -> list[float]:
@@ -184,7 +159,7 @@ def main():
          r["clean_spl"], r["corrupted_spl"], "" if r["retention"] is None else r["retention"], r["spike_rate"],
          r["env_steps"]] for r in rows])
     title = f"SpikingNav {args.task} sweep ({preset}, seed {args.seed}, {rows[0]['env_steps']:,} steps a point)"
-    heatmaps(mats, leaks, thresholds, out / "heatmaps.png", title)
+    figures.sweep_heatmaps(mats, TITLES, leaks, thresholds, out / "heatmaps.png", title)
     timings["total_s"] = time.perf_counter() - t_start
     print(f"{'leak':>6} {'thr':>5}  clean SR  corrupted SR  retention  spike rate")
     for r in rows:

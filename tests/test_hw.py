@@ -105,8 +105,7 @@ def test_energy_is_cycles_over_f_times_v_times_i():
 
 
 def test_calibration_reproduces_the_paper_and_energy_is_a_check():
-    from experiments.chip import calibrated_core, sse_fn
-    from spikenav_jax import agents, config
+    from experiments.chip import calibrated_core
     fitted, info = calibrated_core(log=lambda *_: None)
     p = core.PAPER
     got = info["paper_preset_dense"]
