@@ -249,23 +249,26 @@ def bench_train(args, preset: str) -> dict:
 
 
 class CompileCounter:
-    """Counts XLA backend compiles while active (jax.monitoring's compile event)."""
+    """Counts XLA backend compiles, and their seconds, while the process runs
+    (jax.monitoring's compile event)."""
 
     def __init__(self):
-        self.count = 0
+        self.count, self.seconds = 0, 0.0
         jax.monitoring.register_event_duration_secs_listener(self._on_event)
 
     def _on_event(self, event: str, seconds: float, **_) -> None:
         if event == "/jax/core/compile/backend_compile_duration":
             self.count += 1
+            self.seconds += seconds
 
 
 def bench_sweep(args, preset: str) -> dict:
     """A leak/threshold sweep of `--points` SpikingNavs, `--updates` PPO updates each, three
     ways: vmapped over the grid in one program (experiments.sweep), one after another
     sharing one compiled program (leak and threshold are inputs), and one after another
-    each with its own program (as separate commands would, less process start-up). Wall
-    time includes compiling, as a sweep's does; compiles are counted."""
+    compiling afresh for each point (jax's caches cleared, as separate commands would,
+    less process start-up). Each way starts from cleared caches; wall time includes
+    compiling, as a sweep's does; compiles and their seconds are counted."""
     from spikenav_jax import agents, config, ppo, training
 
     counter = CompileCounter()
@@ -278,12 +281,14 @@ def bench_sweep(args, preset: str) -> dict:
     leaks = np.linspace(0.3, 0.9, args.points).astype(np.float32)
     thresholds = np.ones(args.points, np.float32)
     quiet = lambda *_: None
-    envs.train_pool(e_cfg)  # the pool is built (and cached) outside the timings
+    training.pool_for(e_cfg, 0, 0)  # the training pool is built (and cached) outside the timings
 
     def timed(fn):
-        before, t0 = counter.count, time.perf_counter()
+        jax.clear_caches()
+        count, secs, t0 = counter.count, counter.seconds, time.perf_counter()
         fn()
-        return {"wall_s": time.perf_counter() - t0, "compiles": counter.count - before}
+        return {"wall_s": time.perf_counter() - t0, "compiles": counter.count - count,
+                "compile_s": counter.seconds - secs}
 
     def grid():
         r = training.run(ppo.PPO(e_cfg, a_cfg, p_cfg), frozen, leak=leaks, threshold=thresholds, log=quiet)
@@ -292,8 +297,10 @@ def bench_sweep(args, preset: str) -> dict:
     def one_after_another(shared: bool):
         algo = ppo.PPO(e_cfg, a_cfg, p_cfg)
         for leak, thr in zip(leaks, thresholds):
-            r = training.run(algo if shared else ppo.PPO(e_cfg, a_cfg, p_cfg), frozen, leak=float(leak),
-                             threshold=float(thr), log=quiet)
+            if not shared:
+                jax.clear_caches()
+                algo = ppo.PPO(e_cfg, a_cfg, p_cfg)
+            r = training.run(algo, frozen, leak=float(leak), threshold=float(thr), log=quiet)
             jax.block_until_ready(r.state.params)
 
     rows = {"vmapped": timed(grid), "sequential_shared_compile": timed(lambda: one_after_another(True)),
@@ -302,7 +309,7 @@ def bench_sweep(args, preset: str) -> dict:
     for name, row in rows.items():
         row["env_steps_per_s"] = steps / row["wall_s"]
         row["vmapped_speedup"] = row["wall_s"] / rows["vmapped"]["wall_s"]
-        print(f"  {name:<29} {row['wall_s']:7.1f} s  {row['compiles']:3d} compiles  "
+        print(f"  {name:<29} {row['wall_s']:7.1f} s  {row['compiles']:3d} compiles ({row['compile_s']:5.1f} s)  "
               f"{row['env_steps_per_s']:6.0f} env steps/s  (vmapped is {row['vmapped_speedup']:.2f}x faster)",
               flush=True)
     return {"preset": preset, "task": args.task, "points": args.points, "updates_per_point": p_cfg.num_updates,

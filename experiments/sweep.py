@@ -119,7 +119,17 @@ def main():
     eval_cfg = evaluate.PRESETS[preset]
     t_start = time.perf_counter()
 
-    pending = [pt for pt in grid if not (out / "points" / f"{point_name(*pt)}.json").exists()]
+    agent_probe = config.resolve("spikingnav", args.task, preset)
+    settings = checkpoints.fingerprint(cli.to_jsonable(agent_probe), cli.to_jsonable(ppo.resolve(preset, args.task, **over)),
+                                       cli.to_jsonable(eval_cfg), args.seed)
+    pending = []
+    for pt in grid:
+        path = out / "points" / f"{point_name(*pt)}.json"
+        if not path.exists():
+            pending.append(pt)
+        elif json.loads(path.read_text()).get("settings") != settings:
+            raise cli.UsageError(f"--out {out} holds a sweep made with other settings ({path.name}); "
+                                 "choose another --out")
     if len(pending) < len(grid):
         print(f"{len(grid) - len(pending)} of {len(grid)} grid points already done in {out}/points")
     timings = {"train_s": 0.0, "eval_s": 0.0}
@@ -145,7 +155,7 @@ def main():
                    "corrupted_spl": table["avg"]["spl"],
                    "retention": retention(table["clean"]["sr"], table["avg"]["sr"]),
                    "spike_rate": spike_rate(curve), "env_steps": curve[-1]["steps"], "eval": table,
-                   "curve": curve}
+                   "curve": curve, "settings": settings}
             cli.write_json(out / "points" / f"{point_name(leak, threshold)}.json", row)
         timings["eval_s"] += time.perf_counter() - t0
 
