@@ -95,7 +95,8 @@ def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, res
 
     Grid mode: `leak` and `threshold` of shape (G,) train G agents in one vmapped program,
     all from the same seed (common random numbers: the points differ only in the SPN's
-    constants), each equal to its single run; the grid points are split over `devices`."""
+    constants), each equal to its single run up to the float reassociation of batched
+    kernels; the grid points are split over `devices`."""
     c = algo.cfg
     plan = schedule(c.num_updates, c.chunk)
     t_start = time.perf_counter()

@@ -37,3 +37,16 @@ def map_env(task, text, tmp_path, **overrides):
     path = tmp_path / "map.txt"
     path.write_text(text)
     return envs.make(task, preset="smoke", map_file=str(path), **overrides)
+
+
+def refused(main, argv, tmp_path, monkeypatch, capsys):
+    """Runs a command's main in-process with `argv` (cwd tmp_path) as `python -m` would;
+    returns (exit status, the non-empty stderr lines)."""
+    import sys
+
+    from experiments import cli
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["cmd", *argv])
+    with pytest.raises(SystemExit) as exit_:
+        cli.main_guard(main)
+    return exit_.value.code, [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]

@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.conftest import refused
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -35,9 +37,51 @@ def work(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def retention(work):
-    """The retention study, which trains and evaluates the smoke ANNNav and SpikingNav."""
+def main_job(work):
+    """The main job at smoke, where the studies look for its run."""
+    out = work / "runs" / "objectnav" / "spikingnav_smoke_seed0"
+    return out, last_json(run("experiments.objectnav", "--seed", "0", "--out", str(out), cwd=work))
+
+
+@pytest.fixture(scope="module")
+def retention(work, main_job):
+    """The retention study: finds the SpikingNav run, trains and evaluates ANNNav."""
     return last_json(run("experiments.retention", "--out", "ret", cwd=work))
+
+
+def test_main_job_trains_evaluates_and_writes_results(work, main_job):
+    from envs import corruptions
+    out, results = main_job
+    assert json.loads((out / "results.json").read_text()) == results
+    assert set(results["eval"]) == {"clean", "avg", *corruptions.ALL}
+    assert set(results["baselines"]) == {"random", "blind"}
+    for row in list(results["eval"].values()) + list(results["baselines"].values()):
+        lo, hi = row["sr_ci"]
+        assert 0 <= lo <= row["sr"] <= hi <= 1 and row["episodes"] == results["eval"]["clean"]["episodes"]
+    assert len(results["curve"]) == 4 and results["curve"][-1]["steps"] == results["env_steps"]
+    assert (out / "training_curve.png").stat().st_size > 1000 and (out / "robustness.png").exists()
+    assert (out / "checkpoints").exists() and "ppo" in json.loads((out / "config.json").read_text())["config"]
+    saved = json.loads((out / "episodes.json").read_text())  # per-episode metrics, for paired studies
+    assert set(saved["runs"]) == {"clean", *corruptions.ALL}
+    n = len(saved["episode_id"])
+    for cond, row in results["eval"].items():
+        if cond != "avg":
+            assert sum(saved["runs"][cond]["spl"]) == pytest.approx(row["spl"] * n)
+    again = subprocess.run([sys.executable, "-m", "experiments.objectnav", "--preset", "smoke", "--out", str(out)],
+                           capture_output=True, text=True, cwd=work, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert again.returncode == 2 and "--resume" in again.stderr  # an existing run is not overwritten
+
+
+def test_robustness_study_writes_consistent_tables(work, main_job):
+    res = last_json(run("experiments.robustness", "--task", "objectnav", "--corruptions", "spatter", "lower_fov",
+                        "--out", "rob", cwd=work))
+    assert set(res["per_corruption"]) == {"spatter", "lower_fov"}
+    for row in rows_of(work / "rob" / "robustness.csv"):
+        want = res["per_corruption"][row["corruption"]]
+        assert float(row["certified"]) == pytest.approx(want["certified"])
+        assert want["certified_but_flipped"] == 0 and want["bound_violations"] == 0  # Proposition 1
+        assert want["certified"] <= want["preserved"] + 1e-9
+    assert (work / "rob" / "budget.png").exists()
 
 
 def test_retention_is_the_ratio_of_the_reported_performances(work, retention):
@@ -122,15 +166,11 @@ def test_sweep_heatmaps_match_the_csv_and_resume_skips_done_points(work):
     ("sweep", ("--threshold", "0.5", "0.5"), "--threshold values must be distinct"),
     ("qualitative", ("--corruption", "fog"), "--corruption: invalid choice"),
     ("ablation", ("--models", "annnav"), "--models must include spikingnav"),
+    ("robustness", ("--corruptions", "fog"), "--corruptions: 'fog' is not one of"),
 ])
 def test_study_bad_input_exits_2_with_one_line(module, args, words, tmp_path, monkeypatch, capsys):
     import importlib
-    from experiments import cli
     main = importlib.import_module(f"experiments.{module}").main
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(sys, "argv", [module, *args, "--preset", "smoke", "--out", "x"])
-    with pytest.raises(SystemExit) as exit_:
-        cli.main_guard(main)
-    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
-    assert exit_.value.code == 2 and len(lines) == 1 and words in lines[0], lines
+    code, lines = refused(main, [*args, "--preset", "smoke", "--out", "x"], tmp_path, monkeypatch, capsys)
+    assert code == 2 and len(lines) == 1 and words in lines[0], lines
     assert not (tmp_path / "x").exists() and not (tmp_path / "runs").exists()

@@ -48,8 +48,9 @@ def test_same_seed_same_result_and_resume_equals_uninterrupted(algo, tmp_path):
 
 
 def test_grid_run_equals_single_runs_and_resumes(algo, tmp_path):
-    """Grid mode: each point of a vmapped run is its own single run (same seed), curves per
-    point, and a killed grid run resumes to the uninterrupted result."""
+    """Grid mode: each point of a vmapped run is its own single run (same seed; equal up to
+    the float reassociation of batched kernels), curves per point, and a killed grid run
+    resumes to the uninterrupted result (bitwise)."""
     single = run(algo)
     grid = dict(leak=np.array([0.5, 0.9]), threshold=np.array([1.0, 1.0]))
     whole = run(algo, **grid)
@@ -59,7 +60,10 @@ def test_grid_run_equals_single_runs_and_resumes(algo, tmp_path):
         assert float(point.leak) == grid["leak"][g]
         point = point.replace(leak=single.state.leak, threshold=single.state.threshold)
         for a, b in zip(leaves(single.state), leaves(point)):
-            np.testing.assert_array_equal(a, b)
+            if np.issubdtype(a.dtype, np.floating):
+                np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+            else:  # keys, counters, env state indices, flags: exactly
+                np.testing.assert_array_equal(a, b)
     run(algo, tmp_path, stop_after=1, **grid)
     resumed = run(algo, tmp_path, resume=True, **grid)
     assert resumed.resumed_from == 2
