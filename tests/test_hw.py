@@ -11,6 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from tests.conftest import refused
+
 from hw import accounting, core, graph
 from spikenav_jax import neurons
 
@@ -118,7 +120,7 @@ def test_calibration_reproduces_the_paper_and_energy_is_a_check():
     assert changed == {"efficiency", "i_compute_ma"}  # the only fitted constants
 
 
-def test_chip_command_writes_its_table(tmp_path):
+def test_chip_command_writes_its_table(tmp_path, monkeypatch, capsys):
     root = Path(__file__).resolve().parents[1]
     r = subprocess.run([sys.executable, "-m", "experiments.chip", "--preset", "smoke", "--batch", "8",
                         "--repeats", "2", "--out", str(tmp_path), "--json"], capture_output=True, text=True,
@@ -129,10 +131,9 @@ def test_chip_command_writes_its_table(tmp_path):
     assert res["chip"]["event"]["cycles_per_sample"] < res["chip"]["dense"]["cycles_per_sample"]
     assert (tmp_path / "layers.png").exists() and (tmp_path / "layers.csv").read_text().startswith("layer,")
     assert set(res["variants"]) == {"spikingnav", "annnav", "sse_only", "spn_only", "lif_gru"}
-    bad = subprocess.run([sys.executable, "-m", "experiments.chip", "--preset", "smoke", "--batch", "0",
-                          "--out", str(tmp_path / "x")], capture_output=True, text=True, cwd=root, timeout=300)
-    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and not (tmp_path / "x").exists()
-    bad = subprocess.run([sys.executable, "-m", "experiments.chip", "--preset", "smoke", "--checkpoint",
-                          str(tmp_path / "nothing"), "--out", str(tmp_path / "y")], capture_output=True,
-                         text=True, cwd=root, timeout=300)
-    assert bad.returncode == 2 and "no complete checkpoint" in bad.stderr and not (tmp_path / "y").exists()
+    from experiments import chip
+    code, lines = refused(chip.main, ["--preset", "smoke", "--batch", "0", "--out", "x"], tmp_path, monkeypatch, capsys)
+    assert code == 2 and len(lines) == 1 and not (tmp_path / "x").exists()
+    code, lines = refused(chip.main, ["--preset", "smoke", "--checkpoint", str(tmp_path / "nothing"), "--out", "y"],
+                          tmp_path, monkeypatch, capsys)
+    assert code == 2 and "no complete checkpoint" in lines[0] and not (tmp_path / "y").exists()

@@ -57,7 +57,7 @@ def test_grid_run_equals_single_runs_and_resumes(algo, tmp_path):
     assert len(whole.curve) == 2 and all(len(c) == len(single.curve) for c in whole.curve)
     for g in range(2):
         point = jax.tree.map(lambda x: np.asarray(x)[g], whole.state)
-        assert float(point.leak) == grid["leak"][g]
+        assert point.leak == np.float32(grid["leak"][g])
         point = point.replace(leak=single.state.leak, threshold=single.state.threshold)
         for a, b in zip(leaves(single.state), leaves(point)):
             if np.issubdtype(a.dtype, np.floating):
@@ -117,11 +117,19 @@ SHARDED = textwrap.dedent("""
     assert shards == {2}, shards
     for x, y in zip(jax.tree.leaves(one.state.params), jax.tree.leaves(two.state.params)):
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=2e-4, atol=2e-6)
+    grid = training.run(algo, {}, seed=2, log=lambda *_: None, leak=np.array([0.5, 0.9]),
+                        threshold=np.array([1.0, 1.0]), devices=jax.devices())
+    assert {len(x.sharding.device_set) for x in jax.tree.leaves(grid.state.params)} == {2}  # a point a device
+    for x, y in zip(jax.tree.leaves(one.state.params), jax.tree.leaves(grid.state.params)):
+        for g in range(2):
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y)[g], rtol=2e-4, atol=2e-6)
     print("ok")
 """)
 
 
 def test_sharded_over_two_devices_equals_one_device():
+    """The agent batch split over 2 devices, and a 2-point grid split a point a device,
+    give one device's result (to float tolerance)."""
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
     root = Path(__file__).resolve().parents[1]
     r = subprocess.run([sys.executable, "-c", SHARDED], capture_output=True, text=True, cwd=root,
