@@ -117,7 +117,7 @@ def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, res
         target = jax.eval_shape(init, jax.random.PRNGKey(seed), pool0, frozen, leak, threshold)
         state, meta = checkpoints.load(checkpoints.latest(run_dir), target, fingerprint)
         curve, resumed = meta["curve"], int(meta["update"])
-        resumed_train_s = float(meta.get("train_s", curve[-1]["wall_s"] if curve else 0.0))
+        resumed_train_s = float(meta.get("train_s", 0.0))
         log(f"resumed from update {resumed} ({checkpoints.latest(run_dir)})")
     if state is None:
         state = init(jax.random.PRNGKey(seed), pool0, frozen, leak, threshold)
