@@ -145,17 +145,20 @@ def main():
             pool = evaluate.subset(eval_set(env_cfg, eval_cfg.split), eval_cfg.episodes_per_scene)
         params = jax.device_get(result.state.params)
         for g, (leak, threshold) in enumerate(points):
-            print(f"evaluating leak {leak:g}, threshold {threshold:g}")
-            table = evaluate_point(agent_cfg, env_cfg, jax.tree.map(lambda x: x[g], params), frozen,
-                                   leak, threshold, eval_cfg, pool, key)
             curve = result.curve[g]
-            row = {"leak": leak, "threshold": threshold, "clean_sr": table["clean"]["sr"],
-                   "clean_sr_ci": table["clean"]["sr_ci"], "corrupted_sr": table["avg"]["sr"],
-                   "corrupted_sr_ci": table["avg"]["sr_ci"], "clean_spl": table["clean"]["spl"],
-                   "corrupted_spl": table["avg"]["spl"],
-                   "retention": retention(table["clean"]["sr"], table["avg"]["sr"]),
-                   "spike_rate": spike_rate(curve), "env_steps": curve[-1]["steps"], "eval": table,
-                   "curve": curve, "settings": settings}
+            row = {"leak": leak, "threshold": threshold, "diverged_at": result.diverged[g],
+                   "env_steps": curve[-1]["steps"] if curve else 0, "curve": curve, "settings": settings,
+                   **dict.fromkeys(("clean_sr", "corrupted_sr", "clean_spl", "corrupted_spl", "retention",
+                                    "eval"), None), "clean_sr_ci": [None, None], "corrupted_sr_ci": [None, None],
+                   "spike_rate": spike_rate(curve) if curve else None}
+            if result.diverged[g] is None:  # a diverged point has no policy to evaluate
+                print(f"evaluating leak {leak:g}, threshold {threshold:g}")
+                table = evaluate_point(agent_cfg, env_cfg, jax.tree.map(lambda x: x[g], params), frozen,
+                                       leak, threshold, eval_cfg, pool, key)
+                row.update(clean_sr=table["clean"]["sr"], clean_sr_ci=table["clean"]["sr_ci"],
+                           corrupted_sr=table["avg"]["sr"], corrupted_sr_ci=table["avg"]["sr_ci"],
+                           clean_spl=table["clean"]["spl"], corrupted_spl=table["avg"]["spl"],
+                           retention=retention(table["clean"]["sr"], table["avg"]["sr"]), eval=table)
             cli.write_json(out / "points" / f"{point_name(leak, threshold)}.json", row)
         timings["eval_s"] += time.perf_counter() - t0
 
@@ -163,21 +166,29 @@ def main():
     mats = matrices(rows, leaks, thresholds)
     columns = ["leak", "threshold", "clean_sr", "clean_sr_lo", "clean_sr_hi", "corrupted_sr",
                "corrupted_sr_lo", "corrupted_sr_hi", "clean_spl", "corrupted_spl", "retention",
-               "spike_rate", "env_steps"]
+               "spike_rate", "env_steps", "diverged_at"]
+    blank = lambda v: "" if v is None else v
     cli.write_csv(out / "sweep.csv", columns, [
-        [r["leak"], r["threshold"], r["clean_sr"], *r["clean_sr_ci"], r["corrupted_sr"], *r["corrupted_sr_ci"],
-         r["clean_spl"], r["corrupted_spl"], "" if r["retention"] is None else r["retention"], r["spike_rate"],
-         r["env_steps"]] for r in rows])
-    title = f"SpikingNav {args.task} sweep ({preset}, seed {args.seed}, {rows[0]['env_steps']:,} steps a point)"
+        [blank(v) for v in (r["leak"], r["threshold"], r["clean_sr"], *r["clean_sr_ci"], r["corrupted_sr"],
+                            *r["corrupted_sr_ci"], r["clean_spl"], r["corrupted_spl"], r["retention"],
+                            r["spike_rate"], r["env_steps"], r["diverged_at"])] for r in rows])
+    budget = ppo.resolve(preset, args.task, **over)
+    title = (f"SpikingNav {args.task} sweep ({preset}, seed {args.seed}, "
+             f"{budget.num_updates * budget.steps_per_update:,} steps a point; n/a: undefined or diverged)")
     figures.sweep_heatmaps(mats, TITLES, leaks, thresholds, out / "heatmaps.png", title)
     timings["total_s"] = time.perf_counter() - t_start
     print(f"{'leak':>6} {'thr':>5}  clean SR  corrupted SR  retention  spike rate")
     for r in rows:
+        if r["diverged_at"] is not None:
+            print(f"{r['leak']:6g} {r['threshold']:5g}  diverged at update {r['diverged_at']}")
+            continue
         ret = "n/a" if r["retention"] is None else f"{r['retention']:.2f}"
         print(f"{r['leak']:6g} {r['threshold']:5g}  {r['clean_sr']:8.3f}  {r['corrupted_sr']:12.3f}  "
               f"{ret:>9}  {r['spike_rate']:10.3f}")
     results = {"task": args.task, "preset": preset, "seed": args.seed, "leaks": leaks, "thresholds": thresholds,
-               "points_trained": len(pending), "matrices": mats, "timings": timings,
+               "points_trained": len(pending), "matrices": mats,
+               "diverged": [[r["leak"], r["threshold"], r["diverged_at"]] for r in rows if r["diverged_at"] is not None],
+               "timings": timings,
                "figures": ["heatmaps.png"], "table": "sweep.csv"}
     cli.finish(args, out, {"task": args.task, "preset": preset, "leaks": leaks, "thresholds": thresholds,
                            "group": group, "ppo": ppo.resolve(preset, args.task, **over), "eval": eval_cfg},

@@ -36,6 +36,7 @@ class Result:
     curve: list[dict]  # a grid run: one curve per grid point
     timings: dict = field(default_factory=dict)
     resumed_from: int | None = None
+    diverged: list | None = None  # a grid run: per point, the update it diverged at (None: it did not)
 
 
 @functools.lru_cache(maxsize=8)
@@ -74,6 +75,20 @@ def _finite(state: TrainState, logs: dict) -> bool:
     return ok and all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(state.params))
 
 
+def _finite_points(state: TrainState, logs: dict) -> np.ndarray:
+    """(G,) bool: a grid point's losses and parameters are all finite."""
+    ok = np.all(np.isfinite(np.asarray(logs["loss"])), axis=1)
+    for x in jax.tree.leaves(state.params):
+        ok &= np.all(np.isfinite(np.asarray(x)).reshape(len(ok), -1), axis=1)
+    return ok
+
+
+def _keep(old: TrainState, new: TrainState, frozen_points: np.ndarray) -> TrainState:
+    """The new grid state, except the points in `frozen_points` stay as they were."""
+    mask = jnp.asarray(frozen_points)
+    return jax.tree.map(lambda o, n: jnp.where(mask.reshape((-1,) + (1,) * (n.ndim - 1)), o, n), old, new)
+
+
 def summary_line(rows: list[dict], window: int = 10) -> str:
     """Reward and SR/SPL over the episodes of the last `window` updates."""
     last = rows[-window:]
@@ -96,7 +111,9 @@ def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, res
     Grid mode: `leak` and `threshold` of shape (G,) train G agents in one vmapped program,
     all from the same seed (common random numbers: the points differ only in the SPN's
     constants), each equal to its single run up to the float reassociation of batched
-    kernels; the grid points are split over `devices`."""
+    kernels; the grid points are split over `devices`. A point that diverges (NaN/Inf) is
+    a result, not a crash: it is kept at its last finite state, its curve ends there,
+    `Result.diverged` names the update, and the others go on (all diverged: raises)."""
     c = algo.cfg
     plan = schedule(c.num_updates, c.chunk)
     t_start = time.perf_counter()
@@ -113,11 +130,13 @@ def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, res
     state = None
     curve: list[dict] = []
     resumed, resumed_train_s = None, 0.0
+    diverged = [None] * points if grid else None
     if resume and run_dir is not None and checkpoints.latest(run_dir) is not None:
         target = jax.eval_shape(init, jax.random.PRNGKey(seed), pool0, frozen, leak, threshold)
         state, meta = checkpoints.load(checkpoints.latest(run_dir), target, fingerprint)
         curve, resumed = meta["curve"], int(meta["update"])
         resumed_train_s = float(meta.get("train_s", 0.0))
+        diverged = meta.get("diverged", diverged)
         log(f"resumed from update {resumed} ({checkpoints.latest(run_dir)})")
     if state is None:
         state = init(jax.random.PRNGKey(seed), pool0, frozen, leak, threshold)
@@ -129,19 +148,28 @@ def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, res
     timings = {"train_s": resumed_train_s}  # chunk time, first compile included, summed over resumes
     steps_done = 0
     for index, (first, length) in enumerate(plan):
-        if first + length <= int(np.asarray(state.update).reshape(-1)[0]):
+        if first + length <= int(np.max(np.asarray(state.update))):
             continue  # done before the checkpoint we resumed from
         pool = pool_for(algo.env_cfg, index, pool_every)
         t0 = time.perf_counter()
         new_state, logs = chunk(state, pool, frozen, length)
         jax.block_until_ready(logs)
         dt = time.perf_counter() - t0
-        if not _finite(new_state, logs):
+        stopped = np.array([d is not None for d in diverged]) if grid else None
+        if grid:
+            for g in np.nonzero(~_finite_points(new_state, logs) & ~stopped)[0]:
+                diverged[g] = first + 1
+                log(f"grid point {g} (leak {float(leak[g]):g}, threshold {float(threshold[g]):g}) diverged at "
+                    f"update {first + 1}-{first + length}: kept at its last finite state; the others go on")
+            stopped = np.array([d is not None for d in diverged])
+        if (grid and stopped.all()) or (not grid and not _finite(new_state, logs)):
             raise TrainingDiverged(f"training diverged at update {first + 1}-{first + length}: NaN or Inf "
                                    f"in the loss or parameters; the last good checkpoint is kept"
                                    + (f" in {run_dir}/checkpoints" if run_dir else ""))
-        state = new_state
+        state = _keep(state, new_state, stopped) if grid and stopped.any() else new_state
         rows = rows_of(logs, first)
+        if grid:  # a diverged point's curve ends where it diverged
+            rows = [[] if stopped[g] else r for g, r in enumerate(rows)]
         wall = round(time.perf_counter() - t_start, 2)
         for r in (sum(rows, []) if grid else rows):
             r["wall_s"] = wall
@@ -160,9 +188,9 @@ def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, res
         last = index == len(plan) - 1
         if run_dir is not None and ((index + 1) % c.checkpoint_every == 0 or last):
             checkpoints.save(run_dir, state, {"fingerprint": fingerprint, "update": done, "curve": curve,
-                                              "train_s": timings["train_s"]})
+                                              "train_s": timings["train_s"], "diverged": diverged})
         if stop_after is not None and index + 1 >= stop_after:
             break
     timings["wall_s"] = time.perf_counter() - t_start
-    return Result(state=state, curve=curve, timings=timings, resumed_from=resumed)
+    return Result(state=state, curve=curve, timings=timings, resumed_from=resumed, diverged=diverged)
 

@@ -150,10 +150,9 @@ def test_sweep_heatmaps_match_the_csv_and_resume_skips_done_points(work):
     assert len(rows) == 2 and res["points_trained"] == 2 and (work / "sw" / "heatmaps.png").exists()
     for r in rows:
         i, j = res["leaks"].index(float(r["leak"])), res["thresholds"].index(float(r["threshold"]))
-        for m in ("clean_sr", "corrupted_sr", "spike_rate"):
-            assert float(r[m]) == pytest.approx(res["matrices"][m][i][j])
-        cell = res["matrices"]["retention"][i][j]
-        assert (r["retention"] == "") == (cell is None)
+        for m in ("clean_sr", "corrupted_sr", "retention", "spike_rate"):
+            cell = res["matrices"][m][i][j]  # None (undefined or diverged) is a blank CSV field
+            assert (r[m] == "") == (cell is None) and (cell is None or float(r[m]) == pytest.approx(cell))
     points = sorted((work / "sw" / "points").iterdir())
     stamps = [p.stat().st_mtime_ns for p in points]
     again = last_json(run(*args, cwd=work))

@@ -71,6 +71,40 @@ def test_grid_run_equals_single_runs_and_resumes(algo, tmp_path):
         np.testing.assert_array_equal(a, b)
 
 
+def test_a_diverged_grid_point_is_recorded_and_the_others_go_on(algo, monkeypatch):
+    """Point 1's loss turns NaN in the second chunk: it is kept at its state after the first
+    chunk, its curve ends there, point 0 trains to the end as if alone; all NaN raises."""
+    import jax.numpy as jnp
+    real = algo.grid_chunk
+    calls = []
+
+    def poisoned(bad_points):
+        def chunk(state, pool, frozen, n):
+            new, logs = real(state, pool, frozen, n)
+            calls.append(jax.tree.map(np.asarray, state))
+            if len(calls) == 2:
+                logs = {**logs, "loss": logs["loss"].at[jnp.asarray(bad_points)].set(jnp.nan)}
+            return new, logs
+        return chunk
+
+    grid = dict(leak=np.array([0.5, 0.9]), threshold=np.array([1.0, 1.0]))
+    monkeypatch.setattr(algo, "grid_chunk", poisoned([1]))
+    res = run(algo, **grid)
+    assert res.diverged == [None, 3]  # the second chunk holds updates 3-4
+    assert len(res.curve[0]) == 4 and len(res.curve[1]) == 2
+    before = jax.tree.map(lambda x: x[1], calls[1])  # point 1 going into the poisoned chunk
+    for a, b in zip(leaves(before), leaves(jax.tree.map(lambda x: np.asarray(x)[1], res.state))):
+        np.testing.assert_array_equal(a, b)
+    clean = run(algo.__class__(algo.env_cfg, algo.agent_cfg, algo.cfg), **grid)
+    for a, b in zip(leaves(jax.tree.map(lambda x: np.asarray(x)[0], clean.state)),
+                    leaves(jax.tree.map(lambda x: np.asarray(x)[0], res.state))):
+        np.testing.assert_array_equal(a, b)
+    calls.clear()
+    monkeypatch.setattr(algo, "grid_chunk", poisoned([0, 1]))
+    with pytest.raises(training.TrainingDiverged, match="diverged at update 3-4"):
+        run(algo, **grid)
+
+
 def test_truncated_and_foreign_checkpoints_are_refused(algo, tmp_path):
     run(algo, tmp_path)
     last = checkpoints.latest(tmp_path)
