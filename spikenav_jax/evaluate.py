@@ -142,10 +142,23 @@ def _seer(severity: int):
         **state.obs, "rgb": image(key, state.obs["rgb"], state.pipeline_state.episode.scene.scene_id, index)}
 
 
+def _stepper(act, env: NavEnv, severity: int):
+    """fn(args, state, carry, first, k_img, k_act, index) -> (state after, carry, seen obs,
+    action): the agent sees the (corrupted) view of the batched state, acts, the env steps."""
+    see = _seer(severity)
+
+    def step(args, state, carry, first, k_img, k_act, index):
+        obs = see(state, k_img, index)
+        carry, action = act(args, carry, obs, first, k_act)
+        return jax.vmap(env.step)(state, action), carry, obs, action
+
+    return step
+
+
 @functools.lru_cache(maxsize=32)
 def _runner(init, act, cfg: EnvConfig, severity: int):
     env = NavEnv(cfg, pool=None)
-    see = _seer(severity)
+    step = _stepper(act, env, severity)
 
     @jax.jit
     def run(pool: Episode, key, index, args):
@@ -161,9 +174,7 @@ def _runner(init, act, cfg: EnvConfig, severity: int):
         def body(c):
             t, state, carry, first, ended, result, key = c
             key, k_img, k_act = jax.random.split(key, 3)
-            obs = see(state, k_img, index)
-            carry, action = act(args, carry, obs, first, k_act)
-            state = jax.vmap(env.step)(state, action)
+            state, carry, _, _ = step(args, state, carry, first, k_img, k_act, index)
             newly = (state.done > 0) & ~ended
             result = jax.tree.map(lambda r, m: jnp.where(newly, m, r), result, state.metrics)
             return t + 1, state, carry, jnp.zeros_like(first), ended | newly, result, key
@@ -187,17 +198,16 @@ def trace(policy: Policy, cfg: EnvConfig, episode: Episode, condition: str, key,
     done = out.pop("done")
     n = int(np.argmax(done)) + 1 if done.any() else len(done)
     metrics = {k: float(v[n - 1]) for k, v in out.pop("metrics").items()}
-    steps = {k: v[:n] for k, v in out.items()}
-    steps["pos"] = np.concatenate([steps["pos"], out["pos_after"][n - 1:n]])
-    steps["yaw"] = np.concatenate([steps["yaw"], out["yaw_after"][n - 1:n]])
-    del steps["pos_after"], steps["yaw_after"]
+    steps = {k: out[k][:n] for k in ("clean", "seen", "action")}
+    for k in ("pos", "yaw"):  # the poses before each step, then the one after the last
+        steps[k] = np.concatenate([out[k][:n], out[f"{k}_after"][n - 1:n]])
     return {**steps, "metrics": metrics}
 
 
 @functools.lru_cache(maxsize=8)
 def _tracer(init, act, cfg: EnvConfig, severity: int):
     env = NavEnv(cfg, pool=None)
-    see = _seer(severity)
+    step = _stepper(act, env, severity)
 
     @jax.jit
     def run(pool: Episode, key, index, args):
@@ -206,10 +216,7 @@ def _tracer(init, act, cfg: EnvConfig, severity: int):
 
         def body(c, key):
             state, carry, first = c
-            k_img, k_act = jax.random.split(key)
-            obs = see(state, k_img, index)
-            carry, action = act(args, carry, obs, first, k_act)
-            after = jax.vmap(env.step)(state, action)
+            after, carry, obs, action = step(args, state, carry, first, *jax.random.split(key), index)
             rec = {"pos": state.pipeline_state.pos, "yaw": state.pipeline_state.yaw, "clean": state.obs["rgb"],
                    "seen": obs["rgb"], "action": action, "done": after.done > 0, "metrics": after.metrics,
                    "pos_after": after.pipeline_state.pos, "yaw_after": after.pipeline_state.yaw}

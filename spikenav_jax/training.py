@@ -155,12 +155,12 @@ def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, res
         new_state, logs = chunk(state, pool, frozen, length)
         jax.block_until_ready(logs)
         dt = time.perf_counter() - t0
-        stopped = np.array([d is not None for d in diverged]) if grid else None
         if grid:
-            for g in np.nonzero(~_finite_points(new_state, logs) & ~stopped)[0]:
-                diverged[g] = first + 1
-                log(f"grid point {g} (leak {float(leak[g]):g}, threshold {float(threshold[g]):g}) diverged at "
-                    f"update {first + 1}-{first + length}: kept at its last finite state; the others go on")
+            for g in np.nonzero(~_finite_points(new_state, logs))[0]:
+                if diverged[g] is None:
+                    diverged[g] = first + 1
+                    log(f"grid point {g} (leak {float(leak[g]):g}, threshold {float(threshold[g]):g}) diverged "
+                        f"at update {first + 1}-{first + length}: kept at its last finite state; the others go on")
             stopped = np.array([d is not None for d in diverged])
         if (grid and stopped.all()) or (not grid and not _finite(new_state, logs)):
             raise TrainingDiverged(f"training diverged at update {first + 1}-{first + length}: NaN or Inf "
