@@ -126,23 +126,86 @@ def _conv2d(x: jax.Array, k: np.ndarray, mode: str) -> jax.Array:
     """Per-channel 2-D correlation of x (H, W, C) with kernel k, padded by `mode`.
 
     Small kernels as a sum of shifted copies (one fused loop; XLA's CPU depthwise
-    convolution is several times slower), large ones by FFT of the padded image."""
+    convolution is several times slower); large ones by `_conv2d_rows_fft`."""
+    if np.count_nonzero(k) > _SHIFT_ADD_TAPS:
+        return _conv2d_rows_fft(x, k, mode)
     ry, rx = k.shape[0] // 2, k.shape[1] // 2
     h, w = x.shape[:2]
     xp = jnp.pad(x, ((ry, ry), (rx, rx), (0, 0)), mode=mode)
-    if np.count_nonzero(k) <= _SHIFT_ADD_TAPS:
-        out = jnp.zeros_like(x)
-        for (i, j), v in np.ndenumerate(k):
-            if v != 0:
-                out = out + float(v) * xp[i:i + h, j:j + w]
-        return out
-    ph, pw = (-(-n // 32) * 32 for n in xp.shape[:2])  # FFT-friendly sizes; the wrap-around
-    kf = np.zeros((ph, pw))                              # lands in the discarded margin
-    kf[:k.shape[0], :k.shape[1]] = k[::-1, ::-1]  # correlation = convolution with the flip
-    spec = jnp.asarray(np.fft.rfft2(kf), jnp.complex64)
-    planes = jnp.moveaxis(xp, -1, 0)  # channels first: contiguous 2-D transforms
-    full = jnp.fft.irfft2(jnp.fft.rfft2(planes, s=(ph, pw)) * spec, s=(ph, pw))
-    return jnp.moveaxis(full[:, 2 * ry:2 * ry + h, 2 * rx:2 * rx + w], 0, -1)
+    out = jnp.zeros_like(x)
+    for (i, j), v in np.ndenumerate(k):
+        if v != 0:
+            out = out + float(v) * xp[i:i + h, j:j + w]
+    return out
+
+
+def _conv2d_rows_fft(x: jax.Array, k: np.ndarray, mode: str) -> jax.Array:
+    """`_conv2d` for large kernels: a 1-D FFT along each image row, the kernel's rows as
+    taps down the columns in that domain, and the inverse FFT.
+
+    Cheaper here than a 2-D FFT of the padded image (two 1-D transforms of the rows
+    instead of four): the kh taps cost a multiply-add per output frequency each, half
+    as many when the kernel is symmetric top to bottom (rows i and kh-1-i share a
+    spectrum, so their inputs are added first), and real ones when it is symmetric left
+    to right (each row is centred on column 0 of the transform, so its spectrum is real;
+    the defocus disks are symmetric both ways)."""
+    kh, kw = k.shape
+    ry, rx = kh // 2, kw // 2
+    h, w = x.shape[:2]
+    n = _fft_size(w + 2 * rx)  # columns past w + 2 rx take the wrap-around, never read
+    # padding as one gather straight to the transform's length: a pad, then the FFT's
+    # own zero padding to n, cost as much again as the whole forward transform
+    planes = jnp.moveaxis(x, -1, 0)[:, _pad_index(h, ry, h + 2 * ry, mode)][..., _pad_index(w, rx, n, mode)]
+    # correlation with row k[i] = circular convolution with its mirror image, centred
+    # on column 0 (so a symmetric row has a real spectrum); the output then starts at rx
+    rows = np.zeros((kh, n))
+    rows[:, :rx + 1] = k[:, rx::-1]
+    rows[:, n - (kw - 1 - rx):] = k[:, kw - 1:rx:-1]
+    spec = np.fft.rfft(rows, axis=-1)
+    spec_re = spec.real.astype(np.float32)
+    spec_im = None if np.allclose(spec.imag, 0.0, atol=1e-12) else spec.imag.astype(np.float32)
+    f = jnp.fft.rfft(planes, axis=-1)  # (C, H + 2 ry, n // 2 + 1)
+    f_re, f_im = jnp.real(f), jnp.imag(f)
+    folded = np.array_equal(k, k[::-1])
+    out_re = out_im = 0.0
+    for i in range(ry + 1 if folded else kh):
+        a, b = f_re[:, i:i + h], f_im[:, i:i + h]
+        j = kh - 1 - i
+        if folded and j != i:
+            a, b = a + f_re[:, j:j + h], b + f_im[:, j:j + h]
+        out_re = out_re + spec_re[i] * a
+        out_im = out_im + spec_re[i] * b
+        if spec_im is not None:
+            out_re = out_re - spec_im[i] * b
+            out_im = out_im + spec_im[i] * a
+    full = jnp.fft.irfft(jax.lax.complex(out_re, out_im), n=n, axis=-1)
+    return jnp.moveaxis(full[..., rx:rx + w], 0, -1)
+
+
+def _pad_index(size: int, r: int, length: int, mode: str) -> np.ndarray:
+    """Source indices of an axis of `size` padded by r before, to `length` in all, as
+    jnp.pad's "reflect" (mirror, edge not repeated) or "edge" mode would fill it."""
+    i = np.arange(length) - r
+    if mode == "reflect":
+        period = 2 * (size - 1)
+        i = np.abs((i + period) % period)
+        i = np.where(i >= size, period - i, i)
+    elif mode != "edge":
+        raise ValueError(f"mode must be 'reflect' or 'edge', got {mode!r}")
+    return np.clip(i, 0, size - 1)
+
+
+def _fft_size(n: int) -> int:
+    """The smallest m >= n whose prime factors are 2, 3 and 5 (fast FFT lengths)."""
+    m = n
+    while True:
+        r = m
+        for p in (2, 3, 5):
+            while r % p == 0:
+                r //= p
+        if r == 1:
+            return m
+        m += 1
 
 
 _SHIFT_ADD_TAPS = 49

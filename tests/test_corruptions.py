@@ -60,6 +60,36 @@ def test_defocus_matches_scipy_convolution(image):
         assert np.abs(got - np.floor(np.clip(want, 0, 1) * 255)).max() <= 1
 
 
+@pytest.mark.parametrize("symmetry", ["none", "up-down", "both"])
+@pytest.mark.parametrize("mode,scipy_mode", [("reflect", "mirror"), ("edge", "nearest")])
+def test_large_kernels_by_row_fft_match_scipy(symmetry, mode, scipy_mode):
+    # the path large defocus disks take (224x224 observations; they are symmetric both
+    # ways), on a small odd-shaped image, and the general kernels it also accepts
+    rng = np.random.default_rng(1)
+    x = rng.random((29, 37, 3)).astype(np.float32)
+    k = rng.random((9, 11))
+    if symmetry != "none":
+        k = k + k[::-1]
+    if symmetry == "both":
+        k = k + k[:, ::-1]
+    k /= k.sum()
+    want = np.stack([ndimage.correlate(x[..., c].astype(np.float64), k, mode=scipy_mode)
+                     for c in range(3)], -1)
+    got = np.asarray(C._conv2d_rows_fft(jnp.asarray(x), k, mode))
+    np.testing.assert_allclose(got, want, atol=2e-6)
+
+
+@pytest.mark.parametrize("mode", ["reflect", "edge"])
+def test_pad_indices_fill_as_numpy_pads(mode):
+    for size, r in ((10, 3), (5, 4), (224, 7)):
+        np.testing.assert_array_equal(C._pad_index(size, r, size + 2 * r, mode),
+                                      np.pad(np.arange(size), r, mode=mode))
+
+
+def test_fft_sizes_have_small_factors():
+    assert [C._fft_size(n) for n in (236, 238, 241, 256, 7)] == [240, 240, 243, 256, 8]
+
+
 def test_motion_blur_mass_lies_along_the_drawn_angle():
     impulse = np.zeros((101, 101, 3), np.float32)  # room for the whole streak
     impulse[50, 50] = 1.0
