@@ -166,15 +166,25 @@ def obtain(task: str, model: str, preset: str, seed: int, log=print) -> tuple[di
     """(results, per-episode runs) of the main job's run of `model`, from runs/ when it is
     there (a finished job), else trained and evaluated now (without the baselines) at the
     evaluation preset's settings. A run evaluated otherwise (test split, greedy) is refused:
-    studies compare runs on the same episodes."""
+    studies compare runs on the same episodes. One evaluated on other episodes of the split
+    (an older preset's count) is evaluated again, on the preset's."""
     out = run_path(task, model, preset, seed)
+    want = evaluate.PRESETS[preset]
     if (out / "results.json").exists() and (out / "episodes.json").exists():
         results = json.loads((out / "results.json").read_text())
-        want = evaluate.PRESETS[preset]
         if (results["split"], results["greedy"]) != (want.split, want.greedy):
             raise cli.UsageError(f"{out} was evaluated on split {results['split']!r} with greedy="
                                  f"{results['greedy']}; the studies need {want.split!r}, greedy={want.greedy}")
-        log(f"{model} on {task}: found {out}")
+        env_cfg = env_config(task, preset, config.resolve(model, task, preset))
+        ids = np.asarray(evaluate.subset(eval_set(env_cfg, want.split), want.episodes_per_scene).episode_id)
+        saved = np.asarray(json.loads((out / "episodes.json").read_text())["episode_id"])
+        if not np.array_equal(saved, ids):
+            log(f"{model} on {task}: {out} was evaluated on {len(saved)} episodes, the preset's are "
+                f"{len(ids)}; evaluating it again")
+            results = job(task, model, preset, seed, out, resume=True,
+                          baselines=bool(results.get("baselines")), log=log)
+        else:
+            log(f"{model} on {task}: found {out}")
     else:
         log(f"{model} on {task}: no finished run in {out}; running it")
         results = job(task, model, preset, seed, out, resume=True, baselines=False, log=log)

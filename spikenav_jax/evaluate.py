@@ -43,7 +43,7 @@ class EvalConfig:
 
 
 PRESETS = {"smoke": EvalConfig(episodes_per_scene=2, bootstrap=200),
-           "cpu": EvalConfig(episodes_per_scene=7),
+           "cpu": EvalConfig(episodes_per_scene=21),  # 315: CIs about +-0.05 at SR 0.5
            "paper": EvalConfig()}
 
 
