@@ -173,3 +173,34 @@ def test_study_bad_input_exits_2_with_one_line(module, args, words, tmp_path, mo
     code, lines = refused(main, [*args, "--preset", "smoke", "--out", "x"], tmp_path, monkeypatch, capsys)
     assert code == 2 and len(lines) == 1 and words in lines[0], lines
     assert not (tmp_path / "x").exists() and not (tmp_path / "runs").exists()
+
+
+def test_studies_evaluate_again_a_run_made_on_other_episodes(tmp_path, monkeypatch):
+    # a finished run evaluated on an older preset's episodes is evaluated again on the
+    # preset's (the studies pair runs episode by episode); one on the preset's is reused
+    from envs.episodes import eval_set
+    from experiments import navigation
+    from spikenav_jax import config, evaluate
+    monkeypatch.chdir(tmp_path)
+    want = evaluate.PRESETS["smoke"]
+    env_cfg = navigation.env_config("objectnav", "smoke", config.resolve("spikingnav", "objectnav", "smoke"))
+    ids = np.asarray(evaluate.subset(eval_set(env_cfg, want.split), want.episodes_per_scene).episode_id)
+    out = navigation.run_path("objectnav", "spikingnav", "smoke", 0)
+    out.mkdir(parents=True)
+    calls = []
+
+    def fake_job(task, model, preset, seed, where, **kw):
+        calls.append(kw)
+        (where / "episodes.json").write_text(json.dumps({"episode_id": ids.tolist(), "runs": {}}))
+        return {"split": want.split, "greedy": want.greedy, "baselines": {}}
+
+    monkeypatch.setattr(navigation, "job", fake_job)
+    for saved, evaluated_again in ((ids[:-1], True), (ids, False)):
+        (out / "results.json").write_text(json.dumps({"split": want.split, "greedy": want.greedy,
+                                                      "baselines": {"blind": {}}}))
+        (out / "episodes.json").write_text(json.dumps({"episode_id": saved.tolist(), "runs": {}}))
+        calls.clear()
+        _, runs = navigation.obtain("objectnav", "spikingnav", "smoke", 0, log=lambda *_: None)
+        assert bool(calls) == evaluated_again and np.array_equal(runs["episode_id"], ids)
+        if evaluated_again:  # resumed from its checkpoints (not retrained), baselines kept
+            assert calls[0]["resume"] and calls[0]["baselines"]
