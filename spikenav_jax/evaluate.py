@@ -43,7 +43,7 @@ class EvalConfig:
 
 
 PRESETS = {"smoke": EvalConfig(episodes_per_scene=2, bootstrap=200),
-           "cpu": EvalConfig(episodes_per_scene=21),  # 315: CIs about +-0.05 at SR 0.5
+           "cpu": EvalConfig(episodes_per_scene=14),  # 210: CIs about +-0.07 at SR 0.5, +-0.025 at 0.03
            "paper": EvalConfig()}
 
 
