@@ -114,13 +114,13 @@ def main():
     if steps is not None and steps < 1:
         raise cli.UsageError(f"--steps must be an integer >= 1, got {steps}")
     over = {} if steps is None else {"total_steps": steps}
-    ppo.resolve(preset, args.task, **over)
+    budget = ppo.resolve(preset, args.task, **over)  # bad values exit 2 before any work
     out = args.out or cli.default_out("sweep", args.task, preset, f"seed{args.seed}")
     eval_cfg = evaluate.PRESETS[preset]
     t_start = time.perf_counter()
 
     agent_probe = config.resolve("spikingnav", args.task, preset)
-    settings = checkpoints.fingerprint(cli.to_jsonable(agent_probe), cli.to_jsonable(ppo.resolve(preset, args.task, **over)),
+    settings = checkpoints.fingerprint(cli.to_jsonable(agent_probe), cli.to_jsonable(budget),
                                        cli.to_jsonable(eval_cfg), args.seed)
     pending = []
     for pt in grid:
@@ -172,7 +172,6 @@ def main():
         [blank(v) for v in (r["leak"], r["threshold"], r["clean_sr"], *r["clean_sr_ci"], r["corrupted_sr"],
                             *r["corrupted_sr_ci"], r["clean_spl"], r["corrupted_spl"], r["retention"],
                             r["spike_rate"], r["env_steps"], r["diverged_at"])] for r in rows])
-    budget = ppo.resolve(preset, args.task, **over)
     title = (f"SpikingNav {args.task} sweep ({preset}, seed {args.seed}, "
              f"{budget.num_updates * budget.steps_per_update:,} steps a point; n/a: undefined or diverged)")
     figures.sweep_heatmaps(mats, TITLES, leaks, thresholds, out / "heatmaps.png", title)
@@ -191,7 +190,7 @@ def main():
                "timings": timings,
                "figures": ["heatmaps.png"], "table": "sweep.csv"}
     cli.finish(args, out, {"task": args.task, "preset": preset, "leaks": leaks, "thresholds": thresholds,
-                           "group": group, "ppo": ppo.resolve(preset, args.task, **over), "eval": eval_cfg},
+                           "group": group, "ppo": budget, "eval": eval_cfg},
                results)
 
 
