@@ -85,15 +85,24 @@ def _scales(h: int, w: int) -> tuple[float, float]:
 # --- kernels built at camera resolution, integrated onto observation pixels ------------
 
 def _resample_kernel(k: np.ndarray, sy: float, sx: float) -> np.ndarray:
-    """A kernel on camera pixels -> the same kernel on observation pixels (area sums)."""
-    n_y, n_x = k.shape
-    cy, cx = (n_y - 1) / 2, (n_x - 1) / 2
-    oy = np.round((np.arange(n_y) - cy) * sy).astype(int)
-    ox = np.round((np.arange(n_x) - cx) * sx).astype(int)
-    ry, rx = np.abs(oy).max(), np.abs(ox).max()
-    out = np.zeros((2 * ry + 1, 2 * rx + 1))
-    np.add.at(out, (oy[:, None] + ry, ox[None, :] + rx), k)
+    """A kernel on camera pixels -> the same kernel on observation pixels: each camera
+    pixel's weight is shared among the observation pixels its footprint overlaps, in
+    proportion to the overlap (a box-filter resampling), so that no observation pixel
+    gathers one camera pixel and its neighbour two (a nearest-pixel sum leaves such
+    notches in a disk when the scale is not an integer)."""
+    out = _footprints(k.shape[0], sy) @ k @ _footprints(k.shape[1], sx).T
     return out / out.sum()
+
+
+def _footprints(n: int, scale: float) -> np.ndarray:
+    """(m, n): the fraction of camera pixel j (of n, centred on 0) that falls in
+    observation pixel i (of m, centred on 0) when camera pixels are `scale` wide."""
+    c = (n - 1) / 2
+    lo, hi = (np.arange(n) - c - 0.5) * scale, (np.arange(n) - c + 0.5) * scale
+    r = int(np.ceil(hi[-1] - 0.5))  # the outermost observation pixel the kernel reaches
+    centres = np.arange(-r, r + 1)[:, None]
+    overlap = np.clip(np.minimum(hi, centres + 0.5) - np.maximum(lo, centres - 0.5), 0.0, None)
+    return overlap / scale
 
 
 def gaussian_kernel_1d(sigma: float, truncate: float = 4.0) -> np.ndarray:

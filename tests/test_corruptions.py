@@ -36,25 +36,44 @@ def test_speckle_variance_law():
         assert out.std() == pytest.approx(x * c, rel=0.04)
 
 
+def camera_disk(r, alias):
+    """ImageNet-C's defocus kernel at camera resolution: a disk, Gaussian-smoothed."""
+    half = 8 if r <= 8 else r
+    lin = np.arange(-half, half + 1)
+    disk = ((lin[None] ** 2 + lin[:, None] ** 2) <= r * r).astype(float)
+    ks = 3 if r <= 8 else 5
+    g = np.exp(-0.5 * (np.arange(ks) - ks // 2) ** 2 / alias**2)
+    return ndimage.convolve(disk / disk.sum(), np.outer(g, g) / g.sum() ** 2, mode="mirror")
+
+
+def binned(kernel, sy, sx, sub=64):
+    """The kernel on observation pixels, by cutting each camera pixel into sub x sub
+    sub-pixels and dropping each into the observation pixel that holds its centre (the
+    footprint overlap, to 1/sub of a pixel)."""
+    def binning(n, scale):
+        t = (np.arange(n * sub) + 0.5) / sub - n / 2  # sub-pixel centres, camera px from the middle
+        o = np.round(t * scale).astype(int)
+        m = np.zeros((2 * np.abs(o).max() + 1, n))
+        np.add.at(m, (o + np.abs(o).max(), np.repeat(np.arange(n), sub)), 1.0 / sub)
+        return m
+    k = binning(kernel.shape[0], sy) @ kernel @ binning(kernel.shape[1], sx).T
+    return k / k.sum()
+
+
+def test_defocus_kernel_is_the_camera_disk_over_observation_pixels():
+    for size in (224, 56):
+        sy, sx = size / 300, size / 400
+        for s in (1, 3, 5):
+            got = C._resample_kernel(C.defocus_kernel(*C.DEFOCUS[s - 1]), sy, sx)
+            want = binned(camera_disk(*C.DEFOCUS[s - 1]), sy, sx)
+            pad = [((a - b) // 2,) * 2 for a, b in zip(want.shape, got.shape)]
+            assert min(p[0] for p in pad) >= 0
+            np.testing.assert_allclose(np.pad(got, pad), want, atol=0.02 * want.max())
+
+
 def test_defocus_matches_scipy_convolution(image):
     for s in (1, 5):
-        r, alias = C.DEFOCUS[s - 1]
-        # independent kernel: the disk at camera resolution, smoothed, summed onto
-        # observation pixels by their footprint
-        half = 8 if r <= 8 else r
-        lin = np.arange(-half, half + 1)
-        disk = ((lin[None] ** 2 + lin[:, None] ** 2) <= r * r).astype(float)
-        ks = 3 if r <= 8 else 5
-        g = np.exp(-0.5 * (np.arange(ks) - ks // 2) ** 2 / alias**2)
-        disk = ndimage.convolve(disk / disk.sum(), np.outer(g, g) / g.sum() ** 2, mode="mirror")
-        sy, sx = H / 300, W / 400
-        oy = np.round(lin * sy).astype(int)
-        ox = np.round(lin * sx).astype(int)
-        k = np.zeros((2 * oy.max() + 1, 2 * ox.max() + 1))
-        for i, a in enumerate(oy):
-            for j, b in enumerate(ox):
-                k[a + oy.max(), b + ox.max()] += disk[i, j]
-        k /= k.sum()
+        k = binned(camera_disk(*C.DEFOCUS[s - 1]), H / 300, W / 400)
         want = np.stack([ndimage.correlate(f01(image)[..., c], k, mode="mirror") for c in range(3)], -1)
         got = np.asarray(C.corrupt("defocus_blur", jax.random.PRNGKey(0), image, s), int)
         assert np.abs(got - np.floor(np.clip(want, 0, 1) * 255)).max() <= 1
