@@ -34,6 +34,10 @@ ALL = NAMES + ("lower_fov",)  # the seven of the paper; lower_fov is a renderer 
 SEVERITIES = (1, 2, 3, 4, 5)
 CAMERA_W, CAMERA_H = 400, 300  # the original frame the constants refer to
 LOWER_FOV_DEG = 39.5
+# Bump when a corruption's output changes (not its speed): evaluations store it, and the
+# studies evaluate a run again when its stored version differs. 2: defocus kernels
+# resampled by footprint overlap.
+VERSION = 2
 
 # PROTOCOL.md, per severity 1..5
 SPECKLE_C = (0.15, 0.2, 0.35, 0.45, 0.6)

@@ -152,7 +152,8 @@ def job(task: str, model: str, preset: str, seed: int, out: Path, *, resume: boo
     figures.robustness(table, found, out / "robustness.png", title)
     cli.write_json(out / "episodes.json", {"episode_id": np.asarray(pool.episode_id), "runs": runs})
     results = {"task": task, "model": model, "preset": preset, "seed": seed,
-               "split": eval_cfg.split, "greedy": eval_cfg.greedy, "leak": agent_cfg.leak,
+               "split": eval_cfg.split, "greedy": eval_cfg.greedy, "corruptions": corruptions.VERSION,
+               "leak": agent_cfg.leak,
                "threshold": agent_cfg.threshold, "eval": table, "baselines": found,
                "env_steps": trained.curve[-1]["steps"], "train_steps_per_s": train_steps_s,
                "timings": timings, "curve": trained.curve,
@@ -167,7 +168,8 @@ def obtain(task: str, model: str, preset: str, seed: int, log=print) -> tuple[di
     there (a finished job), else trained and evaluated now (without the baselines) at the
     evaluation preset's settings. A run evaluated otherwise (test split, greedy) is refused:
     studies compare runs on the same episodes. One evaluated on other episodes of the split
-    (an older preset's count) is evaluated again, on the preset's."""
+    (an older preset's count), or under an older version of the corruptions, is evaluated
+    again (from its checkpoint), on the preset's episodes with the current corruptions."""
     out = run_path(task, model, preset, seed)
     want = evaluate.PRESETS[preset]
     if (out / "results.json").exists() and (out / "episodes.json").exists():
@@ -178,9 +180,12 @@ def obtain(task: str, model: str, preset: str, seed: int, log=print) -> tuple[di
         env_cfg = env_config(task, preset, config.resolve(model, task, preset))
         ids = np.asarray(evaluate.subset(eval_set(env_cfg, want.split), want.episodes_per_scene).episode_id)
         saved = np.asarray(json.loads((out / "episodes.json").read_text())["episode_id"])
-        if not np.array_equal(saved, ids):
-            log(f"{model} on {task}: {out} was evaluated on {len(saved)} episodes, the preset's are "
-                f"{len(ids)}; evaluating it again")
+        version = results.get("corruptions", 1)  # runs from before the version was stored: 1
+        if not np.array_equal(saved, ids) or version != corruptions.VERSION:
+            why = (f"under corruptions version {version}, the current is {corruptions.VERSION}"
+                   if np.array_equal(saved, ids) else
+                   f"on {len(saved)} episodes, the preset's are {len(ids)}")
+            log(f"{model} on {task}: {out} was evaluated {why}; evaluating it again")
             results = job(task, model, preset, seed, out, resume=True,
                           baselines=bool(results.get("baselines")), log=log)
         else:

@@ -176,8 +176,10 @@ def test_study_bad_input_exits_2_with_one_line(module, args, words, tmp_path, mo
 
 
 def test_studies_evaluate_again_a_run_made_on_other_episodes(tmp_path, monkeypatch):
-    # a finished run evaluated on an older preset's episodes is evaluated again on the
-    # preset's (the studies pair runs episode by episode); one on the preset's is reused
+    # a finished run evaluated on an older preset's episodes, or under an older version
+    # of the corruptions, is evaluated again (the studies pair runs episode by episode,
+    # condition by condition); one on the preset's episodes with the current ones is reused
+    from envs import corruptions
     from envs.episodes import eval_set
     from experiments import navigation
     from spikenav_jax import config, evaluate
@@ -195,9 +197,12 @@ def test_studies_evaluate_again_a_run_made_on_other_episodes(tmp_path, monkeypat
         return {"split": want.split, "greedy": want.greedy, "baselines": {}}
 
     monkeypatch.setattr(navigation, "job", fake_job)
-    for saved, evaluated_again in ((ids[:-1], True), (ids, False)):
+    current = corruptions.VERSION
+    for saved, version, evaluated_again in ((ids[:-1], current, True), (ids, current - 1, True),
+                                            (ids, None, True), (ids, current, False)):
+        stamp = {} if version is None else {"corruptions": version}  # None: before versions
         (out / "results.json").write_text(json.dumps({"split": want.split, "greedy": want.greedy,
-                                                      "baselines": {"blind": {}}}))
+                                                      "baselines": {"blind": {}}, **stamp}))
         (out / "episodes.json").write_text(json.dumps({"episode_id": saved.tolist(), "runs": {}}))
         calls.clear()
         _, runs = navigation.obtain("objectnav", "spikingnav", "smoke", 0, log=lambda *_: None)
