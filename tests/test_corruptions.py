@@ -36,6 +36,24 @@ def test_speckle_variance_law():
         assert out.std() == pytest.approx(x * c, rel=0.04)
 
 
+def test_noise_generator_is_uniform_independent_and_keyed():
+    n = 1 << 20
+    words = np.asarray(C.counter_bits(jax.random.PRNGKey(3), n))
+    halves = np.concatenate([words >> 16, words & 0xFFFF])
+    counts = np.bincount(halves >> 8, minlength=256)  # 256 equiprobable bins
+    chi2 = np.sum((counts - 2 * n / 256) ** 2 / (2 * n / 256))
+    assert chi2 < 255 + 6 * np.sqrt(2 * 255)  # df 255: mean 255, sd 22.6
+    z = np.asarray(C.fast_normal(jax.random.PRNGKey(3), (n,)))
+    other = np.asarray(C.fast_normal(jax.random.PRNGKey(4), (n,)))
+    bound = 5 / np.sqrt(n)
+    assert abs(z.mean()) < bound and abs(z.var() - 1) < 0.01
+    assert np.mean(np.abs(z) > 2) == pytest.approx(0.0455, abs=0.002)  # normal tails
+    assert abs(np.corrcoef(z[:-1], z[1:])[0, 1]) < bound  # neighbours (pixels) independent
+    assert abs(np.corrcoef(z[: n // 2], z[n // 2:])[0, 1]) < bound  # a word's two halves
+    assert abs(np.corrcoef(z, other)[0, 1]) < bound  # two frames' keys
+    np.testing.assert_array_equal(z, np.asarray(C.fast_normal(jax.random.PRNGKey(3), (n,))))
+
+
 def camera_disk(r, alias):
     """ImageNet-C's defocus kernel at camera resolution: a disk, Gaussian-smoothed."""
     half = 8 if r <= 8 else r
