@@ -128,15 +128,20 @@ def bench_corruptions(args, preset: str) -> dict:
         idx = jnp.arange(batch) % envs.episodes.pool_size(pool)
         eps = envs.episodes.take(pool, idx)
         draw = jax.vmap(lambda sc, p, y: render.render(sc, p, y, jnp.float32(30.0), cfg.camera, cfg.scene).rgb)
-        render_fps = _throughput(draw, (eps.scene, eps.start_pos, eps.start_yaw), batch, args.seconds)
-        frames = jax.block_until_ready(draw(eps.scene, eps.start_pos, eps.start_yaw))
-        row = {"render_fps": render_fps, "corruptions": {}}
-        print(f"  {size}x{size}: render {render_fps:9.0f} frames/s", flush=True)
+        view = (eps.scene, eps.start_pos, eps.start_yaw)
+        frames = jax.block_until_ready(draw(*view))
+        row = {"corruptions": {}}
+        print(f"  {size}x{size}:", flush=True)
         for name in corruptions.NAMES:
             fn = lambda key, x, ids, name=name: corruptions.corrupt(name, key, x, 5, ids)
             fps = _throughput(fn, (jax.random.PRNGKey(0), frames, eps.scene.scene_id), batch, args.seconds)
-            row["corruptions"][name] = {"fps": fps, "cost_vs_render": render_fps / fps}
-            print(f"    {name:14s} {fps:9.0f} frames/s  ({render_fps / fps:.2f}x the render's time)", flush=True)
+            # the render timed again beside each corruption: this machine's speed drifts
+            # by 20% or more over a run, which a single render timing would fold in
+            render_fps = _throughput(draw, view, batch, args.seconds)
+            row["corruptions"][name] = {"fps": fps, "render_fps": render_fps, "cost_vs_render": render_fps / fps}
+            print(f"    {name:14s} {fps:9.0f} frames/s, render beside it {render_fps:7.0f}  "
+                  f"({render_fps / fps:.2f}x the render's time)", flush=True)
+        row["render_fps"] = float(np.median([c["render_fps"] for c in row["corruptions"].values()]))
         results["sizes"][f"{size}x{size}"] = row
     return results
 

@@ -152,7 +152,7 @@ def job(task: str, model: str, preset: str, seed: int, out: Path, *, resume: boo
     figures.robustness(table, found, out / "robustness.png", title)
     cli.write_json(out / "episodes.json", {"episode_id": np.asarray(pool.episode_id), "runs": runs})
     results = {"task": task, "model": model, "preset": preset, "seed": seed,
-               "split": eval_cfg.split, "greedy": eval_cfg.greedy, "corruptions": corruptions.VERSION,
+               "split": eval_cfg.split, "greedy": eval_cfg.greedy, "corruptions_version": corruptions.VERSION,
                "leak": agent_cfg.leak,
                "threshold": agent_cfg.threshold, "eval": table, "baselines": found,
                "env_steps": trained.curve[-1]["steps"], "train_steps_per_s": train_steps_s,
@@ -180,7 +180,7 @@ def obtain(task: str, model: str, preset: str, seed: int, log=print) -> tuple[di
         env_cfg = env_config(task, preset, config.resolve(model, task, preset))
         ids = np.asarray(evaluate.subset(eval_set(env_cfg, want.split), want.episodes_per_scene).episode_id)
         saved = np.asarray(json.loads((out / "episodes.json").read_text())["episode_id"])
-        version = results.get("corruptions", 1)  # runs from before the version was stored: 1
+        version = results.get("corruptions_version", 1)  # runs from before the version was stored: 1
         if not np.array_equal(saved, ids) or version != corruptions.VERSION:
             why = (f"under corruptions version {version}, the current is {corruptions.VERSION}"
                    if np.array_equal(saved, ids) else

@@ -200,7 +200,7 @@ def test_studies_evaluate_again_a_run_made_on_other_episodes(tmp_path, monkeypat
     current = corruptions.VERSION
     for saved, version, evaluated_again in ((ids[:-1], current, True), (ids, current - 1, True),
                                             (ids, None, True), (ids, current, False)):
-        stamp = {} if version is None else {"corruptions": version}  # None: before versions
+        stamp = {} if version is None else {"corruptions_version": version}  # None: before versions
         (out / "results.json").write_text(json.dumps({"split": want.split, "greedy": want.greedy,
                                                       "baselines": {"blind": {}}, **stamp}))
         (out / "episodes.json").write_text(json.dumps({"episode_id": saved.tolist(), "runs": {}}))
