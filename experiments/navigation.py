@@ -181,10 +181,10 @@ def obtain(task: str, model: str, preset: str, seed: int, log=print) -> tuple[di
         ids = np.asarray(evaluate.subset(eval_set(env_cfg, want.split), want.episodes_per_scene).episode_id)
         saved = np.asarray(json.loads((out / "episodes.json").read_text())["episode_id"])
         version = results.get("corruptions_version", 1)  # runs from before the version was stored: 1
-        if not np.array_equal(saved, ids) or version != corruptions.VERSION:
+        same_episodes = np.array_equal(saved, ids)
+        if not same_episodes or version != corruptions.VERSION:
             why = (f"under corruptions version {version}, the current is {corruptions.VERSION}"
-                   if np.array_equal(saved, ids) else
-                   f"on {len(saved)} episodes, the preset's are {len(ids)}")
+                   if same_episodes else f"on {len(saved)} episodes, the preset's are {len(ids)}")
             log(f"{model} on {task}: {out} was evaluated {why}; evaluating it again")
             results = job(task, model, preset, seed, out, resume=True,
                           baselines=bool(results.get("baselines")), log=log)

@@ -23,6 +23,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from envs import corruptions
 from envs.episodes import eval_set
 from experiments import cli, figures, navigation
 from spikenav_jax import agents, checkpoints, config, evaluate, ppo, pretrain, training
@@ -120,8 +121,9 @@ def main():
     t_start = time.perf_counter()
 
     agent_probe = config.resolve("spikingnav", args.task, preset)
+    # the corruptions' version too: a point evaluated under older corruptions is not mixed in
     settings = checkpoints.fingerprint(cli.to_jsonable(agent_probe), cli.to_jsonable(budget),
-                                       cli.to_jsonable(eval_cfg), args.seed)
+                                       cli.to_jsonable(eval_cfg), args.seed, corruptions.VERSION)
     pending = []
     for pt in grid:
         path = out / "points" / f"{point_name(*pt)}.json"
