@@ -108,3 +108,51 @@ def test_views_vary_with_heading(objectnav):
         assert frames[i].std() > 5  # shaded, textured: not a flat fill
         for j in range(i):
             assert np.abs(frames[i].astype(int) - frames[j]).mean() > 5
+
+
+def _sampled_ray(kind, pos_c, d, t_max=80.0, dt=1e-3):
+    """The cells along pos_c + t * d sampled every dt (cells of planar depth): a brute
+    reference for the DDA. Returns (t, row, col) per sample."""
+    t = np.arange(0.0, t_max, dt)
+    x, y = pos_c[0] + t * d[0], pos_c[1] + t * d[1]
+    g = kind.shape[0]
+    return t, np.clip(np.floor(y).astype(int), 0, g - 1), np.clip(np.floor(x).astype(int), 0, g - 1)
+
+
+def test_march_finds_the_first_wall_and_furniture_run_along_each_ray():
+    from envs.scene import LOW, OPAQUE, generate
+    cfg = envs.resolve("objectnav", "cpu")
+    sc = generate(1000, cfg.scene, cfg.task)
+    kind = np.asarray(sc.kind)
+    assert (kind == LOW).any()
+    rng = np.random.default_rng(0)
+    free = np.argwhere(kind == 0)
+    march = jax.jit(render._march, static_argnums=4)
+    seen_furniture = 0
+    for r, c in free[rng.choice(len(free), 12, replace=False)]:
+        pos_c = np.array([c, r]) + rng.uniform(0.1, 0.9, 2)
+        ang = rng.uniform(0, 2 * np.pi, 16)
+        dx, dy = np.cos(ang) / 0.9, np.sin(ang) / 0.9  # per unit planar depth
+        hits = march(jnp.asarray(kind), jnp.asarray(pos_c, jnp.float32), jnp.asarray(dx, jnp.float32),
+                     jnp.asarray(dy, jnp.float32), 2 * kind.shape[0] + 2)
+        for i in range(len(ang)):
+            t, rows, cols = _sampled_ray(kind, pos_c, (dx[i], dy[i]))
+            k = kind[rows, cols]
+            w = np.argmax(np.isin(k, OPAQUE))
+            assert float(hits.z_wall[i]) == pytest.approx(t[w], abs=2e-3)
+            assert (int(hits.wall_cell[0][i]), int(hits.wall_cell[1][i])) == (rows[w], cols[w])
+            assert int(hits.wall_kind[i]) == k[w]
+            # the cell the ray left: the last sample before the wall
+            assert (int(hits.before_wall[0][i]), int(hits.before_wall[1][i])) == (rows[w - 1], cols[w - 1])
+            low = k[:w] == LOW
+            assert bool(hits.has_furniture[i]) == low.any()
+            if low.any():
+                seen_furniture += 1
+                f0 = np.argmax(low)
+                f1 = f0 + np.argmax(k[f0:] != LOW)
+                assert float(hits.z_furniture_in[i]) == pytest.approx(t[f0], abs=2e-3)
+                assert float(hits.z_furniture_out[i]) == pytest.approx(t[f1], abs=2e-3)
+                assert (int(hits.furniture_cell[0][i]), int(hits.furniture_cell[1][i])) == (rows[f0], cols[f0])
+                # the face crossed: x face when entering through a column boundary
+                assert int(hits.furniture_face[i]) == int(cols[f0] == cols[f0 - 1])
+    assert seen_furniture >= 5
