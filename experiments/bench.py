@@ -196,6 +196,27 @@ def _best_seconds(fn, args, repeats: int = 3) -> float:
     return best
 
 
+def compute_ceiling(a_cfg, p_cfg, peak: dict) -> dict:
+    """The env steps/s this machine could reach if every dense operation of a PPO update
+    ran at its measured peak: the frozen backbone's forward per step (at the 3x3
+    convolution peak) and the trained layers' forward in the rollout plus forward and
+    backward (counted as twice the forward) in each epoch (at the matmul peak). Dense
+    FLOPs from the layer inventory; the env, the neurons' elementwise work and Adam are
+    left out, so the true ceiling is lower."""
+    from spikenav_jax import agents, complexity
+
+    variables = agents.init_params(a_cfg, jax.random.PRNGKey(0))
+    rows = complexity.inventory(a_cfg, variables, *agents.dummy_inputs(a_cfg, 2))
+    frozen = sum(2 * r["dense_macs"] for r in rows if r["layer"].startswith("encoder/backbone"))
+    trained = sum(2 * r["dense_macs"] for r in rows if not r["layer"].startswith("encoder/backbone"))
+    steps = p_cfg.steps_per_update
+    seconds = steps * (frozen / (peak["conv_gflops"] * 1e9)
+                       + trained * (1 + 3 * p_cfg.epochs) / (peak["matmul_gflops"] * 1e9))
+    return {"frozen_mflop_per_step": frozen / 1e6, "trained_mflop_per_step": trained / 1e6,
+            "update_gflop": steps * (frozen + trained * (1 + 3 * p_cfg.epochs)) / 1e9,
+            "update_s_at_peak": seconds, "env_steps_per_s_at_peak": steps / seconds}
+
+
 def bench_train(args, preset: str) -> dict:
     """One PPO update of SpikingNav and ANNNav at the preset (its agents, rollout, epochs),
     end to end, and its parts timed apart on the same inputs: the env alone (random
@@ -204,7 +225,9 @@ def bench_train(args, preset: str) -> dict:
     cost of dense compute does not depend on them)."""
     from spikenav_jax import agents, config, ppo
 
-    results = {"preset": preset, "task": args.task, "models": {}}
+    peak = peak_gflops(args.seconds)
+    print(f"  peak: matmul {peak['matmul_gflops']:.1f} GFLOP/s, conv {peak['conv_gflops']:.1f} GFLOP/s", flush=True)
+    results = {"preset": preset, "task": args.task, "peak": peak, "models": {}}
     for model in ("spikingnav", "annnav"):
         a_cfg = config.resolve(model, args.task, preset)
         size = a_cfg.backbone.input_size
@@ -244,12 +267,16 @@ def bench_train(args, preset: str) -> dict:
                "xla_memory_mb": (mem.temp_size_in_bytes + mem.argument_size_in_bytes
                                  + mem.output_size_in_bytes) / 2**20 if mem is not None else None,
                "peak_rss_mb": _peak_rss_mb(), "num_envs": n, "rollout": L, "epochs": p_cfg.epochs,
-               "minibatches": p_cfg.minibatches}
+               "minibatches": p_cfg.minibatches, "ceiling": compute_ceiling(a_cfg, p_cfg, peak)}
         results["models"][model] = row
         split = ", ".join(f"{k} {v / total:.0%}" for k, v in row["split_s"].items())
         print(f"  {model:<10} {row['env_steps_per_s']:7.0f} env steps/s  (one update of {steps} steps: "
               f"{total:.2f} s; {split}; XLA {row['xla_memory_mb'] or 0:.0f} MB, "
               f"peak RSS {row['peak_rss_mb']:.0f} MB)", flush=True)
+        c = row["ceiling"]
+        print(f"  {'':<10} ceiling at the measured peaks: {c['env_steps_per_s_at_peak']:7.0f} env steps/s "
+              f"({c['update_gflop']:.1f} GFLOP an update: backbone {c['frozen_mflop_per_step']:.1f} MFLOP a step, "
+              f"trained layers {c['trained_mflop_per_step']:.2f} MFLOP a step forward)", flush=True)
     return results
 
 
