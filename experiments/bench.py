@@ -209,11 +209,10 @@ def compute_ceiling(a_cfg, p_cfg, peak: dict) -> dict:
     rows = complexity.inventory(a_cfg, variables, *agents.dummy_inputs(a_cfg, 2))
     frozen = sum(2 * r["dense_macs"] for r in rows if r["layer"].startswith("encoder/backbone"))
     trained = sum(2 * r["dense_macs"] for r in rows if not r["layer"].startswith("encoder/backbone"))
-    steps = p_cfg.steps_per_update
-    seconds = steps * (frozen / (peak["conv_gflops"] * 1e9)
-                       + trained * (1 + 3 * p_cfg.epochs) / (peak["matmul_gflops"] * 1e9))
+    steps, passes = p_cfg.steps_per_update, 1 + 3 * p_cfg.epochs  # rollout forward, then fwd + bwd per epoch
+    seconds = steps * (frozen / (peak["conv_gflops"] * 1e9) + trained * passes / (peak["matmul_gflops"] * 1e9))
     return {"frozen_mflop_per_step": frozen / 1e6, "trained_mflop_per_step": trained / 1e6,
-            "update_gflop": steps * (frozen + trained * (1 + 3 * p_cfg.epochs)) / 1e9,
+            "update_gflop": steps * (frozen + trained * passes) / 1e9,
             "update_s_at_peak": seconds, "env_steps_per_s_at_peak": steps / seconds}
 
 

@@ -38,19 +38,12 @@ def _tile(g, like):  # (B, D) -> (..., B, 7, 7, D) matching like's leading axes
     return jnp.broadcast_to(g[..., None, None, :], like.shape[:-1] + (g.shape[-1],))
 
 
-class PointwiseDense(nn.Dense):
-    """A 1x1 convolution: nn.Dense over the last axis of (..., C), computed on the input
-    flattened to (N, C). XLA's CPU dot and its gradient are faster on the 2-D array than
-    on (T, B, 7, 7, C): the SSE's compressor and fusion gradient 1.35x, a SpikingNav PPO
-    update 1.1-1.18x, with the same results. Parameters, initialisers and names are
-    nn.Dense's (checkpoints and the layer inventories are unchanged)."""
-
-    @nn.compact
-    def __call__(self, x):
-        flat = x.reshape(-1, x.shape[-1])
-        kernel = self.param("kernel", self.kernel_init, (flat.shape[-1], self.features), self.param_dtype)
-        bias = self.param("bias", self.bias_init, (self.features,), self.param_dtype)
-        return (flat @ kernel + bias).reshape(x.shape[:-1] + (self.features,))
+def pointwise(dense: nn.Dense, x):
+    """A 1x1 convolution: `dense` over the last axis of x (..., C), applied to x flattened
+    to (N, C). XLA's CPU dot and its gradient are faster on the 2-D array than on
+    (T, B, 7, 7, C): the SSE's compressor and fusion gradient 1.35x, a SpikingNav PPO
+    update 1.1-1.18x, with the same results."""
+    return dense(x.reshape(-1, x.shape[-1])).reshape(x.shape[:-1] + (dense.features,))
 
 
 class Encoder(nn.Module):
@@ -79,8 +72,8 @@ class Encoder(nn.Module):
             self.backbone = backbones.ResNet(c.backbone)
         # 1x1 convolutions as per-position Dense layers: the same map, and XLA's CPU dot is
         # about 3x faster than its 1x1 convolution, forward and backward
-        self.compress = [PointwiseDense(n) for n in c.compress]
-        self.fusion = [PointwiseDense(n) for n in c.fusion]
+        self.compress = [nn.Dense(n) for n in c.compress]
+        self.fusion = [nn.Dense(n) for n in c.fusion]
 
     def _act(self, x):
         c = self.cfg
@@ -100,9 +93,9 @@ class Encoder(nn.Module):
         (the blind baseline: r is the goal feature alone, (B, D_q))."""
         if self.blind:
             return self.goal(goal)
-        x = self._act(self.compress[1](self._act(self.compress[0](feats))))
+        x = self._act(pointwise(self.compress[1], self._act(pointwise(self.compress[0], feats))))
         x = jnp.concatenate([x, _tile(self.goal(goal), x)], -1)
-        x = self.fusion[1](self._act(self.fusion[0](x)))
+        x = pointwise(self.fusion[1], self._act(pointwise(self.fusion[0], x)))
         if self.spiking:
             x = x.mean(0)  # collapse T: rate readout of the last (non-spiking) layer
         return x.reshape(x.shape[0], -1)

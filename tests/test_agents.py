@@ -166,21 +166,16 @@ def test_paper_preset_parameter_counts_are_the_papers():
     assert ann == pytest.approx(14.0e6, rel=0.05)
 
 
-def test_pointwise_dense_is_a_dense_over_the_last_axis():
+def test_pointwise_is_a_dense_over_the_last_axis():
     import flax.linen as nn
-    from spikenav_jax.sse import PointwiseDense
+    from spikenav_jax.sse import pointwise
 
     x = jax.random.normal(jax.random.PRNGKey(0), (4, 3, 7, 7, 16))  # (T, B, 7, 7, C)
-    key = jax.random.PRNGKey(1)
-    ours, ref = PointwiseDense(8), nn.Dense(8)
-    params = ours.init(key, x)
-    ref_params = ref.init(key, x)
-    # the same parameters (names, shapes, initial values), so checkpoints carry over
-    assert jax.tree.structure(params) == jax.tree.structure(ref_params)
-    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(ref_params)))
-    y = ours.apply(params, x)
+    dense = nn.Dense(8)
+    params = dense.init(jax.random.PRNGKey(1), x)
+    y = dense.apply(params, x, method=lambda m, x: pointwise(m, x))
     assert y.shape == (4, 3, 7, 7, 8)
     p = params["params"]
     want = np.einsum("tbhwc,cd->tbhwd", np.asarray(x, np.float64), np.asarray(p["kernel"], np.float64)) + np.asarray(p["bias"])
     np.testing.assert_allclose(np.asarray(y), want, rtol=1e-5, atol=1e-5)
-    np.testing.assert_array_equal(np.asarray(y), np.asarray(ref.apply(ref_params, x)))
+    np.testing.assert_array_equal(np.asarray(y), np.asarray(dense.apply(params, x)))  # bitwise nn.Dense on (..., C)
