@@ -99,11 +99,13 @@ def test_defocus_matches_scipy_convolution(image):
 
 @pytest.mark.parametrize("symmetry", ["none", "up-down", "both"])
 @pytest.mark.parametrize("mode,scipy_mode", [("reflect", "mirror"), ("edge", "nearest")])
-def test_large_kernels_by_row_fft_match_scipy(symmetry, mode, scipy_mode):
+@pytest.mark.parametrize("rows", [29, 30])
+def test_large_kernels_by_row_fft_match_scipy(symmetry, mode, scipy_mode, rows):
     # the path large defocus disks take (224x224 observations; they are symmetric both
-    # ways), on a small odd-shaped image, and the general kernels it also accepts
+    # ways), on small odd-shaped images (the top and bottom halves share the middle row
+    # when the height is odd), and the general kernels it also accepts
     rng = np.random.default_rng(1)
-    x = rng.random((29, 37, 3)).astype(np.float32)
+    x = rng.random((rows, 37, 3)).astype(np.float32)
     k = rng.random((9, 11))
     if symmetry != "none":
         k = k + k[::-1]
@@ -233,6 +235,21 @@ def test_fixed_key_fixed_result_and_uint8(name, image):
     assert np.array_equal(np.asarray(a), np.asarray(b))
     batch = jnp.stack([image, image])  # leading axes are vmapped, frames get own keys
     assert C.corrupt(name, jax.random.PRNGKey(5), batch, 3).shape == batch.shape
+
+
+def test_chunked_batches_equal_the_whole_batch(image, monkeypatch):
+    # spatter takes large batches in chunks (lax.map); 2 frames a chunk here, so 5
+    # frames make two chunks and a remainder, with leading axes (5,) and (1, 5)
+    frames = jnp.stack([image, image[::-1], image[:, ::-1], 255 - image, image // 2])
+    assert C.frames_per_pass("spatter", image.shape) >= len(frames)  # one vmap by default
+    whole = np.asarray(C.corrupt("spatter", jax.random.PRNGKey(2), frames, 2))
+    monkeypatch.setattr(C, "PASS_BYTES", 2 * 4 * image.size)
+    assert C.frames_per_pass("spatter", image.shape) == 2
+    assert C.frames_per_pass("defocus_blur", image.shape) is None
+    np.testing.assert_array_equal(np.asarray(C.corrupt("spatter", jax.random.PRNGKey(2), frames, 2)), whole)
+    np.testing.assert_array_equal(np.asarray(C.corrupt("spatter", jax.random.PRNGKey(2), frames[None], 2))[0],
+                                  whole)
+    assert len({f.tobytes() for f in whole}) == len(frames)  # each frame its own key
 
 
 def test_bad_names_and_severities_are_refused(image):
