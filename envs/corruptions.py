@@ -179,11 +179,12 @@ def _conv2d_rows_fft(x: jax.Array, k: np.ndarray, mode: str) -> jax.Array:
     read) travel as the real and imaginary parts of one complex image: the kernel is
     real, so the correlation of a + ib is that of a plus i times that of b, and one
     complex transform of n points does the work of two real ones without the real
-    transforms' packing passes (defocus at 224x224 1.26-1.34x faster than by rfft/irfft). The kh taps cost a
-    multiply-add per frequency each, half as many when the kernel is symmetric top to
-    bottom (rows i and kh-1-i share a spectrum, so their inputs are added first), and
-    real ones when it is symmetric left to right (each row is centred on column 0 of the
-    transform, so its spectrum is real; the defocus disks are symmetric both ways)."""
+    transforms' packing passes (defocus at 224x224: 1.26-1.34x faster than rfft/irfft).
+    The kh taps cost a multiply-add per frequency each, half as many when the kernel is
+    symmetric top to bottom (rows i and kh-1-i share a spectrum, so their inputs are
+    added first), and real ones when it is symmetric left to right (each row is centred
+    on column 0 of the transform, so its spectrum is real; the defocus disks are
+    symmetric both ways)."""
     kh, kw = k.shape
     ry, rx = kh // 2, kw // 2
     h, w = x.shape[:2]

@@ -122,7 +122,8 @@ def bench_corruptions(args, preset: str) -> dict:
 
     batch = args.batches[0] if args.batches != [1, 256, 1024, 4096] else 256
     results = {"batch": batch, "preset": preset, "sizes": {}}
-    for size in (56, 224):  # 56 first: run after the 224x224 ones in one process, some 56x56 timings came out 2-2.5x slower
+    # 56 first: run after the 224x224 ones in one process, some 56x56 timings came out 2-2.5x slower
+    for size in (56, 224):
         cfg = envs.resolve("objectnav", preset, width=size, height=size, depth=False)
         pool = envs.train_pool(cfg)
         idx = jnp.arange(batch) % envs.episodes.pool_size(pool)
