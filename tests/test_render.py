@@ -156,3 +156,14 @@ def test_march_finds_the_first_wall_and_furniture_run_along_each_ray():
                 # the face crossed: x face when entering through a column boundary
                 assert int(hits.furniture_face[i]) == int(cols[f0] == cols[f0 - 1])
     assert seen_furniture >= 5
+
+
+def test_materialise_returns_its_input_exactly():
+    # the packed depth-and-surface codes the render materialises, and a wide range of
+    # other finite values, through jit and vmap (a product with the identity)
+    rng = np.random.default_rng(4)
+    codes = rng.integers(0, 8, (3, 5, 64)) * 16.0 + rng.random((3, 5, 64)) * 15.999
+    wide = rng.standard_normal((3, 5, 64)) * 10.0 ** rng.integers(-30, 30, (3, 5, 64))
+    for x in (codes.astype(np.float32), wide.astype(np.float32)):
+        got = np.asarray(jax.jit(jax.vmap(render._materialise))(jnp.asarray(x)))
+        np.testing.assert_array_equal(got, x)
