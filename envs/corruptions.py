@@ -40,6 +40,11 @@ LOWER_FOV_DEG = 39.5
 # resampled by footprint overlap.
 VERSION = 2
 
+# Corruptions that make several passes over float frames, and how many bytes of frames
+# `corrupt` gives each pass (see frames_per_pass): 27 frames at 224x224, 445 at 56x56.
+_MULTI_PASS = ("spatter",)
+PASS_BYTES = 16 << 20
+
 # PROTOCOL.md, per severity 1..5
 SPECKLE_C = (0.15, 0.2, 0.35, 0.45, 0.6)
 DEFOCUS = ((3, 0.1), (4, 0.5), (6, 0.5), (8, 0.5), (10, 0.5))  # (radius, alias sigma)
@@ -464,9 +469,6 @@ def _crack(key, x, severity, scene_id):
     out = x * (1 - 0.8 * line)
     return out + glint * (1 - out) * 0.6
 
-
-_MULTI_PASS = ("spatter",)
-PASS_BYTES = 16 << 20  # float frames per chunk: 27 at 224x224, 445 at 56x56 (one pass for a 256 batch)
 
 _FUNCS = {"speckle_noise": _speckle, "defocus_blur": _defocus, "motion_blur": _motion,
           "low_lighting": _low_light, "spatter": _spatter, "camera_crack": _crack}
