@@ -67,13 +67,21 @@ class Hits:
     furniture_cell: tuple  # (row, col) of the run's first cell
 
 
+def _at(grid: jax.Array, row: jax.Array, col: jax.Array) -> jax.Array:
+    """grid[row, col] for indices already inside the (G, G) grid: one flat index and no
+    negative-index wrapping (jnp's `grid[row, col]` builds a 2-component index vector
+    with a wrap per component, for every pixel of the floor lookup)."""
+    return grid.reshape(-1).at[row * grid.shape[1] + col].get(mode="promise_in_bounds")
+
+
 def _march(kind: jax.Array, pos_c: jax.Array, dx: jax.Array, dy: jax.Array, steps: int) -> Hits:
     """DDA over the grid for W rays, at most `steps` cells each. pos_c in cells; (dx, dy)
     per unit planar depth.
 
-    The hits are kept in the loop's carry, never stacked per step: stacked (steps, W)
-    outputs cost XLA a buffer fill, an update-slice per step and a gather afterwards,
-    more than the march itself (the render went 7% faster without them). Step 0 is the
+    A ray that has met its wall stops stepping, so its final DDA state is the wall hit:
+    the loop carries only that state and the first furniture run, never a record per
+    step (every carried array is read and written once per step by XLA's loop, and
+    that traffic, not the arithmetic, is most of the march's cost). Step 0 is the
     agent's own cell at depth 0.
     """
     g = kind.shape[0]
@@ -85,45 +93,52 @@ def _march(kind: jax.Array, pos_c: jax.Array, dx: jax.Array, dy: jax.Array, step
     tdy = 1.0 / jnp.maximum(jnp.abs(dy), _EPS)
     nx = jnp.where(dx > 0, ix + 1 - pos_c[0], pos_c[0] - ix) * tdx
     ny = jnp.where(dy > 0, iy + 1 - pos_c[1], pos_c[1] - iy) * tdy
-    zero, no = jnp.zeros_like(dx), jnp.zeros_like(dx, bool)
-    row, col = jnp.clip(iy, 0, g - 1), jnp.clip(ix, 0, g - 1)
-    k = kind[row, col]
-    here = (zero, jnp.zeros_like(ix), k, (row, col))  # depth, face, kind, cell of step 0
-    found = isin(k, OPAQUE)
-    # Until a wall is met the record holds step 0, as an argmax over no hit would.
-    wall = here + ((row, col),)
-    furn = (no, zero, zero, jnp.zeros_like(ix), (row, col), no)  # has, in, out, face, cell, closed
+    clip = lambda i: jnp.clip(i, 0, g - 1)
+    start = (clip(iy), clip(ix))
+    inside = isin(_at(kind, *start), OPAQUE)  # the agent's own cell is opaque: the wall is at depth 0
+    zero, none = jnp.zeros_like(dx), jnp.full_like(dx, jnp.inf)
+    no_cell = jnp.zeros_like(ix)
 
-    def body(carry):
-        i, ix, iy, nx, ny, prev, found, wall, furn = carry
-        cross_x = nx < ny
-        t = jnp.where(cross_x, nx, ny)
+    def step(carry):
+        i, ix, iy, nx, ny, t, face, found, z_in, z_out, f_code = carry
+        go = ~found & (i < steps)
+        cross_x = (nx < ny) & go
+        cross_y = (nx >= ny) & go
+        t = jnp.where(cross_x, nx, jnp.where(cross_y, ny, t))
+        face = jnp.where(cross_x, 0, jnp.where(cross_y, 1, face))
         ix = jnp.where(cross_x, ix + sx, ix)
-        iy = jnp.where(cross_x, iy, iy + sy)
+        iy = jnp.where(cross_y, iy + sy, iy)
         nx = jnp.where(cross_x, nx + tdx, nx)
-        ny = jnp.where(cross_x, ny, ny + tdy)
-        cell = (jnp.clip(iy, 0, g - 1), jnp.clip(ix, 0, g - 1))
-        k = kind[cell]
-        face = (~cross_x).astype(jnp.int32)
-        hit = ~found & isin(k, OPAQUE)
-        wall = jax.tree.map(lambda new, old: jnp.where(hit, new, old), (t, face, k, cell, prev), wall)
-        has, z_in, z_out, f_face, f_cell, closed = furn
-        low = (k == LOW) & ~found
-        enter = low & ~has
-        leave = has & ~closed & (k != LOW)
-        furn = (has | enter, jnp.where(enter, t, z_in), jnp.where(leave, t, z_out),
-                jnp.where(enter, face, f_face), jax.tree.map(lambda a, b: jnp.where(enter, a, b), cell, f_cell),
-                closed | leave)
-        return (i + 1, ix, iy, nx, ny, cell, found | hit, wall, furn)
+        ny = jnp.where(cross_y, ny + tdy, ny)
+        k = _at(kind, clip(iy), clip(ix))
+        # a run of low furniture opens at its first cell and closes at the next cell
+        # that is not low furniture (at the wall at the latest)
+        enter = (k == LOW) & ~found & (z_in == jnp.inf)
+        leave = (k != LOW) & (z_in < jnp.inf) & (z_out == jnp.inf)
+        f_code = jnp.where(enter, (clip(iy) * g + clip(ix)) * 2 + face, f_code)
+        z_in = jnp.where(enter, t, z_in)
+        z_out = jnp.where(leave, t, z_out)
+        return (i + 1, ix, iy, nx, ny, t, face, found | isin(k, OPAQUE), z_in, z_out, f_code)
 
-    # Every ray has met its wall (and closed its furniture run, which ends there at the
-    # latest) long before the bound in most frames: stop when all have.
-    more = lambda carry: (carry[0] < steps) & ~jnp.all(carry[6])
-    carry = (0, ix, iy, nx, ny, (row, col), found, wall, furn)
-    *_, wall, (has, z_in, z_out, f_face, f_cell, _) = jax.lax.while_loop(more, body, carry)
-    return Hits(z_wall=wall[0], wall_face=wall[1], wall_kind=wall[2], wall_cell=wall[3], before_wall=wall[4],
-                has_furniture=has, z_furniture_in=z_in, z_furniture_out=z_out, furniture_face=f_face,
-                furniture_cell=f_cell)
+    # Every ray has met its wall (and closed its furniture run) long before the bound
+    # in most frames: stop when all have.
+    more = lambda carry: (carry[0] < steps) & ~jnp.all(carry[7])
+    body = lambda carry: step(step(carry))  # two cells a trip: half the kernel launches
+    carry = (0, ix, iy, nx, ny, zero, no_cell, inside, none, none, no_cell)
+    _, ix, iy, nx, ny, t, face, found, z_in, z_out, f_code = jax.lax.while_loop(more, body, carry)
+    cell = (clip(iy), clip(ix))
+    before = (clip(iy - sy * face), clip(ix - sx * (1 - face)))
+    # A ray that never met a wall (only in an unenclosed map) reports step 0, as the
+    # first of no hits would.
+    met = found & ~inside
+    cell = jax.tree.map(lambda a, b: jnp.where(met, a, b), cell, start)
+    before = jax.tree.map(lambda a, b: jnp.where(met, a, b), before, start)
+    has = z_in < jnp.inf
+    f_cell = f_code // 2
+    return Hits(z_wall=jnp.where(met, t, 0.0), wall_face=jnp.where(met, face, 0), wall_kind=kind[cell],
+                wall_cell=cell, before_wall=before, has_furniture=has,
+                z_furniture_in=jnp.where(has, z_in, 0.0), z_furniture_out=jnp.where(z_out < jnp.inf, z_out, 0.0),
+                furniture_face=f_code % 2, furniture_cell=(f_cell // g, f_cell % g))
 
 
 def _materialise(x: jax.Array) -> jax.Array:
@@ -285,53 +300,72 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     surf = jnp.floor(code / _PACK).astype(jnp.int32)
     depth = code - _PACK * surf
 
-    # --- colours
+    # --- colours: one shade factor and three albedos per pixel, packed into one int32
+    # (R | G << 8 | B << 16) so the per-pixel texture work runs once, not per channel
+    # (XLA's elemental fusion would recompute everything upstream of each channel).
     px = pos[0] + z_plane * dx[None]
     py = pos[1] + z_plane * dy[None]
     frow = jnp.clip(jnp.floor(py / cell).astype(jnp.int32), 0, g - 1)
     fcol = jnp.clip(jnp.floor(px / cell).astype(jnp.int32), 0, g - 1)
-    mat_id = scene.floor_mat[frow, fcol]  # the only per-pixel gather
+    mat_id = _at(scene.floor_mat, frow, fcol)  # the only per-pixel gather
     table = jnp.asarray(catalog.FLOOR_MATERIALS)
-    fmat = _choose(mat_id[..., None], [(i, table[i]) for i in range(1, len(table))], table[0])
-    floor_rgb = fmat[..., :3] * _floor_shade(fmat[..., 3], px, py)[..., None]
-    ceil_rgb = jnp.broadcast_to(jnp.asarray(catalog.CEILING_RGB), floor_rgb.shape)
-    plane_rgb = jnp.where((s > 0)[..., None], floor_rgb, ceil_rgb)
+    fmat = [_choose(mat_id, [(i, table[i, c]) for i in range(1, len(table))], table[0, c]) for c in range(4)]
+    floor_shade = _floor_shade(fmat[3], px, py)
+    ceiling = jnp.asarray(catalog.CEILING_RGB)
 
     wmat = jnp.asarray(catalog.WALL_MATERIALS)[scene.wall_mat[jnp.maximum(prev_room, 0)]]  # (W, 4)
     cab = jnp.asarray(catalog.FURNITURE_MATERIALS)[scene.fmat[w_row, w_col]]
-    is_cab = (w_kind == TALL)[:, None]
+    is_cab = w_kind == TALL
     hit_x, hit_y = pos[0] + z_w * dx, pos[1] + z_w * dy
     u_wall = jnp.where(w_side == 0, hit_y, hit_x)
     h_wall = cam_h - s * z_w[None]
     wall_tex = _wall_shade(wmat[None, :, 3], u_wall[None], h_wall)
     cab_tex = 1 - 0.35 * _line(u_wall / 0.5, 0.03)[None] - 0.2 * (_frac(h_wall / 0.7) < 0.04)
-    tex = jnp.where(is_cab.T, cab_tex, wall_tex)
-    base = jnp.where(is_cab, cab, wmat[:, :3])
-    wall_rgb = base[None] * (tex * jnp.where(w_side == 0, 1.0, 0.78)[None])[..., None]
+    wall_shade = jnp.where(is_cab[None], cab_tex, wall_tex) * jnp.where(w_side == 0, 1.0, 0.78)[None]
+    wall_base = jnp.where(is_cab[:, None], cab, wmat[:, :3])  # (W, 3)
 
     furn_base = jnp.asarray(catalog.FURNITURE_MATERIALS)[scene.fmat[f_row, f_col]]  # (W, 3)
     furn_shade = jnp.where(front, jnp.where(f_side == 0, 0.8, 0.64)[None], 1.05)
-    furn_rgb = furn_base[None] * furn_shade[..., None]
 
-    split = jnp.asarray(_LOOKS["split"])[okind]
-    pattern = jnp.asarray(_LOOKS["pattern"])[okind]
-    freq = jnp.asarray(_LOOKS["pattern_freq"])[okind]
-    spr_rgb = []
-    for k in range(cam.sprites_per_column):
-        n = idx[:, k]
-        v, u = spr_v[k], spr_u[None, :, k]
-        zone = jnp.where((v < split[None, :, k])[..., None], scene.obj_rgb[n, 0][None], scene.obj_rgb[n, 1][None])
-        shade = _object_shade(pattern[None, :, k], freq[None, :, k], u, v, scene.obj_phase[n][None])
-        shade = shade * (0.72 + 0.28 * jnp.sqrt(jnp.maximum(1 - u * u, 0.0)))
-        spr_rgb.append(zone * 255.0 * shade[..., None])
-    rgb = plane_rgb
-    for k, colour in enumerate([wall_rgb, furn_rgb] + spr_rgb, start=1):
-        rgb = jnp.where((surf == k)[..., None], colour, rgb)
+    # Objects: the visible sprite's inputs are chosen per pixel first, so one object
+    # texture is evaluated per pixel, not one per sprite.
+    def visible_sprite(per_sprite):
+        return _choose(surf, [(3 + k, per_sprite[k]) for k in range(1, cam.sprites_per_column)], per_sprite[0])
+
+    pick = lambda a: visible_sprite([a[None, :, k] for k in range(cam.sprites_per_column)])  # (W, K) -> (H, W)
+    v, u = visible_sprite(spr_v), pick(spr_u)
+    obj_rgb = scene.obj_rgb[idx]  # (W, K, 2, 3)
+    lower = v < pick(jnp.asarray(_LOOKS["split"])[okind])
+    obj_shade = _object_shade(pick(jnp.asarray(_LOOKS["pattern"])[okind]), pick(jnp.asarray(_LOOKS["pattern_freq"])[okind]),
+                              u, v, pick(scene.obj_phase[idx]))
+    obj_shade = obj_shade * (0.72 + 0.28 * jnp.sqrt(jnp.maximum(1 - u * u, 0.0)))
+
+    is_floor = s > 0
     light = 0.5 + 0.5 * jnp.exp(-depth / 5.0)  # distance falloff
-    rgb = jnp.clip(rgb * light[..., None], 0, 255).astype(jnp.uint8)
+    packed = jnp.zeros(depth.shape, jnp.int32)
+    for c in range(3):
+        colour = jnp.where(is_floor, fmat[c] * floor_shade, ceiling[c])
+        colour = jnp.where(surf == 1, wall_base[None, :, c] * wall_shade, colour)
+        colour = jnp.where(surf == 2, furn_base[None, :, c] * furn_shade, colour)
+        albedo = jnp.where(lower, pick(obj_rgb[:, :, 0, c]), pick(obj_rgb[:, :, 1, c])) * 255.0
+        colour = jnp.where(surf >= 3, albedo * obj_shade, colour)
+        byte = jnp.clip(colour * light, 0, 255).astype(jnp.int32)
+        packed = packed | (byte << (8 * c))
+    packed = _materialise(packed.astype(jnp.float32)).astype(jnp.int32)  # < 2**24: exact
+    rgb = ((packed[..., None] >> jnp.array([0, 8, 16])) & 255).astype(jnp.uint8)
 
     # --- how many pixels of each object are on screen
-    shown = jnp.stack([jnp.sum(surf == 3 + k, axis=0) for k in range(cam.sprites_per_column)], -1)  # (W, K)
+    # Several sprites per reduction: sprite k's column count in its own bit field.
+    bits = cam.height.bit_length()
+    per_word = 31 // bits
+    shown = []
+    for first in range(0, cam.sprites_per_column, per_word):
+        ks = range(first, min(first + per_word, cam.sprites_per_column))
+        field = jnp.where((surf >= 3 + first) & (surf < 3 + ks[-1] + 1),
+                          jnp.left_shift(1, bits * jnp.clip(surf - 3 - first, 0, len(ks) - 1)), 0)
+        total = jnp.sum(field, axis=0)  # (W,)
+        shown += [(total >> (bits * (k - first))) & ((1 << bits) - 1) for k in ks]
+    shown = jnp.stack(shown, -1)  # (W, K) pixels of each column's sprites
     hits = jnp.where(idx[..., None] == jnp.arange(scene.obj_kind.shape[0]), shown[..., None], 0)
     pixels = jnp.sum(hits, axis=(0, 1)).astype(jnp.int32)
     depth = jnp.minimum(depth, cam.max_depth_m)[..., None].astype(jnp.float32)
