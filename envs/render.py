@@ -29,6 +29,22 @@ _EPS = 1e-6
 _PACK = 16.0  # metres: depth and surface id share one float per pixel (see render)
 
 
+def _max_crossings(profiles: np.ndarray) -> int:
+    """The most times any profile (kinds, 8) crosses one level, over all levels: how
+    many silhouette edges a column can meet within one object's height. Counts change
+    only at knot values, so the midpoints between them are all the levels to try."""
+    levels = np.unique(profiles)
+    mids = (levels[1:] + levels[:-1]) / 2
+    above = profiles[:, None, :] >= mids[None, :, None]  # (kinds, levels, 8)
+    return int((above[..., 1:] != above[..., :-1]).sum(-1).max(initial=0))
+
+
+_CROSSINGS = _max_crossings(_LOOKS["profile"])
+_FAR = 1e6  # beyond any profile position q or row slope s, and finite
+# Floor materials as one int32 each: R | G << 8 | B << 16 | pattern << 24.
+_FLOOR_CODES = (catalog.FLOOR_MATERIALS.astype(np.int32) << np.array([0, 8, 16, 24], np.int32)).sum(-1).astype(np.int32)
+
+
 @struct.dataclass
 class Frame:
     rgb: jax.Array  # (H, W, 3) uint8
@@ -72,6 +88,26 @@ def _at(grid: jax.Array, row: jax.Array, col: jax.Array) -> jax.Array:
     negative-index wrapping (jnp's `grid[row, col]` builds a 2-component index vector
     with a wrap per component, for every pixel of the floor lookup)."""
     return grid.reshape(-1).at[row * grid.shape[1] + col].get(mode="promise_in_bounds")
+
+
+def _silhouette_edges(knots: jax.Array, c: jax.Array) -> jax.Array:
+    """Where a billboard column's silhouette starts and stops along its height.
+
+    knots (..., 8): half-width profile (fractions of the half-width, linear between
+    knots at q = 0..7, q = 7 v); c (...): the column's |u|. The column is inside
+    where width(q) >= c. Returns (..., 1 + _CROSSINGS) positions in q, ascending:
+    -_FAR first when q = 0 is inside, then each crossing; _FAR pads (finite, for
+    `_materialise`). q is inside iff an odd number of them are <= q.
+    """
+    d = knots - c[..., None]
+    above = d >= 0
+    cross = above[..., 1:] != above[..., :-1]  # (..., 7)
+    # a crossing's segment has d of both signs: the denominator is not 0 there
+    x = jnp.where(cross, jnp.arange(7) + d[..., :-1] / jnp.where(cross, d[..., :-1] - d[..., 1:], 1.0), jnp.inf)
+    slot = jnp.cumsum(cross, -1) - 1
+    edges = [jnp.where(above[..., 0], -_FAR, _FAR)]
+    edges += [jnp.min(jnp.where(cross & (slot == m), x, _FAR), -1) for m in range(_CROSSINGS)]
+    return jnp.stack(edges, -1)
 
 
 def _march(kind: jax.Array, pos_c: jax.Array, dx: jax.Array, dy: jax.Array, steps: int) -> Hits:
@@ -187,37 +223,71 @@ def _frac(x):
 
 
 def _line(x, width):
-    """1 near integer values of x (a grout/seam line of relative `width`), else 0."""
+    """True near integer values of x (a grout/seam line of relative `width`)."""
     f = _frac(x)
-    return (jnp.minimum(f, 1 - f) < width).astype(jnp.float32)
+    return (f < width) | (1 - f < width)  # min(f, 1 - f) < width, without a NaN-aware min
 
 
-def _wall_shade(pattern, u, h):
-    """Texture factor of wall materials; u along the wall, h height (metres)."""
+def _columns(*xs: jax.Array) -> list[jax.Array]:
+    """The per-column arrays xs (each (..., W), the same shape), materialised once, as
+    float32 and with the column axis contiguous (per-pixel loops load them as vectors).
+
+    XLA fuses cheap per-column expressions into each per-pixel loop that reads them,
+    so they would be recomputed for every pixel of their column; see `_materialise`.
+    """
+    out = _materialise(jnp.stack([jnp.asarray(x, jnp.float32) for x in xs]))
+    return list(out)
+
+
+# Textures: each a factor on the albedo, split into what depends on the column only
+# (computed per column) and what varies down it (per pixel).
+def _wall_columns(u):
+    """Per-column parts of the wall textures; u (W,) metres along the wall."""
     stripes = 1 - 0.12 * (_frac(u / 0.3) < 0.5)
-    tiles = 1 - 0.3 * jnp.maximum(_line(u / 0.3, 0.06), _line(h / 0.3, 0.06))
-    panels = jnp.where(h < 0.9, 0.82 - 0.2 * _line(u / 0.6, 0.04), 1.0)
+    return stripes, _line(u / 0.3, 0.06), _line(u / 0.6, 0.04), _line(u / 0.5, 0.03)
+
+
+def _wall_shade(pattern, stripes, tile_u, panel_u, h):
+    """Texture factor of wall materials, h height (metres)."""
+    tiles = 1 - 0.3 * ((tile_u > 0) | _line(h / 0.3, 0.06))
+    panels = jnp.where(h < 0.9, 0.82 - 0.2 * panel_u, 1.0)
     return _choose(pattern, [(catalog.WALL_STRIPES, stripes), (catalog.WALL_TILES, tiles),
                              (catalog.WALL_PANELS, panels)], 1.0)
 
 
+def _cabinet_shade(seam_u, h):
+    return 1 - 0.35 * seam_u - 0.2 * (_frac(h / 0.7) < 0.04)
+
+
 def _floor_shade(pattern, x, y):
     row = jnp.floor(y / 0.18)
-    planks = 1 - 0.25 * jnp.maximum(_line(y / 0.18, 0.05), _line(x / 0.9 + 0.37 * row, 0.02))
+    planks = 1 - 0.25 * (_line(y / 0.18, 0.05) | _line(x / 0.9 + 0.37 * row, 0.02))
     planks = planks * (0.92 + 0.08 * _frac(row * 0.618))
-    tiles = 1 - 0.35 * jnp.maximum(_line(x / 0.5, 0.04), _line(y / 0.5, 0.04))
+    tiles = 1 - 0.35 * (_line(x / 0.5, 0.04) | _line(y / 0.5, 0.04))
     carpet = 0.9 + 0.1 * _frac(3.7 * jnp.floor(x / 0.05) + 1.3 * jnp.floor(y / 0.05))
     return _choose(pattern, [(catalog.FLOOR_PLANKS, planks), (catalog.FLOOR_TILES, tiles)], carpet)
 
 
-def _object_shade(pattern, freq, u, v, phase):
-    bands = 1 - 0.3 * (_frac(v * freq + phase / 6.283) < 0.25)
-    ribs = 1 - 0.2 * (_frac(u * freq * 0.5 + phase / 6.283) < 0.3)
-    seams = 1 - 0.75 * jnp.maximum(_line(v * freq * 0.5, 0.04), _line(u * 0.5 + 0.5, 0.05))
-    leaves = 0.7 + 0.5 * _frac(jnp.floor(u * freq) * 0.618 + jnp.floor(v * freq) * 0.382 + phase)
-    screen = jnp.where((jnp.abs(u) < 0.82) & (v > 0.3) & (v < 0.92), 0.5 + 0.3 * v, 1.0)
-    return _choose(pattern, [(catalog.BANDS, bands), (catalog.RIBS, ribs), (catalog.SEAMS, seams),
-                             (catalog.LEAVES, leaves), (catalog.SCREEN, screen)], 1.0)
+def _object_columns(pattern, freq, u, phase):
+    """Per-column parts of an object's texture; u (W, K) across the billboard in [-1, 1]."""
+    turn = phase / 6.283
+    ribs = 1 - 0.2 * (_frac(u * freq * 0.5 + turn) < 0.3)
+    seam_u = _line(u * 0.5 + 0.5, 0.05)
+    leaf_u = jnp.floor(u * freq) * 0.618
+    screen_u = jnp.abs(u) < 0.82
+    rounding = 0.72 + 0.28 * jnp.sqrt(jnp.maximum(1 - u * u, 0.0))  # cylindrical shading
+    return pattern, freq, turn, phase, ribs, seam_u, leaf_u, screen_u, rounding
+
+
+def _object_shade(pattern, freq, turn, phase, ribs, seam_u, leaf_u, screen_u, rounding, v):
+    """Texture factor of an object, v up its height in [0, 1]."""
+    bands = 1 - 0.3 * (_frac(v * freq + turn) < 0.25)
+    seams = 1 - 0.75 * (_line(v * freq * 0.5, 0.04) | (seam_u > 0))
+    leaves = 0.7 + 0.5 * _frac(leaf_u + jnp.floor(v * freq) * 0.382 + phase)
+    screen = jnp.where((screen_u > 0) & (v > 0.3) & (v < 0.92), 0.5 + 0.3 * v, 1.0)
+    shade = _choose(pattern, [(catalog.BANDS, bands), (catalog.RIBS, ribs), (catalog.SEAMS, seams),
+                              (catalog.LEAVES, leaves), (catalog.SCREEN, screen)], 1.0)
+    return shade * rounding
 
 
 def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
@@ -275,16 +345,22 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     z_top = (cam_h - f_h[None]) / jnp.maximum(s, _EPS)
     top = has_f[None] & (s > _EPS) & (z_top >= z_fin[None]) & (z_top <= z_fout[None]) & ~front
     z_furn = jnp.where(front, z_fin[None], jnp.where(top, z_top, jnp.inf))
-    knots = jnp.asarray(_LOOKS["profile"])[okind]  # (W, K, 8)
-    spr_v, spr_in = [], []
+    # Sprites: each column's silhouette edges become thresholds on the row slope s
+    # (v = (cam_h - s z - base) / h falls as s grows), so the per-pixel test is a few
+    # comparisons. All per column (W, K, 3 + _CROSSINGS): top, bottom, edges.
+    spr_base, spr_h = scene.obj_base[idx], jnp.maximum(scene.obj_h[idx], _EPS)  # (W, K)
+    q_edges = _silhouette_edges(jnp.asarray(_LOOKS["profile"])[okind], jnp.abs(spr_u))
+    a = cam_h - spr_base
+    s_edges = (a[..., None] - q_edges * (spr_h / 7.0)[..., None]) / spr_z[..., None]  # q >= x <=> s <= .
+    s_top = jnp.where(spr_on, a / spr_z, -_FAR)  # v >= 0
+    s_bottom = (a - spr_h) / spr_z  # v <= 1
+    top, bottom, *edges = _columns(s_top.T, s_bottom.T, *jnp.moveaxis(s_edges, -1, 0).transpose(0, 2, 1))  # (K, W)
+    spr_in = []
     for k in range(cam.sprites_per_column):
-        n = idx[:, k]
-        v = (cam_h - s * spr_z[None, :, k] - scene.obj_base[n][None]) / jnp.maximum(scene.obj_h[n][None], _EPS)
-        q = v * 7.0
-        width = sum(knots[None, :, k, j] * jnp.maximum(0.0, 1 - jnp.abs(q - j)) for j in range(8))
-        inside = spr_on[None, :, k] & (v >= 0) & (v <= 1) & (jnp.abs(spr_u[None, :, k]) <= width)
-        spr_v.append(v)
-        spr_in.append(inside)
+        odd = s <= edges[0][k][None]
+        for e in edges[1:]:
+            odd = odd ^ (s <= e[k][None])
+        spr_in.append((s <= top[k][None]) & (s >= bottom[k][None]) & odd)
     cands = [z_plane, z_wall, z_furn] + [jnp.where(spr_in[k], spr_z[None, :, k], jnp.inf)
                                          for k in range(cam.sprites_per_column)]
     # depth test as a running min: elementwise, where an argmin over a stacked axis
@@ -307,10 +383,9 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     py = pos[1] + z_plane * dy[None]
     frow = jnp.clip(jnp.floor(py / cell).astype(jnp.int32), 0, g - 1)
     fcol = jnp.clip(jnp.floor(px / cell).astype(jnp.int32), 0, g - 1)
-    mat_id = _at(scene.floor_mat, frow, fcol)  # the only per-pixel gather
-    table = jnp.asarray(catalog.FLOOR_MATERIALS)
-    fmat = [_choose(mat_id, [(i, table[i, c]) for i in range(1, len(table))], table[0, c]) for c in range(4)]
-    floor_shade = _floor_shade(fmat[3], px, py)
+    floor_mat = _at(jnp.asarray(_FLOOR_CODES)[scene.floor_mat], frow, fcol)  # the only per-pixel gather
+    floor_rgb = [((floor_mat >> (8 * c)) & 255).astype(jnp.float32) for c in range(3)]
+    floor_shade = _floor_shade(floor_mat >> 24, px, py)
     ceiling = jnp.asarray(catalog.CEILING_RGB)
 
     wmat = jnp.asarray(catalog.WALL_MATERIALS)[scene.wall_mat[jnp.maximum(prev_room, 0)]]  # (W, 4)
@@ -318,38 +393,41 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     is_cab = w_kind == TALL
     hit_x, hit_y = pos[0] + z_w * dx, pos[1] + z_w * dy
     u_wall = jnp.where(w_side == 0, hit_y, hit_x)
-    h_wall = cam_h - s * z_w[None]
-    wall_tex = _wall_shade(wmat[None, :, 3], u_wall[None], h_wall)
-    cab_tex = 1 - 0.35 * _line(u_wall / 0.5, 0.03)[None] - 0.2 * (_frac(h_wall / 0.7) < 0.04)
-    wall_shade = jnp.where(is_cab[None], cab_tex, wall_tex) * jnp.where(w_side == 0, 1.0, 0.78)[None]
     wall_base = jnp.where(is_cab[:, None], cab, wmat[:, :3])  # (W, 3)
-
     furn_base = jnp.asarray(catalog.FURNITURE_MATERIALS)[scene.fmat[f_row, f_col]]  # (W, 3)
-    furn_shade = jnp.where(front, jnp.where(f_side == 0, 0.8, 0.64)[None], 1.05)
+    wall_cols = _columns(wmat[:, 3], *_wall_columns(u_wall), is_cab, jnp.where(w_side == 0, 1.0, 0.78),
+                         *wall_base.T, *furn_base.T, jnp.where(f_side == 0, 0.8, 0.64))
+    pattern, stripes, tile_u, panel_u, seam_u, cab_col, side, *bases, furn_side = [x[None] for x in wall_cols]
+    h_wall = cam_h - s * z_w[None]
+    wall_shade = jnp.where(cab_col > 0, _cabinet_shade(seam_u, h_wall),
+                           _wall_shade(pattern, stripes, tile_u, panel_u, h_wall)) * side
+    furn_shade = jnp.where(front, furn_side, 1.05)
 
     # Objects: the visible sprite's inputs are chosen per pixel first, so one object
     # texture is evaluated per pixel, not one per sprite.
-    def visible_sprite(per_sprite):
-        return _choose(surf, [(3 + k, per_sprite[k]) for k in range(1, cam.sprites_per_column)], per_sprite[0])
-
-    pick = lambda a: visible_sprite([a[None, :, k] for k in range(cam.sprites_per_column)])  # (W, K) -> (H, W)
-    v, u = visible_sprite(spr_v), pick(spr_u)
     obj_rgb = scene.obj_rgb[idx]  # (W, K, 2, 3)
-    lower = v < pick(jnp.asarray(_LOOKS["split"])[okind])
-    obj_shade = _object_shade(pick(jnp.asarray(_LOOKS["pattern"])[okind]), pick(jnp.asarray(_LOOKS["pattern_freq"])[okind]),
-                              u, v, pick(scene.obj_phase[idx]))
-    obj_shade = obj_shade * (0.72 + 0.28 * jnp.sqrt(jnp.maximum(1 - u * u, 0.0)))
+    obj_cols = _columns(*[x.T for x in (
+        spr_u, spr_z, spr_base, spr_h, jnp.asarray(_LOOKS["split"])[okind],
+        *_object_columns(jnp.asarray(_LOOKS["pattern"])[okind], jnp.asarray(_LOOKS["pattern_freq"])[okind],
+                         spr_u, scene.obj_phase[idx]),
+        *[obj_rgb[:, :, zone, c] * 255.0 for zone in range(2) for c in range(3)])])  # each (K, W)
+    pick = lambda a: _choose(surf, [(3 + k, a[k][None]) for k in range(1, cam.sprites_per_column)], a[0][None])
+    u, z, base, height, split, *obj_tex = [pick(x) for x in obj_cols[:14]]
+    zones = [pick(x) for x in obj_cols[14:]]
+    v = (cam_h - s * z - base) / height
+    lower = v < split
+    obj_shade = _object_shade(*obj_tex, v)
 
     is_floor = s > 0
     light = 0.5 + 0.5 * jnp.exp(-depth / 5.0)  # distance falloff
     packed = jnp.zeros(depth.shape, jnp.int32)
     for c in range(3):
-        colour = jnp.where(is_floor, fmat[c] * floor_shade, ceiling[c])
-        colour = jnp.where(surf == 1, wall_base[None, :, c] * wall_shade, colour)
-        colour = jnp.where(surf == 2, furn_base[None, :, c] * furn_shade, colour)
-        albedo = jnp.where(lower, pick(obj_rgb[:, :, 0, c]), pick(obj_rgb[:, :, 1, c])) * 255.0
-        colour = jnp.where(surf >= 3, albedo * obj_shade, colour)
-        byte = jnp.clip(colour * light, 0, 255).astype(jnp.int32)
+        colour = jnp.where(is_floor, floor_rgb[c] * floor_shade, ceiling[c])
+        colour = jnp.where(surf == 1, bases[c] * wall_shade, colour)
+        colour = jnp.where(surf == 2, bases[3 + c] * furn_shade, colour)
+        colour = jnp.where(surf >= 3, jnp.where(lower, zones[c], zones[3 + c]) * obj_shade, colour)
+        byte = colour * light
+        byte = jnp.where(byte < 255, byte, 255).astype(jnp.int32)  # every factor is >= 0
         packed = packed | (byte << (8 * c))
     packed = _materialise(packed.astype(jnp.float32)).astype(jnp.int32)  # < 2**24: exact
     rgb = ((packed[..., None] >> jnp.array([0, 8, 16])) & 255).astype(jnp.uint8)
