@@ -90,24 +90,25 @@ def _at(grid: jax.Array, row: jax.Array, col: jax.Array) -> jax.Array:
     return grid.reshape(-1).at[row * grid.shape[1] + col].get(mode="promise_in_bounds")
 
 
-def _silhouette_edges(knots: jax.Array, c: jax.Array) -> jax.Array:
+def _silhouette_edges(knots: list[jax.Array], c: jax.Array) -> list[jax.Array]:
     """Where a billboard column's silhouette starts and stops along its height.
 
-    knots (..., 8): half-width profile (fractions of the half-width, linear between
-    knots at q = 0..7, q = 7 v); c (...): the column's |u|. The column is inside
-    where width(q) >= c. Returns (..., 1 + _CROSSINGS) positions in q, ascending:
-    -_FAR first when q = 0 is inside, then each crossing; _FAR pads (finite, for
-    `_materialise`). q is inside iff an odd number of them are <= q.
+    knots: 8 arrays (...) of the half-width profile (fractions of the half-width,
+    linear between knots at q = 0..7, q = 7 v); c (...): the column's |u|. The column
+    is inside where width(q) >= c. Returns 1 + _CROSSINGS arrays (...) of positions in
+    q, ascending: -_FAR first when q = 0 is inside, then each crossing; _FAR pads
+    (finite, for `_materialise`). q is inside iff an odd number of them are <= q.
     """
-    d = knots - c[..., None]
-    above = d >= 0
-    cross = above[..., 1:] != above[..., :-1]  # (..., 7)
-    # a crossing's segment has d of both signs: the denominator is not 0 there
-    x = jnp.where(cross, jnp.arange(7) + d[..., :-1] / jnp.where(cross, d[..., :-1] - d[..., 1:], 1.0), jnp.inf)
-    slot = jnp.cumsum(cross, -1) - 1
-    edges = [jnp.where(above[..., 0], -_FAR, _FAR)]
-    edges += [jnp.min(jnp.where(cross & (slot == m), x, _FAR), -1) for m in range(_CROSSINGS)]
-    return jnp.stack(edges, -1)
+    d = [k - c for k in knots]
+    edges = [jnp.where(d[0] >= 0, -_FAR, _FAR)] + [jnp.full_like(c, _FAR)] * _CROSSINGS
+    seen = jnp.zeros(c.shape, jnp.int32)  # crossings so far
+    for j in range(len(knots) - 1):
+        cross = (d[j] >= 0) != (d[j + 1] >= 0)
+        # a crossing's segment has d of both signs: the denominator is not 0 there
+        x = j + d[j] / jnp.where(cross, d[j] - d[j + 1], 1.0)
+        edges[1:] = [jnp.where(cross & (seen == m), x, e) for m, e in enumerate(edges[1:])]
+        seen = seen + cross
+    return edges
 
 
 def _march(kind: jax.Array, pos_c: jax.Array, dx: jax.Array, dy: jax.Array, steps: int) -> Hits:
@@ -235,7 +236,9 @@ def _columns(*xs: jax.Array) -> list[jax.Array]:
     XLA fuses cheap per-column expressions into each per-pixel loop that reads them,
     so they would be recomputed for every pixel of their column; see `_materialise`.
     """
-    out = _materialise(jnp.stack([jnp.asarray(x, jnp.float32) for x in xs]))
+    stacked = jnp.stack([jnp.asarray(x, jnp.float32) for x in xs])  # (P, ..., W)
+    # the identity product over the short stacking axis: P multiply-adds an entry
+    out = jnp.tensordot(jnp.eye(len(xs), dtype=jnp.float32), stacked, axes=1, precision=jax.lax.Precision.HIGHEST)
     return list(out)
 
 
@@ -349,12 +352,12 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     # (v = (cam_h - s z - base) / h falls as s grows), so the per-pixel test is a few
     # comparisons. All per column (W, K, 3 + _CROSSINGS): top, bottom, edges.
     spr_base, spr_h = scene.obj_base[idx], jnp.maximum(scene.obj_h[idx], _EPS)  # (W, K)
-    q_edges = _silhouette_edges(jnp.asarray(_LOOKS["profile"])[okind], jnp.abs(spr_u))
+    q_edges = _silhouette_edges([jnp.asarray(_LOOKS["profile"][:, j])[okind] for j in range(8)], jnp.abs(spr_u))
     a = cam_h - spr_base
-    s_edges = (a[..., None] - q_edges * (spr_h / 7.0)[..., None]) / spr_z[..., None]  # q >= x <=> s <= .
+    s_edges = [(a - q * (spr_h / 7.0)) / spr_z for q in q_edges]  # q >= x <=> s <= .
     s_top = jnp.where(spr_on, a / spr_z, -_FAR)  # v >= 0
     s_bottom = (a - spr_h) / spr_z  # v <= 1
-    top, bottom, *edges = _columns(s_top.T, s_bottom.T, *jnp.moveaxis(s_edges, -1, 0).transpose(0, 2, 1))  # (K, W)
+    top, bottom, *edges = _columns(*[x.T for x in (s_top, s_bottom, *s_edges)])  # each (K, W)
     spr_in = []
     for k in range(cam.sprites_per_column):
         odd = s <= edges[0][k][None]
@@ -405,15 +408,18 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
 
     # Objects: the visible sprite's inputs are chosen per pixel first, so one object
     # texture is evaluated per pixel, not one per sprite.
-    obj_rgb = scene.obj_rgb[idx]  # (W, K, 2, 3)
-    obj_cols = _columns(*[x.T for x in (
-        spr_u, spr_z, spr_base, spr_h, jnp.asarray(_LOOKS["split"])[okind],
-        *_object_columns(jnp.asarray(_LOOKS["pattern"])[okind], jnp.asarray(_LOOKS["pattern_freq"])[okind],
-                         spr_u, scene.obj_phase[idx]),
-        *[obj_rgb[:, :, zone, c] * 255.0 for zone in range(2) for c in range(3)])])  # each (K, W)
+    # Per sprite and column, as (K, W): gathered there directly, and the arithmetic
+    # terms materialised.
+    idx_t, okind_t = idx.T, okind.T
+    pattern, freq, turn, phase, *u_terms = _object_columns(
+        jnp.asarray(_LOOKS["pattern"])[okind_t], jnp.asarray(_LOOKS["pattern_freq"])[okind_t], spr_u.T,
+        scene.obj_phase[idx_t])
+    turn, *u_terms = _columns(turn, *u_terms)
     pick = lambda a: _choose(surf, [(3 + k, a[k][None]) for k in range(1, cam.sprites_per_column)], a[0][None])
-    u, z, base, height, split, *obj_tex = [pick(x) for x in obj_cols[:14]]
-    zones = [pick(x) for x in obj_cols[14:]]
+    obj_tex = [pick(x) for x in (pattern, freq, turn, phase, *u_terms)]
+    z, base, height = pick(spr_z.T), pick(scene.obj_base[idx_t]), pick(jnp.maximum(scene.obj_h[idx_t], _EPS))
+    split = pick(jnp.asarray(_LOOKS["split"])[okind_t])
+    zones = [pick(scene.obj_rgb[idx_t, zone, c] * 255.0) for zone in range(2) for c in range(3)]
     v = (cam_h - s * z - base) / height
     lower = v < split
     obj_shade = _object_shade(*obj_tex, v)
@@ -444,7 +450,6 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
         total = jnp.sum(field, axis=0)  # (W,)
         shown += [(total >> (bits * (k - first))) & ((1 << bits) - 1) for k in ks]
     shown = jnp.stack(shown, -1)  # (W, K) pixels of each column's sprites
-    hits = jnp.where(idx[..., None] == jnp.arange(scene.obj_kind.shape[0]), shown[..., None], 0)
-    pixels = jnp.sum(hits, axis=(0, 1)).astype(jnp.int32)
+    pixels = jnp.zeros(scene.obj_kind.shape, jnp.int32).at[idx].add(shown)
     depth = jnp.minimum(depth, cam.max_depth_m)[..., None].astype(jnp.float32)
     return Frame(rgb=rgb, depth=depth, visible=pixels > 0, pixels=pixels)
