@@ -160,7 +160,7 @@ def _march(kind: jax.Array, pos_c: jax.Array, dx: jax.Array, dy: jax.Array, step
     # Every ray has met its wall (and closed its furniture run) long before the bound
     # in most frames: stop when all have.
     more = lambda carry: (carry[0] < steps) & ~jnp.all(carry[7])
-    body = lambda carry: step(step(carry))  # two cells a trip: half the kernel launches
+    body = lambda carry: step(step(step(step(carry))))  # four cells a trip: a quarter of the kernel launches
     carry = (0, ix, iy, nx, ny, zero, no_cell, inside, none, none, no_cell)
     _, ix, iy, nx, ny, t, face, found, z_in, z_out, f_code = jax.lax.while_loop(more, body, carry)
     cell = (clip(iy), clip(ix))
