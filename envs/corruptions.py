@@ -167,7 +167,7 @@ def _conv2d(x: jax.Array, k: np.ndarray, mode: str) -> jax.Array:
         return _conv2d_rows_fft(x, k, mode)
     ry, rx = k.shape[0] // 2, k.shape[1] // 2
     h, w = x.shape[:2]
-    xp = jnp.pad(x, ((ry, ry), (rx, rx), (0, 0)), mode=mode)
+    xp = _padded(x, ry, rx, mode)
     out = jnp.zeros_like(x)
     for (i, j), v in np.ndenumerate(k):
         if v != 0:
@@ -222,6 +222,21 @@ def _conv2d_rows_fft(x: jax.Array, k: np.ndarray, mode: str) -> jax.Array:
     both = jnp.fft.ifft(out, axis=-1)[..., rx:rx + w]  # (half, C, w)
     full = jnp.concatenate([jnp.real(both), jnp.imag(both)[2 * half - h:]], axis=0)
     return jnp.swapaxes(full, 1, 2)
+
+
+def _padded(x: jax.Array, ry: int, rx: int, mode: str) -> jax.Array:
+    """x (H, W, C) padded by ry rows and rx columns each side, by `mode` (see
+    `_pad_index`), as one gather computed once into memory.
+
+    jnp.pad's reflect and edge modes build the result from several reversed and
+    broadcast slices, one pass each (at 56x56 they cost 7x the shifted-window sum they
+    fed); a bare gather would be fused into, and recomputed by, every window that reads
+    it. The sum with a stacked zero keeps it (XLA does not fuse a reduction into its
+    consumers) and returns it exactly: defocus at 56x56 went 3x faster.
+    """
+    h, w = x.shape[:2]
+    g = x[_pad_index(h, ry, h + 2 * ry, mode)][:, _pad_index(w, rx, w + 2 * rx, mode)]
+    return jnp.sum(jnp.stack([g, jnp.zeros_like(g)]), axis=0)
 
 
 def _pad_index(size: int, r: int, length: int, mode: str) -> np.ndarray:

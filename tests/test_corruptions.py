@@ -125,6 +125,14 @@ def test_pad_indices_fill_as_numpy_pads(mode):
                                       np.pad(np.arange(size), r, mode=mode))
 
 
+@pytest.mark.parametrize("mode", ["reflect", "edge"])
+def test_padded_frames_equal_numpy_pads(mode):
+    # the materialised gather the shifted-window sums read: exactly np.pad, under vmap
+    x = np.random.default_rng(5).random((2, 9, 7, 3)).astype(np.float32)
+    got = np.asarray(jax.jit(jax.vmap(lambda a: C._padded(a, 3, 2, mode)))(jnp.asarray(x)))
+    np.testing.assert_array_equal(got, np.pad(x, ((0, 0), (3, 3), (2, 2), (0, 0)), mode=mode))
+
+
 def test_fft_sizes_have_small_factors():
     assert [C._fft_size(n) for n in (236, 238, 241, 256, 7)] == [240, 240, 243, 256, 8]
 
