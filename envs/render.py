@@ -8,6 +8,11 @@ column. Each pixel then takes the nearest of: floor/ceiling plane, wall, furnitu
 furniture and each other. Everything is a gather or an elementwise op on fixed shapes:
 vmap it over agents.
 
+What depends on a column only is computed per column (the silhouettes as thresholds
+on the row slope, the column terms of the textures) and materialised, so the
+per-pixel work is a few comparisons, the texture of the one visible surface, and one
+packed colour; XLA's CPU loop fusion would otherwise recompute it for every pixel.
+
 Depth is planar: the distance along the agent's horizontal forward axis. Pitch is a
 vertical shear (see CameraConfig).
 """
@@ -96,8 +101,9 @@ def _silhouette_edges(knots: list[jax.Array], c: jax.Array) -> list[jax.Array]:
     knots: 8 arrays (...) of the half-width profile (fractions of the half-width,
     linear between knots at q = 0..7, q = 7 v); c (...): the column's |u|. The column
     is inside where width(q) >= c. Returns 1 + _CROSSINGS arrays (...) of positions in
-    q, ascending: -_FAR first when q = 0 is inside, then each crossing; _FAR pads
-    (finite, for `_materialise`). q is inside iff an odd number of them are <= q.
+    q: first -_FAR when q = 0 is inside (else _FAR), then the crossings, ascending, and
+    _FAR for each one there is not (finite, for `_materialise`). q is inside iff an odd
+    number of them are <= q.
     """
     d = [k - c for k in knots]
     edges = [jnp.where(d[0] >= 0, -_FAR, _FAR)] + [jnp.full_like(c, _FAR)] * _CROSSINGS

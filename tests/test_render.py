@@ -167,3 +167,32 @@ def test_materialise_returns_its_input_exactly():
     for x in (codes.astype(np.float32), wide.astype(np.float32)):
         got = np.asarray(jax.jit(jax.vmap(render._materialise))(jnp.asarray(x)))
         np.testing.assert_array_equal(got, x)
+
+
+def test_silhouette_edges_give_the_profile_by_parity():
+    # against the profile evaluated directly (np.interp over its 8 knots): q is inside
+    # where the half-width at q reaches |u|, which the edges say by parity
+    profiles = render._LOOKS["profile"]
+    assert render._CROSSINGS == render._max_crossings(profiles) >= 1
+    rng = np.random.default_rng(2)
+    kinds = np.repeat(np.arange(len(profiles)), 40)
+    c = rng.uniform(0, 1.05, kinds.size).astype(np.float32)
+    edges = jax.jit(render._silhouette_edges)([jnp.asarray(profiles[kinds, j]) for j in range(8)], jnp.asarray(c))
+    edges = np.stack([np.asarray(e) for e in edges], -1)  # (n, 1 + crossings), ascending
+    assert np.all(np.diff(edges[:, 1:], axis=-1) >= 0)  # the crossings, ascending in q
+    q = np.linspace(0, 7, 701)
+    width = np.stack([np.interp(q, np.arange(8), profiles[k]) for k in kinds])  # (n, q)
+    want = width >= c[:, None]
+    got = (np.sum(edges[:, None, :] <= q[None, :, None], -1) % 2) == 1
+    near = np.abs(width - c[:, None]) < 1e-5  # on an edge, either answer is right
+    assert np.array_equal(got[~near], want[~near])
+    assert want.any() and (~want).any()
+
+
+def test_columns_returns_its_inputs_exactly():
+    rng = np.random.default_rng(3)
+    xs = [(rng.standard_normal((2, 64)) * 10.0 ** rng.integers(-20, 20, (2, 64))).astype(np.float32)
+          for _ in range(5)]
+    got = jax.jit(jax.vmap(lambda *a: render._columns(*a)))(*[jnp.asarray(x) for x in xs])
+    for g, x in zip(got, xs):
+        np.testing.assert_array_equal(np.asarray(g), x)
