@@ -356,20 +356,20 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     z_furn = jnp.where(front, z_fin[None], jnp.where(top, z_top, jnp.inf))
     # Sprites: each column's silhouette edges become thresholds on the row slope s
     # (v = (cam_h - s z - base) / h falls as s grows), so the per-pixel test is a few
-    # comparisons. All per column (W, K, 3 + _CROSSINGS): top, bottom, edges.
+    # comparisons against per-column values, each (K, W): top, bottom and the edges.
     spr_base, spr_h = scene.obj_base[idx], jnp.maximum(scene.obj_h[idx], _EPS)  # (W, K)
     q_edges = _silhouette_edges([jnp.asarray(_LOOKS["profile"][:, j])[okind] for j in range(8)], jnp.abs(spr_u))
-    a = cam_h - spr_base
-    s_edges = [(a - q * (spr_h / 7.0)) / spr_z for q in q_edges]  # q >= x <=> s <= .
-    s_top = jnp.where(spr_on, a / spr_z, -_FAR)  # v >= 0
-    s_bottom = (a - spr_h) / spr_z  # v <= 1
-    top, bottom, *edges = _columns(*[x.T for x in (s_top, s_bottom, *s_edges)])  # each (K, W)
+    rise = cam_h - spr_base  # camera height above the object's base
+    s_edges = [(rise - q * (spr_h / 7.0)) / spr_z for q in q_edges]  # q(s) >= edge <=> s <= this
+    s_top = jnp.where(spr_on, rise / spr_z, -_FAR)  # v >= 0
+    s_bottom = (rise - spr_h) / spr_z  # v <= 1
+    spr_top, spr_bottom, *edges = _columns(*[x.T for x in (s_top, s_bottom, *s_edges)])
     spr_in = []
     for k in range(cam.sprites_per_column):
         odd = s <= edges[0][k][None]
         for e in edges[1:]:
             odd = odd ^ (s <= e[k][None])
-        spr_in.append((s <= top[k][None]) & (s >= bottom[k][None]) & odd)
+        spr_in.append((s <= spr_top[k][None]) & (s >= spr_bottom[k][None]) & odd)
     cands = [z_plane, z_wall, z_furn] + [jnp.where(spr_in[k], spr_z[None, :, k], jnp.inf)
                                          for k in range(cam.sprites_per_column)]
     # depth test as a running min: elementwise, where an argmin over a stacked axis
@@ -406,16 +406,16 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     furn_base = jnp.asarray(catalog.FURNITURE_MATERIALS)[scene.fmat[f_row, f_col]]  # (W, 3)
     wall_cols = _columns(wmat[:, 3], *_wall_columns(u_wall), is_cab, jnp.where(w_side == 0, 1.0, 0.78),
                          *wall_base.T, *furn_base.T, jnp.where(f_side == 0, 0.8, 0.64))
-    pattern, stripes, tile_u, panel_u, seam_u, cab_col, side, *bases, furn_side = [x[None] for x in wall_cols]
+    wall_pattern, stripes, tile_u, panel_u, seam_u, cab_col, side, *bases, furn_side = [x[None] for x in wall_cols]
     h_wall = cam_h - s * z_w[None]
     wall_shade = jnp.where(cab_col > 0, _cabinet_shade(seam_u, h_wall),
-                           _wall_shade(pattern, stripes, tile_u, panel_u, h_wall)) * side
+                           _wall_shade(wall_pattern, stripes, tile_u, panel_u, h_wall)) * side
     furn_shade = jnp.where(front, furn_side, 1.05)
 
     # Objects: the visible sprite's inputs are chosen per pixel first, so one object
-    # texture is evaluated per pixel, not one per sprite.
-    # Per sprite and column, as (K, W): gathered there directly, and the arithmetic
-    # terms materialised.
+    # texture is evaluated per pixel, not one per sprite. Its inputs per sprite and
+    # column as (K, W), the column axis contiguous: gathered in that layout (a transpose
+    # of the (W, K) ones above would be read strided), the arithmetic terms materialised.
     idx_t, okind_t = idx.T, okind.T
     pattern, freq, turn, phase, *u_terms = _object_columns(
         jnp.asarray(_LOOKS["pattern"])[okind_t], jnp.asarray(_LOOKS["pattern_freq"])[okind_t], spr_u.T,
