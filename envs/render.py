@@ -277,18 +277,18 @@ def _floor_shade(pattern, x, y):
     return _choose(pattern, [(catalog.FLOOR_PLANKS, planks), (catalog.FLOOR_TILES, tiles)], carpet)
 
 
-def _object_columns(pattern, freq, u, phase):
-    """Per-column parts of an object's texture; u (W, K) across the billboard in [-1, 1]."""
+def _object_columns(freq, u, phase):
+    """Per-column parts of an object's texture; u (K, W) across the billboard in [-1, 1]."""
     turn = phase / 6.283
     ribs = 1 - 0.2 * (_frac(u * freq * 0.5 + turn) < 0.3)
     seam_u = _line(u * 0.5 + 0.5, 0.05)
     leaf_u = jnp.floor(u * freq) * 0.618
     screen_u = jnp.abs(u) < 0.82
     rounding = 0.72 + 0.28 * jnp.sqrt(jnp.maximum(1 - u * u, 0.0))  # cylindrical shading
-    return pattern, freq, turn, phase, ribs, seam_u, leaf_u, screen_u, rounding
+    return turn, ribs, seam_u, leaf_u, screen_u, rounding
 
 
-def _object_shade(pattern, freq, turn, phase, ribs, seam_u, leaf_u, screen_u, rounding, v):
+def _object_shade(pattern, freq, phase, turn, ribs, seam_u, leaf_u, screen_u, rounding, v):
     """Texture factor of an object, v up its height in [0, 1]."""
     bands = 1 - 0.3 * (_frac(v * freq + turn) < 0.25)
     seams = 1 - 0.75 * (_line(v * freq * 0.5, 0.04) | (seam_u > 0))
@@ -357,13 +357,17 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     # Sprites: each column's silhouette edges become thresholds on the row slope s
     # (v = (cam_h - s z - base) / h falls as s grows), so the per-pixel test is a few
     # comparisons against per-column values, each (K, W): top, bottom and the edges.
-    spr_base, spr_h = scene.obj_base[idx], jnp.maximum(scene.obj_h[idx], _EPS)  # (W, K)
-    q_edges = _silhouette_edges([jnp.asarray(_LOOKS["profile"][:, j])[okind] for j in range(8)], jnp.abs(spr_u))
-    rise = cam_h - spr_base  # camera height above the object's base
-    s_edges = [(rise - q * (spr_h / 7.0)) / spr_z for q in q_edges]  # q(s) >= edge <=> s <= this
-    s_top = jnp.where(spr_on, rise / spr_z, -_FAR)  # v >= 0
-    s_bottom = (rise - spr_h) / spr_z  # v <= 1
-    spr_top, spr_bottom, *edges = _columns(*[x.T for x in (s_top, s_bottom, *s_edges)])
+    # Per sprite and column as (K, W) from here on, the column axis contiguous for the
+    # per-pixel loops that read them (gathered in that layout: a transpose would be
+    # read strided).
+    idx_t, okind_t, u_t, z_t = idx.T, okind.T, spr_u.T, spr_z.T
+    base_t, height_t = scene.obj_base[idx_t], jnp.maximum(scene.obj_h[idx_t], _EPS)
+    q_edges = _silhouette_edges([jnp.asarray(_LOOKS["profile"][:, j])[okind_t] for j in range(8)], jnp.abs(u_t))
+    rise = cam_h - base_t  # camera height above the object's base
+    s_edges = [(rise - q * (height_t / 7.0)) / z_t for q in q_edges]  # q(s) >= edge <=> s <= this
+    s_top = jnp.where(spr_on.T, rise / z_t, -_FAR)  # v >= 0
+    s_bottom = (rise - height_t) / z_t  # v <= 1
+    spr_top, spr_bottom, *edges = _columns(s_top, s_bottom, *s_edges)
     spr_in = []
     for k in range(cam.sprites_per_column):
         odd = s <= edges[0][k][None]
@@ -413,17 +417,12 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     furn_shade = jnp.where(front, furn_side, 1.05)
 
     # Objects: the visible sprite's inputs are chosen per pixel first, so one object
-    # texture is evaluated per pixel, not one per sprite. Its inputs per sprite and
-    # column as (K, W), the column axis contiguous: gathered in that layout (a transpose
-    # of the (W, K) ones above would be read strided), the arithmetic terms materialised.
-    idx_t, okind_t = idx.T, okind.T
-    pattern, freq, turn, phase, *u_terms = _object_columns(
-        jnp.asarray(_LOOKS["pattern"])[okind_t], jnp.asarray(_LOOKS["pattern_freq"])[okind_t], spr_u.T,
-        scene.obj_phase[idx_t])
-    turn, *u_terms = _columns(turn, *u_terms)
+    # texture is evaluated per pixel, not one per sprite; its column terms materialised.
+    freq, phase = jnp.asarray(_LOOKS["pattern_freq"])[okind_t], scene.obj_phase[idx_t]
+    column_terms = _columns(*_object_columns(freq, u_t, phase))
     pick = lambda a: _choose(surf, [(3 + k, a[k][None]) for k in range(1, cam.sprites_per_column)], a[0][None])
-    obj_tex = [pick(x) for x in (pattern, freq, turn, phase, *u_terms)]
-    z, base, height = pick(spr_z.T), pick(scene.obj_base[idx_t]), pick(jnp.maximum(scene.obj_h[idx_t], _EPS))
+    obj_tex = [pick(x) for x in (jnp.asarray(_LOOKS["pattern"])[okind_t], freq, phase, *column_terms)]
+    z, base, height = pick(z_t), pick(base_t), pick(height_t)
     split = pick(jnp.asarray(_LOOKS["split"])[okind_t])
     zones = [pick(scene.obj_rgb[idx_t, zone, c] * 255.0) for zone in range(2) for c in range(3)]
     v = (cam_h - s * z - base) / height

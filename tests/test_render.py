@@ -178,7 +178,7 @@ def test_silhouette_edges_give_the_profile_by_parity():
     kinds = np.repeat(np.arange(len(profiles)), 40)
     c = rng.uniform(0, 1.05, kinds.size).astype(np.float32)
     edges = jax.jit(render._silhouette_edges)([jnp.asarray(profiles[kinds, j]) for j in range(8)], jnp.asarray(c))
-    edges = np.stack([np.asarray(e) for e in edges], -1)  # (n, 1 + crossings), ascending
+    edges = np.stack([np.asarray(e) for e in edges], -1)  # (n, 1 + crossings)
     assert np.all(np.diff(edges[:, 1:], axis=-1) >= 0)  # the crossings, ascending in q
     q = np.linspace(0, 7, 701)
     width = np.stack([np.interp(q, np.arange(8), profiles[k]) for k in kinds])  # (n, q)
