@@ -40,10 +40,10 @@ LOWER_FOV_DEG = 39.5
 # resampled by footprint overlap.
 VERSION = 2
 
-# Corruptions that make several passes over float frames, and how many bytes of frames
-# `corrupt` gives each pass (see frames_per_pass): 27 frames at 224x224, 445 at 56x56.
-_MULTI_PASS = ("spatter",)
-PASS_BYTES = 16 << 20
+# Batches of up to WHOLE_BATCH_BYTES of float frames are corrupted in one pass; larger
+# ones in passes of PASS_BYTES (see frames_per_pass): 4 frames at 224x224, 69 at 56x56.
+WHOLE_BATCH_BYTES = 16 << 20
+PASS_BYTES = 5 << 19
 
 # PROTOCOL.md, per severity 1..5
 SPECKLE_C = (0.15, 0.2, 0.35, 0.45, 0.6)
@@ -81,7 +81,7 @@ def corrupt(name: str, key: jax.Array, rgb: jax.Array, severity: int = 5,
     ids = jnp.broadcast_to(jnp.asarray(scene_id, jnp.int32), lead).reshape(-1)
     fn = _FUNCS[name]
     one = lambda a: _to_uint8(fn(a[0], a[1].astype(jnp.float32) / 255.0, severity, a[2]))
-    chunk = frames_per_pass(name, rgb.shape[-3:])
+    chunk = frames_per_pass(rgb.shape[-3:], flat.shape[0])
     if chunk is None or chunk >= flat.shape[0]:
         out = jax.vmap(one)((keys, flat, ids))
     else:  # lax.map vmaps `one` over chunks of `chunk` frames (and the remainder)
@@ -89,16 +89,21 @@ def corrupt(name: str, key: jax.Array, rgb: jax.Array, severity: int = 5,
     return out.reshape(rgb.shape)
 
 
-def frames_per_pass(name: str, frame_shape: tuple[int, int, int]) -> int | None:
-    """How many frames `corrupt` processes together. Spatter makes several passes over
-    frame-sized float intermediates (its blurs, emboss and smoothing), so it takes the
-    batch in chunks of about `PASS_BYTES` of float frames: each pass then reads what the
-    last one wrote from cache rather than memory (224x224, batch 256: 1.55x faster,
-    bitwise the same). Chunking measured slower for the others (defocus's transforms
-    included), so they take the whole batch (None)."""
-    if name not in _MULTI_PASS:
+def frames_per_pass(frame_shape: tuple[int, int, int], frames: int) -> int | None:
+    """How many of `frames` frames of `frame_shape` `corrupt` processes together: all of
+    them (None) while their float copies fit in `WHOLE_BATCH_BYTES`, else chunks of about
+    `PASS_BYTES` (lax.map over vmapped chunks). A corruption's stages each read what the
+    last one wrote; a batch of 256 224x224 frames (154 MB as floats) streams each stage
+    through memory, a chunk of 4 stays in cache (224x224, batch 256: speckle 2x faster,
+    defocus 1.25x, spatter and low light 1.2-1.3x, motion blur and crack unchanged;
+    56x56, batch 1024: speckle, defocus and motion blur 1.7-2x). Small batches are
+    faster in one pass (56x56, batch 256: chunks of 69 made defocus and motion blur
+    1.5-2x slower). Each frame keeps its key, so the draws are the same either way;
+    XLA may round a fused sum differently in the two programs (tested)."""
+    nbytes = 4 * int(np.prod(frame_shape))
+    if frames * nbytes <= WHOLE_BATCH_BYTES:
         return None
-    return max(1, PASS_BYTES // (4 * int(np.prod(frame_shape))))
+    return max(1, PASS_BYTES // nbytes)
 
 
 def _to_uint8(x):

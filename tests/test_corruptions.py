@@ -245,18 +245,24 @@ def test_fixed_key_fixed_result_and_uint8(name, image):
     assert C.corrupt(name, jax.random.PRNGKey(5), batch, 3).shape == batch.shape
 
 
-def test_chunked_batches_equal_the_whole_batch(image, monkeypatch):
-    # spatter takes large batches in chunks (lax.map); 2 frames a chunk here, so 5
-    # frames make two chunks and a remainder, with leading axes (5,) and (1, 5)
+@pytest.mark.parametrize("name", ["speckle_noise", "defocus_blur", "spatter"])
+def test_chunked_batches_equal_the_whole_batch(name, image, monkeypatch):
+    # large batches go through lax.map in chunks; here 2 frames a chunk, so 5 frames
+    # make two chunks and a remainder, with leading axes (5,) and (1, 5)
     frames = jnp.stack([image, image[::-1], image[:, ::-1], 255 - image, image // 2])
-    assert C.frames_per_pass("spatter", image.shape) >= len(frames)  # one vmap by default
-    whole = np.asarray(C.corrupt("spatter", jax.random.PRNGKey(2), frames, 2))
-    monkeypatch.setattr(C, "PASS_BYTES", 2 * 4 * image.size)
-    assert C.frames_per_pass("spatter", image.shape) == 2
-    assert C.frames_per_pass("defocus_blur", image.shape) is None
-    np.testing.assert_array_equal(np.asarray(C.corrupt("spatter", jax.random.PRNGKey(2), frames, 2)), whole)
-    np.testing.assert_array_equal(np.asarray(C.corrupt("spatter", jax.random.PRNGKey(2), frames[None], 2))[0],
-                                  whole)
+    assert C.frames_per_pass(image.shape, len(frames)) is None  # one vmap by default
+    whole = np.asarray(C.corrupt(name, jax.random.PRNGKey(2), frames, 2))
+    frame_bytes = 4 * image.size
+    monkeypatch.setattr(C, "WHOLE_BATCH_BYTES", 4 * frame_bytes)
+    monkeypatch.setattr(C, "PASS_BYTES", 2 * frame_bytes)
+    assert C.frames_per_pass(image.shape, 4) is None and C.frames_per_pass(image.shape, 5) == 2
+    # the same draws; XLA may round a fused sum differently in the two programs, which
+    # can move a deterministic blur's output across a grey level (seen: 0.1% of pixels)
+    tol = 1 if name == "defocus_blur" else 0
+    for got in (C.corrupt(name, jax.random.PRNGKey(2), frames, 2),
+                C.corrupt(name, jax.random.PRNGKey(2), frames[None], 2)[0]):
+        diff = np.abs(np.asarray(got, int) - whole)
+        assert diff.max() <= tol and (diff > 0).mean() < 0.01
     assert len({f.tobytes() for f in whole}) == len(frames)  # each frame its own key
 
 
