@@ -281,11 +281,12 @@ def test_wrapper_corrupts_rgb_only_with_a_fresh_key_per_frame(objectnav):
     plain = wrappers.PoolAutoReset(objectnav, objectnav.pool)
     env = wrappers.Corrupt(plain, "speckle_noise", 5)
     key = jax.random.PRNGKey(0)
-    s_c, s_p = env.reset(key), plain.reset(jax.random.split(key, 3)[0])  # same inner episode
+    s_c, s_p = jax.jit(env.reset)(key), jax.jit(plain.reset)(jax.random.split(key, 3)[0])  # same episode
+    step_c, step_p = jax.jit(env.step), jax.jit(plain.step)  # one compile each, not op-by-op steps
     noises = []
     for action in (None, 1, 1):
         if action is not None:
-            s_c, s_p = env.step(s_c, jnp.int32(action)), plain.step(s_p, jnp.int32(action))
+            s_c, s_p = step_c(s_c, jnp.int32(action)), step_p(s_p, jnp.int32(action))
         assert np.array_equal(np.asarray(s_c.obs["depth"]), np.asarray(s_p.obs["depth"]))
         noise = np.asarray(s_c.obs["rgb"], int) - np.asarray(s_p.obs["rgb"], int)
         assert np.abs(noise).mean() > 5
