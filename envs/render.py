@@ -45,6 +45,9 @@ def _max_crossings(profiles: np.ndarray) -> int:
 
 
 _CROSSINGS = _max_crossings(_LOOKS["profile"])
+# Per object kind, as rows: the 8 profile knots, pattern frequency, pattern id, split.
+_LOOK_ROWS = np.concatenate([_LOOKS["profile"].T, _LOOKS["pattern_freq"][None],
+                             _LOOKS["pattern"][None].astype(np.float32), _LOOKS["split"][None]])
 _FAR = 1e6  # beyond any profile position q or row slope s, and finite
 # Floor materials as one int32 each: R | G << 8 | B << 16 | pattern << 24.
 _FLOOR_CODES = (catalog.FLOOR_MATERIALS.astype(np.int32) << np.array([0, 8, 16, 24], np.int32)).sum(-1).astype(np.int32)
@@ -92,7 +95,12 @@ def _at(grid: jax.Array, row: jax.Array, col: jax.Array) -> jax.Array:
     """grid[row, col] for indices already inside the (G, G) grid: one flat index and no
     negative-index wrapping (jnp's `grid[row, col]` builds a 2-component index vector
     with a wrap per component, for every pixel of the floor lookup)."""
-    return grid.reshape(-1).at[row * grid.shape[1] + col].get(mode="promise_in_bounds")
+    return _flat_at(grid, row * grid.shape[1] + col)
+
+
+def _flat_at(grid: jax.Array, index: jax.Array) -> jax.Array:
+    """grid.reshape(-1)[index] for indices already inside the grid."""
+    return grid.reshape(-1).at[index].get(mode="promise_in_bounds")
 
 
 def _silhouette_edges(knots: list[jax.Array], c: jax.Array) -> list[jax.Array]:
@@ -197,6 +205,19 @@ def _materialise(x: jax.Array) -> jax.Array:
     (optimization_barrier would say this, but the CPU pipeline drops it.)
     """
     return jnp.dot(x, jnp.eye(x.shape[-1], dtype=x.dtype), precision=jax.lax.Precision.HIGHEST)
+
+
+def _reduced(x: jax.Array) -> jax.Array:
+    """Returns x unchanged, computed by a kernel of its own: a sum over a stacked zero,
+    exact for integers (XLA does not fuse a reduction into its consumers).
+
+    For the index of a gather. XLA's CPU backend emits a gather as scalar code, and
+    with it every expression fused into the gather's loop: the floor lookup computed
+    its index (the floor point, floored and clipped) per pixel without vectors. Apart,
+    the index takes a vectorised pass and the gather only loads: env step at 64x64
+    RGB-D, batch 1024, 1.07x (alternated three times), frames bitwise the same.
+    """
+    return jnp.sum(jnp.stack([x, jnp.zeros_like(x)]), axis=0)
 
 
 def _nearest(z: jax.Array, k: int) -> tuple[jax.Array, jax.Array]:
@@ -341,7 +362,6 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     spr_on = jnp.isfinite(spr_z)  # (W, K)
     spr_z = jnp.where(spr_on, spr_z, 1.0)
     spr_u = jnp.take_along_axis(u_all, idx, 1)
-    okind = jnp.maximum(scene.obj_kind[idx], 0)  # (W, K)
 
     # --- per pixel: nearest surface
     s = ys[:, None]  # (H, 1) downward slope
@@ -360,9 +380,17 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     # Per sprite and column as (K, W) from here on, the column axis contiguous for the
     # per-pixel loops that read them (gathered in that layout: a transpose would be
     # read strided).
-    idx_t, okind_t, u_t, z_t = idx.T, okind.T, spr_u.T, spr_z.T
-    base_t, height_t = scene.obj_base[idx_t], jnp.maximum(scene.obj_h[idx_t], _EPS)
-    q_edges = _silhouette_edges([jnp.asarray(_LOOKS["profile"][:, j])[okind_t] for j in range(8)], jnp.abs(u_t))
+    idx_t, u_t, z_t = idx.T, spr_u.T, spr_z.T
+    # What the sprites need of their objects, gathered once and computed apart (see
+    # `_reduced`): fused into the per-pixel loops, these gathers made them scalar.
+    n_obj = scene.obj_kind.shape[0]
+    attrs = jnp.concatenate([jnp.asarray(_LOOK_ROWS)[:, jnp.maximum(scene.obj_kind, 0)], scene.obj_base[None],
+                             jnp.maximum(scene.obj_h, _EPS)[None], scene.obj_phase[None],
+                             (scene.obj_rgb * 255.0).reshape(n_obj, 6).T])  # (P, N)
+    per_sprite = list(_reduced(attrs[:, idx_t]))  # P arrays (K, W)
+    profile, (freq, pattern, split, base_t, height_t, phase), zone_rgb = (
+        per_sprite[:8], per_sprite[8:14], per_sprite[14:])
+    q_edges = _silhouette_edges(profile, jnp.abs(u_t))
     rise = cam_h - base_t  # camera height above the object's base
     s_edges = [(rise - q * (height_t / 7.0)) / z_t for q in q_edges]  # q(s) >= edge <=> s <= this
     s_top = jnp.where(spr_on.T, rise / z_t, -_FAR)  # v >= 0
@@ -396,7 +424,8 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     py = pos[1] + z_plane * dy[None]
     frow = jnp.clip(jnp.floor(py / cell).astype(jnp.int32), 0, g - 1)
     fcol = jnp.clip(jnp.floor(px / cell).astype(jnp.int32), 0, g - 1)
-    floor_mat = _at(jnp.asarray(_FLOOR_CODES)[scene.floor_mat], frow, fcol)  # the only per-pixel gather
+    # the only per-pixel gather, its index computed apart (see `_reduced`)
+    floor_mat = _flat_at(jnp.asarray(_FLOOR_CODES)[scene.floor_mat], _reduced(frow * g + fcol))
     floor_rgb = [((floor_mat >> (8 * c)) & 255).astype(jnp.float32) for c in range(3)]
     floor_shade = _floor_shade(floor_mat >> 24, px, py)
     ceiling = jnp.asarray(catalog.CEILING_RGB)
@@ -418,13 +447,12 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
 
     # Objects: the visible sprite's inputs are chosen per pixel first, so one object
     # texture is evaluated per pixel, not one per sprite; its column terms materialised.
-    freq, phase = jnp.asarray(_LOOKS["pattern_freq"])[okind_t], scene.obj_phase[idx_t]
     column_terms = _columns(*_object_columns(freq, u_t, phase))
     pick = lambda a: _choose(surf, [(3 + k, a[k][None]) for k in range(1, cam.sprites_per_column)], a[0][None])
-    obj_tex = [pick(x) for x in (jnp.asarray(_LOOKS["pattern"])[okind_t], freq, phase, *column_terms)]
+    obj_tex = [pick(x) for x in (pattern.astype(jnp.int32), freq, phase, *column_terms)]
     z, base, height = pick(z_t), pick(base_t), pick(height_t)
-    split = pick(jnp.asarray(_LOOKS["split"])[okind_t])
-    zones = [pick(scene.obj_rgb[idx_t, zone, c] * 255.0) for zone in range(2) for c in range(3)]
+    split = pick(split)
+    zones = [pick(x) for x in zone_rgb]  # lower zone r, g, b, then the upper one
     v = (cam_h - s * z - base) / height
     lower = v < split
     obj_shade = _object_shade(*obj_tex, v)
