@@ -29,6 +29,16 @@ def best_view(cfg, ep, cam):
     return yaws[i], frames.rgb[i]
 
 
+def all_severities(clean, seed: int, scene_id) -> dict:
+    """{name: (5, H, W, 3)}: the view under each image corruption at severities 1..5,
+    in one compiled program (op by op, or one program each, compiling dominated)."""
+    @jax.jit
+    def grid(clean, scene_id):
+        return {name: jnp.stack([corruptions.corrupt(name, jax.random.PRNGKey(seed * 10 + s), clean, s, scene_id)
+                                 for s in corruptions.SEVERITIES]) for name in corruptions.NAMES}
+    return grid(clean, scene_id)
+
+
 def main():
     p = cli.parser("show_corruptions", __doc__.splitlines()[0])
     p.add_argument("--size", type=int, default=224, help="observation side in pixels (default 224)")
@@ -41,7 +51,8 @@ def main():
     yaw, clean = best_view(cfg, ep, cfg.camera)
     narrow = envs.resolve("objectnav", preset, width=args.size, height=args.size,
                           **corruptions.env_overrides("lower_fov")).camera
-    lower = render.render(ep.scene, ep.start_pos, yaw, jnp.float32(30), narrow, cfg.scene).rgb
+    lower = jax.jit(lambda y: render.render(ep.scene, ep.start_pos, y, jnp.float32(30), narrow, cfg.scene).rgb)(yaw)
+    images = all_severities(clean, args.seed, ep.scene.scene_id)
     fig, axes = plt.subplots(len(corruptions.ALL), 6, figsize=(12, 2.1 * len(corruptions.ALL)))
     distances = {}
     for r, name in enumerate(corruptions.ALL):
@@ -49,11 +60,7 @@ def main():
         axes[r, 0].set_ylabel(name, fontsize=9)
         distances[name] = []
         for s in corruptions.SEVERITIES:
-            if name == "lower_fov":
-                img = lower
-            else:
-                img = corruptions.corrupt(name, jax.random.PRNGKey(args.seed * 10 + s), clean, s,
-                                          ep.scene.scene_id)
+            img = lower if name == "lower_fov" else images[name][s - 1]
             distances[name].append(float(np.abs(np.asarray(img, float) - np.asarray(clean, float)).mean()))
             axes[r, s].imshow(np.asarray(img))
             if r == 0:
