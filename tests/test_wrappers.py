@@ -55,17 +55,19 @@ def test_same_key_same_trajectory(batched):
 def test_flip_mirrors_the_world(objectnav):
     inner = wrappers.PoolAutoReset(objectnav, objectnav.pool)
     flipped = wrappers.Flip(inner, pointnav=False)
+    # jitted: op by op, each reset renders through hundreds of dispatched kernels
+    flipped_reset, inner_reset = jax.jit(flipped.reset), jax.jit(inner.reset)
     for key in range(20):
         rng = jax.random.PRNGKey(key)
-        f0 = flipped.reset(rng)
+        f0 = flipped_reset(rng)
         if bool(f0.info["flip"]):
             break
     k_env = jax.random.split(rng, 3)[0]
-    r0 = inner.reset(k_env)
+    r0 = inner_reset(k_env)
     assert np.array_equal(np.asarray(f0.obs["rgb"]), np.asarray(r0.obs["rgb"])[:, ::-1])
     # RotateLeft in the mirrored world is RotateRight in the real one
-    f1 = flipped.step(f0, jnp.int32(ROTATE_LEFT))
-    r1 = inner.step(r0, jnp.int32(ROTATE_RIGHT))
+    f1 = jax.jit(flipped.step)(f0, jnp.int32(ROTATE_LEFT))
+    r1 = jax.jit(inner.step)(r0, jnp.int32(ROTATE_RIGHT))
     assert float(f1.pipeline_state.yaw) == pytest.approx(float(r1.pipeline_state.yaw))
     assert np.array_equal(np.asarray(f1.obs["rgb"]), np.asarray(r1.obs["rgb"])[:, ::-1])
 
