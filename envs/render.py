@@ -208,14 +208,15 @@ def _materialise(x: jax.Array) -> jax.Array:
 
 
 def _reduced(x: jax.Array) -> jax.Array:
-    """Returns x unchanged, computed by a kernel of its own: a sum over a stacked zero,
-    exact for integers (XLA does not fuse a reduction into its consumers).
+    """Returns x unchanged, computed by a kernel of its own: a sum over a stacked zero
+    (XLA does not fuse a reduction into its consumers), exact (a float -0.0 becomes 0.0).
 
-    For the index of a gather. XLA's CPU backend emits a gather as scalar code, and
-    with it every expression fused into the gather's loop: the floor lookup computed
-    its index (the floor point, floored and clipped) per pixel without vectors. Apart,
-    the index takes a vectorised pass and the gather only loads: env step at 64x64
-    RGB-D, batch 1024, 1.07x (alternated three times), frames bitwise the same.
+    For gathers: XLA's CPU backend emits a gather as scalar code, and with it every
+    expression fused into the gather's loop. The floor lookup computed its index (the
+    floor point, floored and clipped) per pixel without vectors; apart, the index takes
+    a vectorised pass and the gather only loads. Gathered values read by per-pixel
+    loops go the other way: gathered apart, so those loops stay vectorised. Each 1.07x
+    on the env step at 64x64 RGB-D, batch 1024 (alternated), frames bitwise the same.
     """
     return jnp.sum(jnp.stack([x, jnp.zeros_like(x)]), axis=0)
 
