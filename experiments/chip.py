@@ -102,10 +102,11 @@ def observations(cfg: config.AgentConfig, preset: str, batch: int, repeats: int)
 def calibrated_core(log=print) -> tuple[core.CoreConfig, dict]:
     """The core fitted on the paper-preset SSE (dense mode needs shapes only)."""
     cfg = config.resolve("spikingnav", "objectnav", "paper")
-    variables = agents.init_params(cfg, jax.random.PRNGKey(0))
+    # shapes only: initialising and running the paper-size SSE op by op took ~20 s
+    variables = jax.eval_shape(lambda: agents.init_params(cfg, jax.random.PRNGKey(0)))
     rgb, goal = agents.dummy_inputs(cfg, 1)
     batch = core.PAPER["batch"]  # weights are streamed once per batch: calibrate at the paper's
-    layers = graph.scale_batch(graph.inventory(sse_fn(cfg), variables, rgb, goal), batch)
+    layers = graph.scale_batch(graph.inventory(sse_fn(cfg), variables, rgb, goal, values=False), batch)
     fitted = core.calibrate(layers, core.PRESETS["thruster_v2"], batch=batch)
     check = core.estimate(layers, fitted, "dense", batch)
     log(f"calibration on the paper-preset SSE: efficiency {fitted.efficiency:.4f}, "

@@ -1,12 +1,17 @@
 """The layer inventory of a jitted function, read from its jaxpr, with exact activity.
 
     layers = graph.inventory(fn, *args)      # evaluates fn's jaxpr on args, layer by layer
+    static = graph.inventory(fn, *args, values=False)  # shapes only: what dense mode needs
 
 The jaxpr is interpreted equation by equation (recursing into `scan` bodies, which run
 `length` times, `jit`/`pjit` calls, `custom_vjp`/`custom_jvp` calls and the taken branch
 of `cond`), so each layer's counts are both the static ones (shapes, dense MACs, bytes)
 and the measured ones on these inputs (how many of its inputs were nonzero, and whether
-every input was a binary spike): exact integer counts, not estimates.
+every input was a binary spike): exact integer counts, not estimates. With
+`values=False` nothing is evaluated: the walk reads the shapes the jaxpr carries (args
+may be `jax.ShapeDtypeStruct`s), so the static counts come in a fraction of the time and
+the activity fields are unknown (NaN; `binary` False). A `cond` or `while`, whose path
+depends on values, is then refused.
 
 Layers (`Layer.kind`):
 - "conv" (`conv_general_dilated`) and "matmul" (`dot_general`): MACs = output elements x
@@ -62,20 +67,24 @@ class Layer:
 
 @dataclass
 class _Recorder:
+    values: bool  # False: invals and outs are avals (shapes only)
     layers: dict = field(default_factory=dict)  # key -> Layer, in first-seen order
 
     def record(self, key, make, invals, out, macs, valid_macs=None):
         layer = self.layers.get(key)
         if layer is None:
             layer = self.layers[key] = make()
-        x = np.asarray(invals[0])
-        o = np.asarray(out)
         layer.count += 1
         layer.macs += float(macs)
         layer.valid_macs += float(macs if valid_macs is None else valid_macs)
-        layer.inputs += x.size
+        layer.inputs += float(np.prod(invals[0].shape))
+        layer.outputs += float(np.prod(out.shape))
+        if not self.values:
+            layer.nonzero = layer.outputs_nonzero = float("nan")
+            layer.binary = False
+            return
+        x, o = np.asarray(invals[0]), np.asarray(out)
         layer.nonzero += float(np.count_nonzero(x))
-        layer.outputs += o.size
         layer.outputs_nonzero += float(np.count_nonzero(o))
         layer.binary &= bool(np.all((x == 0) | (x == 1)))
 
@@ -157,6 +166,8 @@ def _eval(jaxpr, consts, args, rec: _Recorder, prefix: tuple, in_neuron_scan: bo
     env = {}
 
     def read(v):
+        if not rec.values:
+            return v.aval
         return v.val if isinstance(v, jcore.Literal) else env[v]
 
     for var, val in zip(jaxpr.constvars, consts):
@@ -190,11 +201,17 @@ def _eval(jaxpr, consts, args, rec: _Recorder, prefix: tuple, in_neuron_scan: bo
             rec.record(key, lambda: Layer(_name(scope, eqn, "neuron"), "neuron", x.shape, eqn.outvars[0].aval.shape,
                                           in_bytes=_nbytes(x), out_bytes=_nbytes(eqn.outvars[0].aval)),
                        invals, outs[0], np.prod(x.shape))
+        elif prim in ("cond", "while") and not rec.values:
+            raise ValueError(f"inventory(values=False): a {prim} at {_name(scope, eqn, prim)} takes "
+                             "its path from values; use values=True")
         elif prim == "cond":
             branch = eqn.params["branches"][int(np.asarray(invals[0]))]
             outs = _eval(branch.jaxpr, branch.consts, invals[1:], rec, key, in_neuron_scan, _scope(scope, eqn))
         elif prim == "while":
             outs = _while(eqn, invals, rec, key, in_neuron_scan, _scope(scope, eqn))
+        elif not rec.values:
+            outs = [v.aval for v in eqn.outvars]
+            _record_leaf(eqn, invals, outs[0], rec, key, in_neuron_scan, scope)
         else:
             outs = eqn.primitive.bind(*invals, **eqn.params)
             outs = outs if eqn.primitive.multiple_results else [outs]
@@ -233,6 +250,10 @@ def _scan(eqn, invals, rec, key, in_neuron_scan, scope):
     nc, ncarry = p["num_consts"], p["num_carry"]
     consts, carry, xs = invals[:nc], invals[nc:nc + ncarry], invals[nc + ncarry:]
     neuron = in_neuron_scan or _contains_neuron(body)
+    if not rec.values:  # the body's avals are every iteration's
+        for _ in range(p["length"]):
+            _eval(body, body_consts, [], rec, key, neuron, scope)
+        return [v.aval for v in eqn.outvars]
     ys = []
     order = range(p["length"])[::-1] if p["reverse"] else range(p["length"])
     for t in order:
@@ -265,10 +286,11 @@ def scale_batch(layers: list[Layer], factor: int) -> list[Layer]:
     return [dataclasses.replace(l, **{f: getattr(l, f) * factor for f in grow}) for l in layers]
 
 
-def inventory(fn, *args) -> list[Layer]:
-    """Traces fn(*args), then evaluates its jaxpr on args, recording every layer."""
+def inventory(fn, *args, values: bool = True) -> list[Layer]:
+    """Traces fn(*args), then evaluates its jaxpr on args, recording every layer; with
+    values=False, walks it on shapes only (see the module's docstring)."""
     closed = jax.make_jaxpr(fn)(*args)
-    rec = _Recorder()
+    rec = _Recorder(values)
     _eval(closed.jaxpr, closed.consts, jax.tree.leaves(args), rec, (), False)
     return list(rec.layers.values())
 

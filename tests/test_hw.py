@@ -70,6 +70,27 @@ def test_a_scans_length_multiplies_its_counts():
     assert mm.count == 5 and mm.macs == 5 * 2 * 3 * 4 and mm.inputs == 5 * 6
 
 
+STATIC = ("name", "kind", "in_shape", "out_shape", "weight_shape", "count", "macs", "valid_macs", "inputs",
+          "outputs", "weight_bytes", "in_bytes", "out_bytes")
+
+
+def test_a_shapes_only_walk_gives_the_same_static_counts(tiny):
+    params, x = tiny
+    xs = jnp.stack([x, 1 - x, x])  # three steps of a scan over the tiny net
+    looped = lambda p, xs: jax.lax.scan(lambda c, x: (c, tiny_net(p, x)), 0.0, xs)[1]
+    for fn, args in ((tiny_net, (params, x)), (looped, (params, xs))):
+        full = graph.inventory(fn, *args)
+        shapes = jax.tree.map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype), args)
+        static = graph.inventory(fn, *shapes, values=False)
+        assert [[getattr(l, f) for f in STATIC] for l in static] == [[getattr(l, f) for f in STATIC] for l in full]
+        assert all(np.isnan(l.nonzero) and not l.binary for l in static)
+    assert graph.inventory(looped, params, xs, values=False)[0].count == 3
+    c = core.PRESETS["thruster_v2"]
+    assert core.estimate(static, c, "dense", 2)["cycles_per_sample"] == core.estimate(full, c, "dense", 2)["cycles_per_sample"]
+    with pytest.raises(ValueError, match="values=True"):
+        graph.inventory(lambda x: jax.lax.while_loop(lambda v: v.sum() < 10, lambda v: v + 1, x), x, values=False)
+
+
 def test_dense_flops_agree_with_xla_on_the_smoke_sse():
     from experiments.chip import sse_fn
     from spikenav_jax import agents, config
