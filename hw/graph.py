@@ -77,8 +77,8 @@ class _Recorder:
         layer.count += 1
         layer.macs += float(macs)
         layer.valid_macs += float(macs if valid_macs is None else valid_macs)
-        layer.inputs += float(np.prod(invals[0].shape))
-        layer.outputs += float(np.prod(out.shape))
+        layer.inputs += float(np.prod(np.shape(invals[0])))
+        layer.outputs += float(np.prod(np.shape(out)))
         if not self.values:
             layer.nonzero = layer.outputs_nonzero = float("nan")
             layer.binary = False
