@@ -13,6 +13,7 @@ line printed per model says which).
 """
 from __future__ import annotations
 
+import functools
 import json
 
 import jax
@@ -28,12 +29,17 @@ PAPER = {"spikingnav": {"params_m": 12.1, "gflops": 0.97}, "annnav": {"params_m"
 
 def observations(cfg, batch: int):
     """`batch` rendered val-set start views at the backbone's input size, with goals."""
-    size = cfg.backbone.input_size
-    env_cfg = envs.resolve(cfg.task, "smoke" if size < 56 else "cpu", width=size, height=size)
+    return _views(cfg.task, cfg.backbone.input_size, batch)
+
+
+@functools.lru_cache(maxsize=None)  # the variants share their inputs: render them once
+def _views(task: str, size: int, batch: int):
+    env_cfg = envs.resolve(task, "smoke" if size < 56 else "cpu", width=size, height=size)
     pool = episodes.eval_set(env_cfg, "val")
     ep = episodes.take(pool, jnp.arange(batch) * 7 % episodes.pool_size(pool))
-    draw = jax.vmap(lambda sc, p, y: render.render(sc, p, y, jnp.float32(30.0), env_cfg.camera, env_cfg.scene).rgb)
-    goal = ep.goal_cat if cfg.task == "objectnav" else jnp.stack([ep.shortest, ep.start_yaw * 0], -1)
+    # jitted: op by op, the render took 19 s here (one compile per primitive), 2 s compiled whole
+    draw = jax.jit(jax.vmap(lambda sc, p, y: render.render(sc, p, y, jnp.float32(30.0), env_cfg.camera, env_cfg.scene).rgb))
+    goal = ep.goal_cat if task == "objectnav" else jnp.stack([ep.shortest, ep.start_yaw * 0], -1)
     return draw(ep.scene, ep.start_pos, ep.start_yaw), goal
 
 
