@@ -1,6 +1,13 @@
 """Shared, session-scoped fixtures: smoke configs and their compiled step functions."""
 from __future__ import annotations
 
+import os
+
+# The tests run tiny configs, where XLA's compiles take far longer than the programs
+# run: without LLVM's optimisation passes the suite takes about two thirds of the
+# time. Set before jax starts, so the commands the tests launch inherit it too.
+os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
+
 import jax
 import numpy as np
 import pytest

@@ -164,7 +164,8 @@ SHARDED = textwrap.dedent("""
 def test_sharded_over_two_devices_equals_one_device():
     """The agent batch split over 2 devices, and a 2-point grid split a point a device,
     give one device's result (to float tolerance)."""
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
+    env = dict(os.environ, XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2",
+               JAX_PLATFORMS="cpu")
     root = Path(__file__).resolve().parents[1]
     r = subprocess.run([sys.executable, "-c", SHARDED], capture_output=True, text=True, cwd=root,
                        env=env, timeout=600)
