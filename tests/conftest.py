@@ -4,8 +4,8 @@ from __future__ import annotations
 import os
 
 # The tests run tiny configs, where XLA's compiles take far longer than the programs
-# run: without LLVM's optimisation passes the suite takes about two thirds of the
-# time. Set before jax starts, so the commands the tests launch inherit it too.
+# run: without LLVM's optimisation passes the smoke main job took 55 s instead of 83.
+# Set before jax starts, so the commands the tests launch inherit it too.
 os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
 
 import jax
