@@ -84,9 +84,41 @@ def corrupt(name: str, key: jax.Array, rgb: jax.Array, severity: int = 5,
     chunk = frames_per_pass(rgb.shape[-3:], flat.shape[0])
     if chunk is None or chunk >= flat.shape[0]:
         out = jax.vmap(one)((keys, flat, ids))
-    else:  # lax.map vmaps `one` over chunks of `chunk` frames (and the remainder)
-        out = jax.lax.map(one, (keys, flat, ids), batch_size=chunk)
+    else:
+        out = _in_passes(one, (keys, flat, ids), chunk, streams_per_pass(name, rgb.shape[-3:], severity))
     return out.reshape(rgb.shape)
+
+
+def streams_per_pass(name: str, frame_shape: tuple[int, int, int], severity: int) -> int:
+    """How many independent chunks a pass of `corrupt` holds: 2 for the defocus blur
+    where its kernel takes the FFT path (XLA's CPU FFT runs on one thread; two
+    independent chunks let XLA run two transforms at once, one a core: 224x224,
+    batch 256, 1.21-1.26x faster, alternated), else 1 (XLA already splits the other
+    loops over the cores; two chunks made speckle and spatter 2x slower)."""
+    if name != "defocus_blur":
+        return 1
+    return 2 if np.count_nonzero(_defocus_taps(*frame_shape[:2], severity)) > _SHIFT_ADD_TAPS else 1
+
+
+def _in_passes(fn, xs, chunk: int, streams: int):
+    """vmap(fn) over the leading axis of the pytree xs, in lax.map passes of `streams`
+    independent vmaps of `chunk` items each (the remainder in passes of one)."""
+    n = jax.tree.leaves(xs)[0].shape[0]
+    per = chunk * streams
+    full = n // per
+    if streams == 1 or full == 0:
+        return jax.lax.map(fn, xs, batch_size=chunk)
+
+    def one_pass(a):
+        return jnp.concatenate([jax.vmap(fn)(jax.tree.map(lambda x: x[i * chunk:(i + 1) * chunk], a))
+                                for i in range(streams)])
+
+    head = jax.lax.map(one_pass, jax.tree.map(lambda x: x[:full * per].reshape((full, per) + x.shape[1:]), xs))
+    head = head.reshape((full * per,) + head.shape[2:])
+    if full * per == n:
+        return head
+    rest = jax.lax.map(fn, jax.tree.map(lambda x: x[full * per:], xs), batch_size=chunk)
+    return jnp.concatenate([head, rest])
 
 
 def frames_per_pass(frame_shape: tuple[int, int, int], frames: int) -> int | None:
@@ -318,10 +350,13 @@ def _speckle(key, x, severity, _):
     return x + x * SPECKLE_C[severity - 1] * fast_normal(key, x.shape)
 
 
+def _defocus_taps(h: int, w: int, severity: int) -> np.ndarray:
+    """The defocus kernel on the pixels of an h x w observation."""
+    return _resample_kernel(defocus_kernel(*DEFOCUS[severity - 1]), *_scales(h, w))
+
+
 def _defocus(key, x, severity, _):
-    sy, sx = _scales(*x.shape[:2])
-    k = _resample_kernel(defocus_kernel(*DEFOCUS[severity - 1]), sy, sx)
-    return _conv2d(x, k, "reflect")
+    return _conv2d(x, _defocus_taps(*x.shape[:2], severity), "reflect")
 
 
 def motion_taps(radius: int, sigma: float, scale: float) -> np.ndarray:

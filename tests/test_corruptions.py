@@ -245,10 +245,15 @@ def test_fixed_key_fixed_result_and_uint8(name, image):
     assert C.corrupt(name, jax.random.PRNGKey(5), batch, 3).shape == batch.shape
 
 
-@pytest.mark.parametrize("name", ["speckle_noise", "defocus_blur", "spatter"])
-def test_chunked_batches_equal_the_whole_batch(name, image, monkeypatch):
+@pytest.mark.parametrize("name, fft", [("speckle_noise", False), ("defocus_blur", False), ("defocus_blur", True),
+                                       ("spatter", False)])
+def test_chunked_batches_equal_the_whole_batch(name, fft, image, monkeypatch):
     # large batches go through lax.map in chunks; here 2 frames a chunk, so 5 frames
-    # make two chunks and a remainder, with leading axes (5,) and (1, 5)
+    # make two chunks and a remainder, with leading axes (5,) and (1, 5); on the FFT
+    # path the defocus blur takes two chunks a pass: one pass of 4 frames, then 1
+    if fft:
+        monkeypatch.setattr(C, "_SHIFT_ADD_TAPS", 0)
+    assert C.streams_per_pass(name, image.shape, 2) == (2 if fft else 1)
     frames = jnp.stack([image, image[::-1], image[:, ::-1], 255 - image, image // 2])
     assert C.frames_per_pass(image.shape, len(frames)) is None  # one vmap by default
     whole = np.asarray(C.corrupt(name, jax.random.PRNGKey(2), frames, 2))
