@@ -41,7 +41,8 @@ LOWER_FOV_DEG = 39.5
 VERSION = 2
 
 # Batches of up to WHOLE_BATCH_BYTES of float frames are corrupted in one pass; larger
-# ones in passes of PASS_BYTES (see frames_per_pass): 4 frames at 224x224, 69 at 56x56.
+# ones in chunks of PASS_BYTES (see frames_per_pass): 4 frames at 224x224, 69 at 56x56,
+# one chunk a pass, or two for the FFT-path defocus blur (see streams_per_pass).
 WHOLE_BATCH_BYTES = 16 << 20
 PASS_BYTES = 5 << 19
 
