@@ -94,7 +94,7 @@ def streams_per_pass(name: str, frame_shape: tuple[int, int, int], severity: int
     """How many independent chunks a pass of `corrupt` holds: 2 for the defocus blur
     where its kernel takes the FFT path (XLA's CPU FFT runs on one thread; two
     independent chunks let XLA run two transforms at once, one a core: 224x224,
-    batch 256, 1.21-1.26x faster, alternated), else 1 (XLA already splits the other
+    batch 256, 1.2-1.3x faster, alternated), else 1 (XLA already splits the other
     loops over the cores; two chunks made speckle and spatter 2x slower)."""
     if name != "defocus_blur":
         return 1
