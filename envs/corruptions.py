@@ -98,7 +98,7 @@ def streams_per_pass(name: str, frame_shape: tuple[int, int, int], severity: int
     loops over the cores; two chunks made speckle and spatter 2x slower)."""
     if name != "defocus_blur":
         return 1
-    return 2 if np.count_nonzero(_defocus_taps(*frame_shape[:2], severity)) > _SHIFT_ADD_TAPS else 1
+    return 2 if _takes_fft(_defocus_taps(*frame_shape[:2], severity)) else 1
 
 
 def _in_passes(fn, xs, chunk: int, streams: int):
@@ -201,7 +201,7 @@ def _conv2d(x: jax.Array, k: np.ndarray, mode: str) -> jax.Array:
 
     Small kernels as a sum of shifted copies (one fused loop; XLA's CPU depthwise
     convolution is several times slower); large ones by `_conv2d_rows_fft`."""
-    if np.count_nonzero(k) > _SHIFT_ADD_TAPS:
+    if _takes_fft(k):
         return _conv2d_rows_fft(x, k, mode)
     ry, rx = k.shape[0] // 2, k.shape[1] // 2
     h, w = x.shape[:2]
@@ -304,6 +304,11 @@ def _fft_size(n: int) -> int:
 
 
 _SHIFT_ADD_TAPS = 49
+
+
+def _takes_fft(k: np.ndarray) -> bool:
+    """Whether `_conv2d` convolves with kernel k by `_conv2d_rows_fft`."""
+    return np.count_nonzero(k) > _SHIFT_ADD_TAPS
 
 
 def _gaussian_blur(x: jax.Array, sy: float, sx: float) -> jax.Array:
