@@ -1,6 +1,7 @@
 """Benchmarks: speed and memory, measured, never asserted in tests.
 
     python -m experiments.bench env --json        # batched env step, several batch sizes
+    python -m experiments.bench env --parts       # ... and the render alone, beside it
     python -m experiments.bench corruptions       # each corruption beside the render, per frame
     python -m experiments.bench models            # encoder forward frames/s vs the measured peak
     python -m experiments.bench train --json      # PPO end to end: env steps/s, time split, memory
@@ -56,17 +57,50 @@ def time_env(cfg, batch: int, steps: int, min_seconds: float) -> dict:
     by_agent, replicated = shardings()  # data parallel: agents split across devices
     pool = jax.device_put(pool, replicated)
     state = jax.device_put(jax.jit(env0.reset)(jax.random.split(jax.random.PRNGKey(0), batch)), by_agent)
+    timed = _timed(run, (pool, state), (replicated, by_agent), batch * steps, min_seconds)
+    return {"batch": batch, **timed, "steps_per_call": steps}
+
+
+def time_render(cfg, batch: int, steps: int, min_seconds: float) -> dict:
+    """The render alone, as the env step calls it (`NavEnv.observe`, vmapped over the
+    agents), `steps` times per call: each agent at its episode's start, turned 0.1 rad
+    further each time so that no two renders are the same computation. Rows as
+    `time_env`'s, "steps" being frames."""
+    base = envs.NavEnv(cfg, pool=None)
+    env0 = wrappers.training_env(base, envs.train_pool(cfg), flip=False)
+    state = jax.jit(env0.reset)(jax.random.split(jax.random.PRNGKey(0), batch))
+
+    def run(nav, obs, key):
+        def body(obs, turn):
+            obs, _ = jax.vmap(base.observe)(nav.replace(yaw=nav.yaw + turn))
+            return obs, None
+
+        obs, _ = jax.lax.scan(body, obs, 0.1 * jnp.arange(1, steps + 1, dtype=jnp.float32))
+        return obs, key  # the same signature as time_env's run
+
+    by_agent, _ = shardings()
+    args = jax.device_put((state.pipeline_state, state.obs), by_agent)
+    return {"batch": batch, **_timed(run, args, (by_agent, by_agent), batch * steps, min_seconds),
+            "steps_per_call": steps}
+
+
+def _timed(run, args: tuple, shardings_in: tuple, steps_per_call: int, min_seconds: float) -> dict:
+    """Compiles run(*args, key) -> (new args[-1], value), args placed by shardings_in,
+    the last one donated and carried from call to call, and times it for at least
+    min_seconds after one warm-up call (compile time apart)."""
+    _, replicated = shardings()
+    head, carried = args[:-1], args[-1]
     t0 = time.perf_counter()
-    compiled = jax.jit(run, donate_argnums=1, in_shardings=(replicated, by_agent, replicated),
-                       out_shardings=(by_agent, replicated)).lower(pool, state, jax.random.PRNGKey(1)).compile()
+    compiled = jax.jit(run, donate_argnums=len(args) - 1, in_shardings=(*shardings_in, replicated),
+                       out_shardings=(shardings_in[-1], replicated)).lower(*args, jax.random.PRNGKey(1)).compile()
     compile_s = time.perf_counter() - t0
     mem = compiled.memory_analysis()
-    state, _ = compiled(pool, state, jax.random.PRNGKey(1))  # warm-up
-    jax.block_until_ready(state)
+    carried, _ = compiled(*head, carried, jax.random.PRNGKey(1))  # warm-up
+    jax.block_until_ready(carried)
     calls, t0 = 0, time.perf_counter()
     while True:
-        state, r = compiled(pool, state, jax.random.PRNGKey(2 + calls))
-        jax.block_until_ready(r)
+        carried, r = compiled(*head, carried, jax.random.PRNGKey(2 + calls))
+        jax.block_until_ready((carried, r))
         calls += 1
         if time.perf_counter() - t0 >= min_seconds:
             break
@@ -74,28 +108,37 @@ def time_env(cfg, batch: int, steps: int, min_seconds: float) -> dict:
     xla_mb = None
     if mem is not None:
         xla_mb = (mem.temp_size_in_bytes + mem.argument_size_in_bytes + mem.output_size_in_bytes) / 2**20
-    return {"batch": batch, "steps_per_s": batch * steps * calls / wall, "compile_s": compile_s,
-            "xla_memory_mb": xla_mb, "seconds": wall, "calls": calls, "steps_per_call": steps}
+    return {"steps_per_s": steps_per_call * calls / wall, "compile_s": compile_s,
+            "xla_memory_mb": xla_mb, "seconds": wall, "calls": calls}
 
 
 def bench_env(args, preset: str) -> dict:
+    """The batched env step at 64x64 RGB-D and 224x224 RGB; with --parts, also the
+    render alone (`time_render`) at each setting, and so what the rest of the step
+    (dynamics, reward, auto-reset) costs: the step's time less the render's."""
     settings = {
         "rgbd_64": dict(width=64, height=64, depth=True),
         "rgb_224": dict(width=224, height=224, depth=False),
     }
+    for batch in args.batches:
+        if batch % len(jax.devices()):
+            raise cli.UsageError(f"--batches: {batch} is not divisible by {len(jax.devices())} devices")
     results = {"task": args.task, "preset": preset, "devices": len(jax.devices()), "runs": []}
     for name, over in settings.items():
         cfg = envs.resolve(args.task, preset, **over)
         for batch in args.batches:
-            if batch % len(jax.devices()):
-                raise cli.UsageError(f"--batches: {batch} is not divisible by {len(jax.devices())} devices")
             steps = max(1, min(args.steps, 16384 // batch))  # keep a call to ~16k frames
             row = {"setting": name, **time_env(cfg, batch, steps, args.seconds)}
+            line = (f"  {name:8s} batch {batch:5d}: {row['steps_per_s']:10.0f} env steps/s  "
+                    f"(compile {row['compile_s']:.1f} s, XLA {row['xla_memory_mb'] or 0:.0f} MB")
+            if args.parts:
+                row["render"] = time_render(cfg, batch, steps, args.seconds)
+                step_ms, render_ms = (1e3 * batch / r["steps_per_s"] for r in (row, row["render"]))
+                row["ms_per_batch_step"] = {"step": step_ms, "render": render_ms, "rest": step_ms - render_ms}
+                line += f"; a step of the batch {step_ms:.1f} ms, the render alone {render_ms:.1f} ms"
             row["peak_rss_mb"] = _peak_rss_mb()
             results["runs"].append(row)
-            print(f"  {name:8s} batch {batch:5d}: {row['steps_per_s']:10.0f} env steps/s  "
-                  f"(compile {row['compile_s']:.1f} s, XLA {row['xla_memory_mb'] or 0:.0f} MB, "
-                  f"peak RSS {row['peak_rss_mb']:.0f} MB)", flush=True)
+            print(line + f", peak RSS {row['peak_rss_mb']:.0f} MB)", flush=True)
     return results
 
 
@@ -373,6 +416,7 @@ def main():
     p.add_argument("--seconds", type=float, default=3.0, help="time each setting at least this long")
     p.add_argument("--points", type=int, default=4, help="sweep: grid points")
     p.add_argument("--updates", type=int, default=2, help="sweep: PPO updates a point")
+    p.add_argument("--parts", action="store_true", help="env: also time the render alone")
     args = p.parse_args()
     if any(b < 1 for b in args.batches) or args.steps < 1 or args.seconds <= 0:
         raise cli.UsageError("--batches and --steps must be >= 1, --seconds > 0")

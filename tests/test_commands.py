@@ -8,9 +8,9 @@ import pytest
 from tests.conftest import refused
 
 
-def run(*args, cwd):
+def run(*args, cwd, env=None):
     return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, cwd=cwd,
-                          timeout=600)
+                          timeout=600, env=env)
 
 
 @pytest.fixture(scope="module")
@@ -51,6 +51,17 @@ def test_bad_input_exits_2_with_one_line(root, tmp_path, args, words):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and words in lines[0], r.stderr
     assert not (tmp_path / "x").exists()  # nothing half-written
+
+
+def test_bench_refuses_a_batch_the_devices_cannot_split_before_timing_any(root):
+    import os
+    flags = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
+    r = run("experiments.bench", "env", "--preset", "smoke", "--batches", "2", "3", cwd=root,
+            env={**os.environ, "XLA_FLAGS": flags})
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert lines == ["error: --batches: 3 is not divisible by 2 devices"], r.stderr
+    assert "steps/s" not in r.stdout  # refused before batch 2 was timed
 
 
 @pytest.mark.parametrize("args, words", [
