@@ -3,10 +3,17 @@ from __future__ import annotations
 
 import os
 
+
+def with_xla_flag(flag: str, **extra: str) -> dict:
+    """This process's environment with `flag` appended to XLA_FLAGS (and `extra` set):
+    for subprocesses, which then keep the flags below too."""
+    return {**os.environ, "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {flag}".strip(), **extra}
+
+
 # The tests run tiny configs, where XLA's compiles take far longer than the programs
 # run: without LLVM's optimisation passes the smoke main job took 55 s instead of 83.
 # Set before jax starts, so the commands the tests launch inherit it too.
-os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
+os.environ["XLA_FLAGS"] = with_xla_flag("--xla_backend_optimization_level=0")["XLA_FLAGS"]
 
 import jax
 import numpy as np

@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from tests.conftest import refused
+from tests.conftest import refused, with_xla_flag
 
 
 def run(*args, cwd, env=None):
@@ -54,10 +54,8 @@ def test_bad_input_exits_2_with_one_line(root, tmp_path, args, words):
 
 
 def test_bench_refuses_a_batch_the_devices_cannot_split_before_timing_any(root):
-    import os
-    flags = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
     r = run("experiments.bench", "env", "--preset", "smoke", "--batches", "2", "3", cwd=root,
-            env={**os.environ, "XLA_FLAGS": flags})
+            env=with_xla_flag("--xla_force_host_platform_device_count=2"))
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert lines == ["error: --batches: 3 is not divisible by 2 devices"], r.stderr

@@ -1,6 +1,5 @@
 """The training loop: resume equals uninterrupted (bitwise), determinism, refused
 checkpoints, the divergence guard, and data-parallel sharding over two devices."""
-import os
 import subprocess
 import sys
 import textwrap
@@ -12,6 +11,7 @@ import pytest
 
 import envs
 from spikenav_jax import checkpoints, config, ppo, training
+from tests.conftest import with_xla_flag
 
 
 @pytest.fixture(scope="module")
@@ -164,8 +164,7 @@ SHARDED = textwrap.dedent("""
 def test_sharded_over_two_devices_equals_one_device():
     """The agent batch split over 2 devices, and a 2-point grid split a point a device,
     give one device's result (to float tolerance)."""
-    env = dict(os.environ, XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2",
-               JAX_PLATFORMS="cpu")
+    env = with_xla_flag("--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
     root = Path(__file__).resolve().parents[1]
     r = subprocess.run([sys.executable, "-c", SHARDED], capture_output=True, text=True, cwd=root,
                        env=env, timeout=600)
