@@ -11,6 +11,8 @@ time in one episode, per corruption).
 """
 from __future__ import annotations
 
+import functools
+
 import jax
 import numpy as np
 
@@ -38,7 +40,8 @@ def main():
     eval_cfg = evaluate.PRESETS[preset]
     pool = evaluate.subset(eval_set(trained.env_cfg, "val"), eval_cfg.episodes_per_scene)
     core, heads = trained.params["core"], trained.params["heads"]["actor"]["kernel"]
-    pairs = jax.jit(jax.vmap(robustness.paired_run, in_axes=(None, None, None, 1, 1, None, None), out_axes=1))
+    paired = functools.partial(robustness.paired_run, floor=trained.agent_cfg.membrane_floor)
+    pairs = jax.jit(jax.vmap(paired, in_axes=(None, None, None, 1, 1, None, None), out_axes=1))
 
     table, traces = {}, {}
     for cond in args.corruptions:

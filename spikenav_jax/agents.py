@@ -50,7 +50,7 @@ class Agent(nn.Module):
         c = self.cfg
         self.encoder = Encoder(c)
         if c.core == "spn":
-            self.core = SPN(c.hidden, c.surrogate, c.alpha)
+            self.core = SPN(c.hidden, c.surrogate, c.alpha, c.membrane_floor)
         elif c.core == "lif_gru":
             self.core = LIFGRU(c.hidden, c.surrogate, c.alpha)
         else:

@@ -47,6 +47,9 @@ class AgentConfig:
     hidden: int = 512  # recurrent state size (GRU and SPN)
     leak: float = 0.5  # the SPN's lambda, in (0, 1)
     threshold: float = 1.0  # the SPN's theta, > 0
+    # the SPN's membrane never goes below -membrane_floor * threshold (spn.py says why);
+    # None: unbounded below, the paper's equations as written
+    membrane_floor: float | None = 1.0
     surrogate: str = "atan"
     alpha: float = DEFAULT_ALPHA["atan"]
     compress: tuple[int, int] = (128, 32)  # compressor channels: D_z = 32
@@ -88,6 +91,7 @@ def check(cfg: AgentConfig) -> AgentConfig:
         (cfg.task in ("pointnav", "objectnav"), "task", "pointnav or objectnav"),
         (0 < cfg.leak < 1, "leak", "in (0, 1)"),
         (cfg.threshold > 0, "threshold", "> 0"),
+        (cfg.membrane_floor is None or cfg.membrane_floor > 0, "membrane_floor", "> 0 or None"),
         (0 < cfg.backbone_leak < 1, "backbone_leak", "in (0, 1)"),
         (cfg.backbone_threshold > 0, "backbone_threshold", "> 0"),
         (cfg.surrogate in SURROGATES, "surrogate", f"one of {SURROGATES}"),

@@ -55,11 +55,17 @@ spike.defvjp(_spike_fwd, _spike_bwd)
 
 
 def lif_step(u_prev: jax.Array, current: jax.Array, leak, threshold, kind: str = "atan",
-             alpha: float = 2.0) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """One LIF update. Returns (v, s, u): pre-reset potential, spikes, post-reset state."""
+             alpha: float = 2.0, floor=None) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """One LIF update. Returns (v, s, u): pre-reset potential, spikes, post-reset state.
+
+    `floor` (None: none, the equations as written) is a lower bound on the post-reset
+    state, u = max(v, floor) (1 - s): spikes are judged on v, so it changes no spike of
+    this step; it keeps a potential driven down step after step from growing without
+    bound (neuromorphic chips bound the membrane the same way)."""
     v = leak * u_prev + current
     s = spike(v - threshold, kind, alpha)
-    return v, s, v * (1 - s)
+    kept = v if floor is None else jnp.maximum(v, floor)
+    return v, s, kept * (1 - s)
 
 
 def lif_run(currents: jax.Array, leak, threshold, kind: str = "atan", alpha: float = 2.0,

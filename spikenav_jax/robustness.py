@@ -34,9 +34,12 @@ def head_norm(w_pi: jax.Array) -> jax.Array:
     return jnp.abs(w_pi).sum(0).max()
 
 
-def paired_run(w_r, w_h, w_pi, r_clean, r_pert, leak, threshold, u0=None, u0_pert=None) -> dict:
+def paired_run(w_r, w_h, w_pi, r_clean, r_pert, leak, threshold, u0=None, u0_pert=None,
+               floor: float | None = None) -> dict:
     """r_clean, r_pert (L, D_in) -> per-step (L,) arrays: budget, margin, certified,
-    preserved, logit_change, logit_bound (all in the SPN's units)."""
+    preserved, logit_change, logit_bound (all in the SPN's units). `floor`: the SPN's
+    membrane floor (`AgentConfig.membrane_floor`); being 1-Lipschitz it leaves the
+    budget's recursion as it is."""
     n = w_h.shape[0]
     u0 = jnp.zeros((n,)) if u0 is None else u0
     u0_pert = u0 if u0_pert is None else u0_pert
@@ -45,8 +48,8 @@ def paired_run(w_r, w_h, w_pi, r_clean, r_pert, leak, threshold, u0=None, u0_per
     def step(carry, rs):
         u, u_hat, budget, certified = carry
         r, r_hat = rs
-        v, s, u = spn_cell(w_r, w_h, r, u, leak, threshold)
-        v_hat, s_hat, u_hat = spn_cell(w_r, w_h, r_hat, u_hat, leak, threshold)
+        v, s, u = spn_cell(w_r, w_h, r, u, leak, threshold, floor=floor)
+        v_hat, s_hat, u_hat = spn_cell(w_r, w_h, r_hat, u_hat, leak, threshold, floor=floor)
         budget = norm_m * budget + jnp.abs((r_hat - r) @ w_r).max()
         margin = jnp.abs(v - threshold).min()
         certified = certified & (budget < margin)

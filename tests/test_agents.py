@@ -10,33 +10,60 @@ from spikenav_jax import agents, config, neurons
 from spikenav_jax.spn import spn_cell
 
 
-def np_spn(w_r, w_h, rs, leak, threshold):
-    """The SPN equations in numpy over a sequence rs (L, ..., D_in)."""
+def np_spn(w_r, w_h, rs, leak, threshold, floor=None):
+    """The SPN equations in numpy over a sequence rs (L, ..., D_in); `floor` in thresholds."""
     u = np.zeros(rs.shape[1:-1] + (w_h.shape[0],))
     out = []
     for r in rs:
         v = leak * u + r @ w_r + u @ w_h
         s = (v - threshold >= 0).astype(float)
-        u = v * (1 - s)
+        u = (v if floor is None else np.maximum(v, -floor * threshold)) * (1 - s)
         out.append((v, s, u))
     return out
 
 
+@pytest.mark.parametrize("floor", [None, 0.5])
 @pytest.mark.parametrize("batch", [(), (3,), (2, 4)])
-def test_spn_cell_matches_numpy(batch):
+def test_spn_cell_matches_numpy(batch, floor):
     rng = np.random.default_rng(0)
     w_r = rng.normal(0, 0.5, (6, 5))
     w_h = rng.normal(0, 0.3, (5, 5))
     rs = rng.normal(0, 1, (7,) + batch + (6,))
-    want = np_spn(w_r, w_h, rs, 0.7, 0.8)
+    want = np_spn(w_r, w_h, rs, 0.7, 0.8, floor)
     u = jnp.zeros(batch + (5,))
     for r, (v_w, s_w, u_w) in zip(rs, want):
         v, s, u = spn_cell(jnp.asarray(w_r, jnp.float32), jnp.asarray(w_h, jnp.float32),
-                           jnp.asarray(r, jnp.float32), u, 0.7, 0.8)
+                           jnp.asarray(r, jnp.float32), u, 0.7, 0.8, floor=floor)
         np.testing.assert_allclose(np.asarray(v), v_w, rtol=1e-4, atol=1e-5)
         np.testing.assert_array_equal(np.asarray(s), s_w)
         np.testing.assert_allclose(np.asarray(u), u_w, rtol=1e-4, atol=1e-5)
     assert 0 < np.mean([w[1].mean() for w in want]) < 1  # some spikes, not all
+    if floor is not None:  # the floor was reached (the case tests something)
+        assert min(w[0].min() for w in want) < -floor * 0.8
+
+
+def test_an_adversarial_core_stays_bounded_over_a_long_episode():
+    """W_h = 0.84 I + a scaled rotation (leak I + W_h of norm > 1) and inputs that push
+    down: a potential that stays below threshold is never reset, so without the floor the
+    membrane overflows within the episode; with it every state of a 500-step episode lies
+    in [-floor theta, theta)."""
+    n, threshold, floor = 8, 0.8, 1.0
+    w_h = 1.2 * jnp.asarray(np.linalg.qr(np.random.default_rng(0).normal(size=(n, n)))[0] * 0.3
+                            + np.eye(n) * 0.7, jnp.float32)
+    w_r = -jnp.ones((3, n))
+    rs = jnp.ones((500, 3)) * 0.4
+
+    def run(fl):
+        def step(u, r):
+            _, s, u = spn_cell(w_r, w_h, r, u, 0.5, threshold, floor=fl)
+            return u, u
+        return np.asarray(jax.lax.scan(step, jnp.zeros(n), rs)[1])
+
+    free, bounded = run(None), run(floor)
+    assert not np.all(np.isfinite(free)) or np.abs(free).max() > 1e6  # the runaway is real
+    assert np.all(bounded >= -floor * threshold) and np.all(bounded < threshold)
+    cfg = config.resolve("spikingnav", "objectnav", "smoke")
+    assert cfg.membrane_floor == 1.0  # the agents' default
 
 
 def test_reset_semantics_u_is_v_without_spike_and_zero_with():
@@ -70,8 +97,8 @@ def test_surrogate_gradients_match_their_closed_forms(kind, alpha):
     np.testing.assert_array_equal(np.asarray(neurons.spike(x, kind, alpha)), (xs >= 0).astype(float))
 
 
-@pytest.mark.parametrize("kind, alpha", SURROGATES)
-def test_gradients_through_the_spn_are_bptt_with_the_surrogate(kind, alpha):
+@pytest.mark.parametrize("kind, alpha, floor", [(k, a, None) for k, a in SURROGATES] + [("atan", 2.0, 0.5)])
+def test_gradients_through_the_spn_are_bptt_with_the_surrogate(kind, alpha, floor):
     """jax.grad of a loss on an SPN's spikes and last state, against backpropagation through
     time written out in numpy with the surrogate's closed form: dL/dw_r and dL/dw_h (and
     through the hard reset u = v (1 - s), whose derivative carries -v dH)."""
@@ -87,7 +114,7 @@ def test_gradients_through_the_spn_are_bptt_with_the_surrogate(kind, alpha):
         u = jnp.zeros((4, 5))
         total = 0.0
         for r, a_t in zip(rs, a):
-            _, s, u = spn_cell(w_r, w_h, r, u, leak, threshold, kind, alpha)
+            _, s, u = spn_cell(w_r, w_h, r, u, leak, threshold, kind, alpha, floor)
             total = total + (a_t * s).sum()
         return total + (b * u).sum()
 
@@ -95,16 +122,21 @@ def test_gradients_through_the_spn_are_bptt_with_the_surrogate(kind, alpha):
 
     w_r64, w_h64 = w_r.astype(float), w_h.astype(float)
     us, vs, ss = [np.zeros((4, 5))], [], []
+    low = -np.inf if floor is None else -floor * threshold
     for r in rs:
         v = leak * us[-1] + r @ w_r64 + us[-1] @ w_h64
         s = (v >= threshold).astype(float)
-        vs.append(v), ss.append(s), us.append(v * (1 - s))
+        vs.append(v), ss.append(s), us.append(np.maximum(v, low) * (1 - s))
     assert 0 < np.mean(ss) < 1  # some spikes, not all
+    if floor is not None:
+        assert np.mean(np.concatenate(vs) < low) > 0.05  # the floor is hit: its zero slope is tested
     want_r, want_h = np.zeros_like(w_r64), np.zeros_like(w_h64)
     du = b.astype(float)  # dL/du_t, from the last step back
     for t in reversed(range(len(rs))):
-        ds = a[t] - du * vs[t]  # the spikes' own weight, and u = v (1 - s) through s
-        dv = ds * surrogate_closed_form(kind, alpha, vs[t] - threshold) + du * (1 - ss[t])
+        kept = np.maximum(vs[t], low)
+        ds = a[t] - du * kept  # the spikes' own weight, and u = max(v, floor) (1 - s) through s
+        dv = (ds * surrogate_closed_form(kind, alpha, vs[t] - threshold)
+              + du * (1 - ss[t]) * (vs[t] > low))
         want_r += rs[t].astype(float).T @ dv
         want_h += us[t].T @ dv
         du = leak * dv + dv @ w_h64.T  # v_t = leak u_{t-1} + r_t w_r + u_{t-1} w_h

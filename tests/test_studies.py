@@ -2,6 +2,7 @@
 agrees with itself and with the runs it read. The studies share one working folder, so
 the navigation runs the retention study trains are the ones the others find."""
 import csv
+import functools
 import json
 import os
 import subprocess
@@ -72,10 +73,10 @@ def test_main_job_trains_evaluates_and_writes_results(work, main_job):
     assert again.returncode == 2 and "--resume" in again.stderr  # an existing run is not overwritten
 
 
-def np_paired_run(w_r, w_h, r, r_hat, leak, threshold):
+def np_paired_run(w_r, w_h, r, r_hat, leak, threshold, floor):
     """The SPN stepped in numpy (float64) on a clean and a perturbed stream (S, E, D_in),
-    both from rest, with Proposition 1's budget, margin and certificate written out:
-    (||leak I + W_h||, {name: (S, E)})."""
+    both from rest, with its membrane floor (in thresholds) and Proposition 1's budget,
+    margin and certificate written out: (||leak I + W_h||, {name: (S, E)})."""
     n = w_h.shape[0]
     norm = np.abs(leak * np.eye(n) + w_h).sum(0).max()  # row-vector states: the largest column sum
     u = u_hat = np.zeros((r.shape[1], n))
@@ -84,7 +85,8 @@ def np_paired_run(w_r, w_h, r, r_hat, leak, threshold):
     for x, x_hat in zip(r, r_hat):
         v, v_hat = leak * u + x @ w_r + u @ w_h, leak * u_hat + x_hat @ w_r + u_hat @ w_h
         s, s_hat = v >= threshold, v_hat >= threshold
-        u, u_hat = np.where(s, 0.0, v), np.where(s_hat, 0.0, v_hat)
+        low = -floor * threshold
+        u, u_hat = np.where(s, 0.0, np.maximum(v, low)), np.where(s_hat, 0.0, np.maximum(v_hat, low))
         budget = norm * budget + np.abs((x_hat - x) @ w_r).max(-1)
         margin = np.abs(v - threshold).min(-1)
         certified = certified & (budget < margin)
@@ -131,7 +133,7 @@ def test_robustness_study_writes_consistent_tables(work, main_job, monkeypatch):
     core = state["params"]["core"]
     w_r, w_h = (np.asarray(core[k], np.float64) for k in ("w_r", "w_h"))
     leak, threshold = float(state["leak"]), float(state["threshold"])
-    norm, mine = np_paired_run(w_r, w_h, r, r_hat, leak, threshold)
+    norm, mine = np_paired_run(w_r, w_h, r, r_hat, leak, threshold, cfg.membrane_floor)
 
     row = res["per_corruption"]["spatter"]
     cert = mine["certified"] & alive
@@ -146,14 +148,15 @@ def test_robustness_study_writes_consistent_tables(work, main_job, monkeypatch):
         np.testing.assert_allclose(trace, mine[name][alive[:, 0], 0], rtol=1e-4, atol=1e-6)
     assert res["state_norm"] == pytest.approx(norm, rel=1e-5)
 
-    pairs = jax.jit(jax.vmap(robustness.paired_run, in_axes=(None, None, None, 1, 1, None, None), out_axes=1))
+    paired = functools.partial(robustness.paired_run, floor=cfg.membrane_floor)
+    pairs = jax.jit(jax.vmap(paired, in_axes=(None, None, None, 1, 1, None, None), out_axes=1))
     heads = state["params"]["heads"]["actor"]["kernel"]
     flipped = certified_perturbed = 0
     for scale in (0.1, 1.0, 10.0, 100.0):
         r_scaled = r + scale * (r_hat - r)
         out = {k: np.asarray(v) for k, v in pairs(core["w_r"], core["w_h"], heads, r.astype(np.float32),
                                                    r_scaled.astype(np.float32), leak, threshold).items()}
-        _, ref = np_paired_run(w_r, w_h, r, r_scaled, leak, threshold)
+        _, ref = np_paired_run(w_r, w_h, r, r_scaled, leak, threshold, cfg.membrane_floor)
         np.testing.assert_array_equal(out["preserved"][alive], ref["preserved"][alive])
         cert = out["certified"] & alive
         assert not (cert & ~out["preserved"]).any(), scale  # Proposition 1
