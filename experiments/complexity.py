@@ -120,7 +120,7 @@ def ratios(a: dict, s: dict, time_steps: int) -> dict:
 
 def scale_table(results: dict, preset: str, seed: int) -> tuple[list[str], list[list]]:
     """The paper's model-scale table: params, dense MACs and effective ops a step (G), the
-    paper's params and FLOPs, clean SR/SPL of the main job's runs found in runs/ (blank
+    paper's params and FLOPs, clean SR/SPL of the main job's runs found in runs/ or kept (blank
     where a run or a paper figure is missing), and the effective-ops convention."""
     header = ["model", "params_m", "dense_gmacs", "effective_gops", "energy_uj", "paper_params_m", "paper_gflops",
               "pointnav_sr", "pointnav_spl", "objectnav_sr", "objectnav_spl", "convention"]
@@ -129,8 +129,8 @@ def scale_table(results: dict, preset: str, seed: int) -> tuple[list[str], list[
         row = results[model]
         nav = []
         for task in ("pointnav", "objectnav"):
-            found = navigation.run_path(task, model, preset, seed) / "results.json"
-            clean = json.loads(found.read_text())["eval"]["clean"] if found.exists() else None
+            found = navigation.finished(task, model, preset, seed)
+            clean = json.loads((found / "results.json").read_text())["eval"]["clean"] if found else None
             nav += ["", ""] if clean is None else [clean["sr"], clean["spl"]]
         paper = PAPER.get(model, {})
         rows.append([model, row["params"]["total"] / M, row["dense_macs"] / G, row["effective_ops"] / G,

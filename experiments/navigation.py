@@ -16,7 +16,7 @@ import numpy as np
 import envs
 from envs import corruptions
 from envs.episodes import eval_set
-from experiments import cli, figures
+from experiments import cli, figures, keep
 from spikenav_jax import agents, checkpoints, config, evaluate, ppo, pretrain, training
 
 
@@ -41,7 +41,9 @@ def env_config(task: str, preset: str, agent_cfg: config.AgentConfig) -> envs.En
 
 def train_agent(task: str, model: str, preset: str, seed: int, run_dir: Path, resume: bool,
                 log=print, ppo_overrides: dict | None = None, **agent_overrides) -> Trained:
-    """Trains (or resumes, or reloads a finished) `model`; checkpoints in run_dir."""
+    """Trains (or resumes, or reloads a finished) `model`; checkpoints in run_dir. With
+    no checkpoint in run_dir, a kept run of the same fingerprint (`experiments.keep`)
+    gives the trained weights without training."""
     agent_cfg = config.resolve(model, task, preset, **agent_overrides)
     env_cfg = env_config(task, preset, agent_cfg)
     ppo_cfg = ppo.resolve(preset, task, **(ppo_overrides or {}))
@@ -50,6 +52,16 @@ def train_agent(task: str, model: str, preset: str, seed: int, run_dir: Path, re
     frozen = agents.frozen_from_pretrained(variables) if variables is not None else {}
     fp = checkpoints.fingerprint(cli.to_jsonable(agent_cfg), env_cfg.to_dict(), cli.to_jsonable(ppo_cfg),
                                  seed, info["path"] and Path(info["path"]).name, pool_every)
+    kept_dir = keep.find(task, model, preset, seed)
+    if resume and kept_dir is not None and checkpoints.latest(run_dir) is None:
+        template, _ = agents.split_frozen(agents.init_params(agent_cfg, jax.random.PRNGKey(0)))
+        params = keep.weights(kept_dir, fp, template)
+        if params is not None:
+            results = json.loads((kept_dir / "results.json").read_text())
+            log(f"{model} on {task}: the trained weights of the kept run {kept_dir}")
+            return Trained(agent_cfg, env_cfg, ppo_cfg, params, frozen, results["curve"],
+                           {"pretrain_s": 0.0, "train_s": 0.0}, fp)
+        log(f"{model} on {task}: the kept run {kept_dir} was made by other code or configs; training")
     algo = ppo.PPO(env_cfg, agent_cfg, ppo_cfg)
     log(f"training {model} on {task}: {ppo_cfg.num_updates} updates of {ppo_cfg.num_envs} agents x "
         f"{ppo_cfg.rollout} steps ({ppo_cfg.num_updates * ppo_cfg.steps_per_update:,} env steps)")
@@ -169,6 +181,15 @@ def job(task: str, model: str, preset: str, seed: int, out: Path, *, resume: boo
     return results
 
 
+def finished(task: str, model: str, preset: str, seed: int) -> Path | None:
+    """The folder with the results of the main job's run of `model`: runs/ when it has
+    them, else the kept run under results/ (`experiments.keep`), else None."""
+    out = run_path(task, model, preset, seed)
+    if (out / "results.json").exists() and (out / "episodes.json").exists():
+        return out
+    return keep.find(task, model, preset, seed)
+
+
 def obtain(task: str, model: str, preset: str, seed: int, log=print) -> tuple[dict, dict]:
     """(results, per-episode runs) of the main job's run of `model`, from runs/ when it is
     there (a finished job), else trained and evaluated now (without the baselines) at the
@@ -178,28 +199,31 @@ def obtain(task: str, model: str, preset: str, seed: int, log=print) -> tuple[di
     again (from its checkpoint), on the preset's episodes with the current corruptions."""
     out = run_path(task, model, preset, seed)
     want = evaluate.PRESETS[preset]
-    if (out / "results.json").exists() and (out / "episodes.json").exists():
-        results = json.loads((out / "results.json").read_text())
+    found = finished(task, model, preset, seed)
+    if found is not None:
+        results = json.loads((found / "results.json").read_text())
         if (results["split"], results["greedy"]) != (want.split, want.greedy):
             raise cli.UsageError(f"{out} was evaluated on split {results['split']!r} with greedy="
                                  f"{results['greedy']}; the studies need {want.split!r}, greedy={want.greedy}")
         env_cfg = env_config(task, preset, config.resolve(model, task, preset))
         ids = np.asarray(evaluate.subset(eval_set(env_cfg, want.split), want.episodes_per_scene).episode_id)
-        saved = np.asarray(json.loads((out / "episodes.json").read_text())["episode_id"])
+        saved = np.asarray(json.loads((found / "episodes.json").read_text())["episode_id"])
         version = results.get("corruptions_version", 1)  # runs from before the version was stored: 1
         same_episodes = np.array_equal(saved, ids)
         if not same_episodes or version != corruptions.VERSION:
             why = (f"under corruptions version {version}, the current is {corruptions.VERSION}"
                    if same_episodes else f"on {len(saved)} episodes, the preset's are {len(ids)}")
-            log(f"{model} on {task}: {out} was evaluated {why}; evaluating it again")
+            log(f"{model} on {task}: {found} was evaluated {why}; evaluating it again")
             results = job(task, model, preset, seed, out, resume=True,
                           baselines=bool(results.get("baselines")), log=log)
+            found = out
         else:
-            log(f"{model} on {task}: found {out}")
+            log(f"{model} on {task}: found {found}")
     else:
         log(f"{model} on {task}: no finished run in {out}; running it")
         results = job(task, model, preset, seed, out, resume=True, baselines=False, log=log)
-    saved = json.loads((out / "episodes.json").read_text())
+        found = out
+    saved = json.loads((found / "episodes.json").read_text())
     runs = {c: {k: np.asarray(v) for k, v in m.items()} for c, m in saved["runs"].items()}
     return results, {"episode_id": np.asarray(saved["episode_id"]), "runs": runs}
 

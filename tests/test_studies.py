@@ -73,6 +73,41 @@ def test_main_job_trains_evaluates_and_writes_results(work, main_job):
     assert again.returncode == 2 and "--resume" in again.stderr  # an existing run is not overwritten
 
 
+def test_a_kept_run_gives_its_weights_without_training(work, main_job, monkeypatch, tmp_path):
+    """experiments.keep copies the finished main job (its outputs and the final trained
+    layers); a fresh checkout without runs/ then gets those weights from train_agent, and
+    a kept run from other configs is not used."""
+    import jax
+    from experiments import keep, navigation
+    from spikenav_jax import checkpoints
+    out, results = main_job
+    r = subprocess.run([sys.executable, "-m", "experiments.keep", str(out), "--root", str(work / "kept")],
+                       capture_output=True, text=True, cwd=work, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert r.returncode == 0, r.stderr[-2000:]
+    dest = work / "kept" / "smoke" / "objectnav" / "spikingnav_seed0"
+    assert {p.name for p in dest.iterdir()} == {"config.json", "results.json", "episodes.json", "params.msgpack",
+                                                 "meta.json", *results["figures"]}
+    assert json.loads((dest / "results.json").read_text()) == results
+    last = checkpoints.latest(out)
+    meta = json.loads((last / "meta.json").read_text())
+    state, _ = checkpoints.load(last, None, meta["fingerprint"])
+
+    monkeypatch.chdir(work)  # the shipped backbone is found from here
+    monkeypatch.setattr(keep, "ROOT", work / "kept")
+    logs = []
+    fresh = tmp_path / "fresh"
+    trained = navigation.train_agent("objectnav", "spikingnav", "smoke", 0, fresh, resume=True, log=logs.append)
+    assert any("kept run" in line for line in logs) and not fresh.exists()  # nothing trained
+    assert trained.fingerprint == meta["fingerprint"] and trained.curve == results["curve"]
+    for a, b in zip(jax.tree.leaves(trained.params), jax.tree.leaves(state["params"])):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert keep.weights(dest, "another-fingerprint", trained.params) is None
+    assert navigation.finished("objectnav", "spikingnav", "smoke", 1) is None  # no such run anywhere
+    bad = subprocess.run([sys.executable, "-m", "experiments.keep", str(tmp_path)], capture_output=True, text=True,
+                         cwd=work, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert bad.returncode == 2 and "not a finished run" in bad.stderr and len(bad.stderr.splitlines()) == 1
+
+
 def np_paired_run(w_r, w_h, r, r_hat, leak, threshold, floor):
     """The SPN stepped in numpy (float64) on a clean and a perturbed stream (S, E, D_in),
     both from rest, with its membrane floor (in thresholds) and Proposition 1's budget,

@@ -1,0 +1,88 @@
+"""Runs kept in the repository: a finished main-job run's small outputs, committed under
+results/, so that a fresh clone tabulates or re-evaluates it without training again.
+
+    python -m experiments.keep runs/objectnav/spikingnav_cpu_seed0 [RUN_DIR ...]
+
+writes results/<preset>/<task>/<model>_seed<seed>/ with the run's config.json,
+results.json, episodes.json and figures, and params.msgpack: the trained layers of its
+final checkpoint (the frozen backbone is shipped apart; no optimiser state, no
+intermediate checkpoints), then meta.json last (fingerprint, update, commit, machine).
+A folder without meta.json is incomplete and never used. The main job and the studies
+find a kept run by (task, model, preset, seed) when runs/ lacks it, and use its weights
+only when its fingerprint equals the one the current code computes for that run.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import jax
+from flax import serialization
+
+from experiments import cli
+from spikenav_jax import checkpoints
+
+ROOT = Path("results")
+FILES = ("config.json", "results.json", "episodes.json")
+
+
+def path(task: str, model: str, preset: str, seed: int, root: Path | None = None) -> Path:
+    return Path(root or ROOT) / preset / task / f"{model}_seed{seed}"
+
+
+def keep(run_dir: Path, root: Path | None = None) -> Path:
+    """Copies a finished run into its kept folder (replacing an older one). Returns it."""
+    run_dir = Path(run_dir)
+    missing = [f for f in FILES if not (run_dir / f).exists()]
+    last = checkpoints.latest(run_dir)
+    if missing or last is None:
+        raise cli.UsageError(f"{run_dir} is not a finished run (missing "
+                             f"{', '.join(missing + ([] if last else ['checkpoints']))})")
+    results = json.loads((run_dir / "results.json").read_text())
+    meta = json.loads((last / "meta.json").read_text())
+    state, _ = checkpoints.load(last, None, meta["fingerprint"])
+    dest = path(results["task"], results["model"], results["preset"], results["seed"], root)
+    tmp = dest.with_name(dest.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for name in FILES + tuple(results.get("figures", ())):
+        shutil.copy2(run_dir / name, tmp / name)
+    (tmp / "params.msgpack").write_bytes(serialization.to_bytes(jax.device_get(state["params"])))
+    provenance = json.loads((run_dir / "config.json").read_text()).get("provenance", {})
+    cli.write_json(tmp / "meta.json", {"fingerprint": meta["fingerprint"], "update": meta["update"],
+                                       "run": str(run_dir), "provenance": provenance})
+    shutil.rmtree(dest, ignore_errors=True)
+    tmp.rename(dest)
+    return dest
+
+
+def find(task: str, model: str, preset: str, seed: int, root: Path | None = None) -> Path | None:
+    """The complete kept folder of a run, or None."""
+    dest = path(task, model, preset, seed, root)
+    return dest if (dest / "meta.json").exists() else None
+
+
+def weights(dest: Path, fingerprint: str, target) -> dict | None:
+    """The kept params shaped like `target`, when the kept run's fingerprint is
+    `fingerprint` (else None: the code or the configs have changed since it ran)."""
+    meta = json.loads((Path(dest) / "meta.json").read_text())
+    if meta["fingerprint"] != fingerprint:
+        return None
+    return serialization.from_bytes(target, (Path(dest) / "params.msgpack").read_bytes())
+
+
+def main() -> None:
+    p = cli.Parser(prog="python -m experiments.keep", description=__doc__.splitlines()[0])
+    p.add_argument("runs", nargs="+", type=Path, help="finished main-job run folders")
+    p.add_argument("--root", type=Path, default=ROOT, help=f"where kept runs live (default {ROOT})")
+    args = p.parse_args()
+    for run_dir in args.runs:
+        dest = keep(run_dir, args.root)
+        size = sum(f.stat().st_size for f in dest.iterdir())
+        print(f"kept {run_dir} in {dest} ({size / 1e6:.1f} MB)", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    cli.main_guard(main)
