@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# PROTOCOL.md: the 12 targets, sorted; the goal sensor is the index in this tuple.
+# docs/protocol.md: the 12 targets, sorted; the goal sensor is the index in this tuple.
 CATEGORIES = (
     "AlarmClock", "Apple", "BaseballBat", "BasketBall", "Bowl", "GarbageCan",
     "HousePlant", "Laptop", "Mug", "SprayBottle", "Television", "Vase",

@@ -77,7 +77,7 @@ class CameraConfig:
 
 @dataclass(frozen=True)
 class TaskConfig:
-    """Rules of PointNav / ObjectNav (PROTOCOL.md)."""
+    """Rules of PointNav / ObjectNav (docs/protocol.md)."""
 
     task: str = "objectnav"
     step_m: float = 0.25

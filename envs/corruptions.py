@@ -47,7 +47,7 @@ VERSION = 3
 WHOLE_BATCH_BYTES = 16 << 20
 PASS_BYTES = 5 << 19
 
-# PROTOCOL.md, per severity 1..5
+# docs/protocol.md, per severity 1..5
 SPECKLE_C = (0.15, 0.2, 0.35, 0.45, 0.6)
 DEFOCUS = ((3, 0.1), (4, 0.5), (6, 0.5), (8, 0.5), (10, 0.5))  # (radius, alias sigma)
 MOTION = ((10, 3), (15, 5), (15, 8), (15, 12), (20, 15))  # (radius, sigma)

@@ -1,6 +1,6 @@
 """PointNav and ObjectNav behind brax's `Env` interface (one agent; batch with wrappers).
 
-Actions (PROTOCOL.md): 0 MoveAhead, 1 RotateLeft, 2 RotateRight, 3 End, and for
+Actions (docs/protocol.md): 0 MoveAhead, 1 RotateLeft, 2 RotateRight, 3 End, and for
 ObjectNav 4 LookUp, 5 LookDown. ObjectNav's success test looks for a target pixel with
 the task's success camera (`EnvConfig.success_camera`), whatever the agent's camera.
 Observations: {"rgb": (H, W, 3) uint8, "depth":

@@ -1,6 +1,6 @@
 """What every study shares: its command line, its output folder, its error handling.
 
-The contract (DESIGN.md): `--preset {smoke,cpu,paper}` (default `cpu` on a CPU-only
+The contract (docs/design.md): `--preset {smoke,cpu,paper}` (default `cpu` on a CPU-only
 machine, `paper` where an accelerator is present, said in the first line printed),
 `--seed N`, `--out DIR` (default `runs/NAME/...`), `--json`. Outputs `DIR/config.json`
 and `DIR/results.json`, each written whole or not at all. Bad input exits with status 2

@@ -50,7 +50,7 @@ from spikenav_jax.config import AgentConfig
 
 @dataclass(frozen=True)
 class PPOConfig:
-    """AllenAct's RoboTHOR settings (PROTOCOL.md) are the defaults."""
+    """AllenAct's RoboTHOR settings (docs/protocol.md) are the defaults."""
 
     num_envs: int = 60
     rollout: int = 128
@@ -82,6 +82,10 @@ class PPOConfig:
     # epochs of an update while imitating alone: the labels do not depend on the policy, so
     # a rollout bears more passes than PPO's clipped ratio allows
     imitation_epochs: int = 4
+    # DAgger's aggregated data set, bounded: the last `replay` rollouts' labelled steps are
+    # kept (a ring in the TrainState) and each update while imitating alone adds one pass
+    # of the cross-entropy over them, at no env cost (0: off)
+    replay: int = 0
 
     @property
     def imitation_updates(self) -> int:
@@ -94,9 +98,11 @@ class PPOConfig:
 
     @property
     def gradient_steps(self) -> int:
-        """Optimiser steps over the run (the learning rate decays to 0 over them)."""
+        """Optimiser steps over the run (the learning rate decays to 0 over them), the replay
+        passes' included (update u while imitating alone replays min(u, replay) rollouts)."""
         first = self.imitation_updates
-        return (first * self.imitation_epochs + (self.num_updates - first) * self.epochs) * self.minibatches
+        replayed = sum(min(u, self.replay) for u in range(first)) if self.recipe == "dagger" else 0
+        return (first * self.imitation_epochs + (self.num_updates - first) * self.epochs + replayed) * self.minibatches
 
     @property
     def steps_per_update(self) -> int:
@@ -115,7 +121,7 @@ class PPOConfig:
 # learning rate of 1e-3 (3e-4 moved it no further in 48 updates), and imitation to the
 # end: on cpu PointNav a PPO phase over the second half (imitation weight decaying)
 # raised the policy's entropy from 0.45 to 0.84 and took the training SR from 0.72 to
-# 0.46-0.69 (README). The `paper` preset is AllenAct's PPO exactly. smoke mirrors cpu's
+# 0.46-0.69 (docs/results.md). The `paper` preset is AllenAct's PPO exactly. smoke mirrors cpu's
 # recipe but keeps a PPO phase, so that the tests run every part.
 DAGGER_CPU = dict(recipe="dagger", lr=1e-3, forcing_frac=0.25, imitation_frac=1.0, imitation_epochs=12)
 PRESETS = {
@@ -170,6 +176,7 @@ def resolve(preset: str, task: str, **overrides) -> PPOConfig:
              (0 <= cfg.forcing_frac <= cfg.imitation_frac <= 1, "forcing_frac/imitation_frac",
               "0 <= forcing_frac <= imitation_frac <= 1"),
              (cfg.imitation_coef >= 0, "imitation_coef", ">= 0"),
+             (cfg.replay >= 0, "replay", "an integer >= 0"),
              (cfg.expert in EXPERTS and (cfg.expert == "shortest" or task == "objectnav"), "expert",
               f"one of {EXPERTS} ('search' for ObjectNav only)")]
     for ok, name, allowed in rules:
@@ -199,6 +206,21 @@ class Transition:
 
 
 @struct.dataclass
+class Replay:
+    """The last K rollouts' imitation data, a ring (`PPOConfig.replay`): feats, goal,
+    first, expert (K, L, B, ...) as in `Transition` (feats None for an agent without
+    features: orbax refuses zero-size arrays), carry0 (K, B, hidden) the carry each
+    rollout started from, filled (K,) bool."""
+
+    feats: jax.Array | None
+    goal: jax.Array
+    first: jax.Array
+    expert: jax.Array
+    carry0: object
+    filled: jax.Array
+
+
+@struct.dataclass
 class TrainState:
     params: dict  # trainable agent params (the backbone is apart, frozen)
     opt_state: optax.OptState
@@ -210,6 +232,17 @@ class TrainState:
     update: jax.Array  # () int32 updates done
     leak: jax.Array  # () the SPN's leak and threshold (arrays: vmappable)
     threshold: jax.Array
+    replay: Replay | None = None  # the imitation replay ring (None: PPOConfig.replay = 0)
+
+
+def carry_batch(carry) -> tuple[int]:
+    """(B,) of a recurrent carry (an array or a tuple of them)."""
+    return jax.tree.leaves(carry)[0].shape[:1]
+
+
+def cross_entropy(logp_all: jax.Array, labels: jax.Array) -> jax.Array:
+    """Mean -log p(label) over every step: logp_all (..., A), labels (...) int."""
+    return -jnp.take_along_axis(logp_all, labels[..., None], -1).mean()
 
 
 def gae(reward, value, done, last_value, gamma: float, lam: float):
@@ -299,11 +332,23 @@ class PPO:
             params, _ = agents.split_frozen(agents.init_params(a, k_params))
         env_state = self.env(pool).reset(jax.random.split(k_env, c.num_envs))
         f32 = lambda x, default: jnp.asarray(default if x is None else x, jnp.float32)
+        carry = agents.initial_carry(a, c.num_envs)
         return TrainState(params=params, opt_state=self.tx.init(params), env_state=env_state,
-                          carry=agents.initial_carry(a, c.num_envs),
-                          first=jnp.ones((c.num_envs,), bool),
+                          carry=carry, first=jnp.ones((c.num_envs,), bool),
                           ep_return=jnp.zeros((c.num_envs,)), key=k_run, update=jnp.int32(0),
-                          leak=f32(leak, a.leak), threshold=f32(threshold, a.threshold))
+                          leak=f32(leak, a.leak), threshold=f32(threshold, a.threshold),
+                          replay=self._empty_replay(frozen, env_state.obs, carry))
+
+    def _empty_replay(self, frozen, obs, carry) -> Replay | None:
+        k, length = self.cfg.replay, self.cfg.rollout
+        if not (k and self.imitating):
+            return None
+        feats = jax.eval_shape(lambda rgb: self.features(frozen, rgb), obs["rgb"])
+        ring = lambda x: jnp.zeros((k, length) + x.shape, x.dtype)
+        return Replay(feats=ring(feats) if feats.size else None, goal=ring(obs["goal"]), first=ring(jnp.zeros(carry_batch(carry), bool)),
+                      expert=ring(jnp.zeros(carry_batch(carry), jnp.int32)),
+                      carry0=jax.tree.map(lambda x: jnp.zeros((k,) + x.shape, x.dtype), carry),
+                      filled=jnp.zeros((k,), bool))
 
     def rollout(self, state: TrainState, pool, frozen):
         """`rollout` steps of every agent. Returns (state after, trajectory (L, B, ...),
@@ -347,14 +392,18 @@ class PPO:
                               key=key)
         return after, traj, state.carry, last_value
 
+    def _unroll(self, params, carry0, seq, leak, threshold):
+        """The agent over stored (L, b) sequences from carry0: (logits, values)."""
+        _, out = self.agent.apply({"params": params}, carry0, self._unstore(seq.feats, 1), seq.goal,
+                                  seq.first, leak, threshold, method=self.agent.unroll)
+        return out
+
     def loss(self, params, carry0, traj: Transition, adv, target, leak, threshold, weights=None):
         """The clipped PPO objective on (L, b) sequences, re-running the core from carry0;
         under the imitation recipe, weighted by `weights` (`recipe_schedule`) and with the
         cross-entropy to the expert's labels added."""
         c = self.cfg
-        _, (logits, value) = self.agent.apply({"params": params}, carry0,
-                                              self._unstore(traj.feats, 1), traj.goal, traj.first,
-                                              leak, threshold, method=self.agent.unroll)
+        logits, value = self._unroll(params, carry0, traj, leak, threshold)
         logp_all = jax.nn.log_softmax(logits)
         logp = jnp.take_along_axis(logp_all, traj.action[..., None], -1)[..., 0]
         ratio = jnp.exp(logp - traj.logp)
@@ -367,7 +416,7 @@ class PPO:
                "clip_frac": (jnp.abs(ratio - 1) > c.clip).mean()}
         if not self.imitating:
             return pg + c.value_coef * v_loss - c.entropy_coef * entropy, aux
-        imitation = -jnp.take_along_axis(logp_all, traj.expert[..., None], -1).mean()
+        imitation = cross_entropy(logp_all, traj.expert)
         aux.update(imitation_loss=imitation, agreement=(logits.argmax(-1) == traj.expert).mean())
         total = (weights["ppo"] * (pg - c.entropy_coef * entropy) + c.value_coef * v_loss
                  + weights["imitation"] * imitation)
@@ -398,10 +447,21 @@ class PPO:
             perm = jax.random.permutation(key, c.num_envs).reshape(c.minibatches, -1)
             return jax.lax.scan(minibatch, carry, perm)
 
-        key, k_perm = jax.random.split(state.key)
+        key, k_perm, k_replay = jax.random.split(state.key, 3)
         (params, opt_state), aux = jax.lax.scan(epoch, (state.params, state.opt_state),
                                                 jax.random.split(k_perm, epochs))
-        state = state.replace(params=params, opt_state=opt_state, key=key, update=state.update + 1)
+        replay = state.replay
+        if replay is not None:  # one pass over the stored rollouts while imitating alone, then store this one
+            params, opt_state = jax.lax.cond(
+                weights["ppo"] == 0, lambda po: self._replay_pass(*po, replay, weights, state, k_replay),
+                lambda po: po, (params, opt_state))
+            slot = state.update % c.replay
+            put = lambda ring, x: ring.at[slot].set(x)
+            replay = Replay(feats=None if replay.feats is None else put(replay.feats, traj.feats), goal=put(replay.goal, traj.goal),
+                            first=put(replay.first, traj.first), expert=put(replay.expert, traj.expert),
+                            carry0=jax.tree.map(put, replay.carry0, carry0), filled=replay.filled.at[slot].set(True))
+        state = state.replace(params=params, opt_state=opt_state, key=key, update=state.update + 1,
+                              replay=replay)
         episodes = traj.done.sum()
         logs = {k: v.mean() for k, v in aux.items()}
         logs.update(reward=traj.reward.mean(), episodes=episodes, success_sum=traj.success.sum(),
@@ -410,6 +470,33 @@ class PPO:
         if self.imitating:
             logs.update(forcing=weights["forcing"], imitation_weight=weights["imitation"])
         return state, logs
+
+    def _replay_pass(self, params, opt_state, replay: Replay, weights, state: TrainState, key):
+        """The cross-entropy, weighted as the recipe says, over each filled slot of the ring
+        in `minibatches` minibatches of agents (an empty slot is skipped)."""
+        c = self.cfg
+
+        def ce(p, carry0, seq):
+            logits, _ = self._unroll(p, carry0, seq, state.leak, state.threshold)
+            return weights["imitation"] * cross_entropy(jax.nn.log_softmax(logits), seq.expert)
+
+        def minibatch(po, xs):
+            slot, idx = xs
+            feats = replay.feats if replay.feats is not None else jnp.zeros(replay.first.shape + (0,))
+            seq = jax.tree.map(lambda x: jnp.take(x[slot], idx, axis=1),
+                               Replay(feats, replay.goal, replay.first, replay.expert, None, None))
+            carry0 = jax.tree.map(lambda x: x[slot][idx], replay.carry0)
+
+            def learn(po):
+                p, o = po
+                updates, o = self.tx.update(jax.grad(ce)(p, carry0, seq), o, p)
+                return optax.apply_updates(p, updates), o
+            return jax.lax.cond(replay.filled[slot], learn, lambda po: po, po), None
+
+        slots = jnp.repeat(jnp.arange(c.replay), c.minibatches)
+        perms = jax.vmap(lambda k: jax.random.permutation(k, c.num_envs))(jax.random.split(key, c.replay))
+        idx = perms.reshape(c.replay * c.minibatches, -1)
+        return jax.lax.scan(minibatch, (params, opt_state), (slots, idx))[0]
 
     def _chunk(self, state: TrainState, pool, frozen, updates: int, epochs: int | None = None):
         """`updates` updates of `epochs` epochs each (a chunk lies within one phase: see

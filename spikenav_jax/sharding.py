@@ -7,8 +7,9 @@ Per-agent arrays (leading axis num_envs: env states, recurrent carries, flags) a
 along that axis; parameters and optimiser state are replicated. Jitted PPO then runs
 SPMD: XLA partitions the rollout and the loss by agents and averages the gradients with
 an all-reduce, so one device and N devices give the same update up to float
-reassociation. Many hosts: call `jax.distributed.initialize()` first in each process
-(see the README); `jax.devices()` then spans the hosts and the same code applies.
+reassociation. Several processes (hosts) are not supported yet: no command calls
+`jax.distributed.initialize()`, and the training loop reads global arrays on the host.
+The replay ring of the imitation recipe (`ppo.Replay`) is replicated, not split.
 """
 from __future__ import annotations
 

@@ -220,6 +220,36 @@ def test_teacher_forcing_at_one_executes_the_experts_actions(tmp_path):
     assert (np.asarray(traj.action) != np.asarray(traj.expert)).mean() > 0.3  # a near-uniform policy
 
 
+def test_the_replay_ring_holds_the_last_rollouts_and_each_is_replayed(tmp_path):
+    """PPOConfig.replay = 2: after an update, the ring's slot holds that update's rollout
+    (labels, flags, goals and the carry it started from, as `rollout` gives them); each
+    update while imitating alone adds one pass over the filled slots, so the optimiser
+    counts the steps `gradient_steps` says (the learning rate decays over them), and a
+    PPO-phase update replays nothing."""
+    a_cfg = config.resolve("blind", "pointnav", "smoke", hidden=16)
+    e_cfg, pool = room_pool(tmp_path)
+    p_cfg = dataclasses.replace(ppo.resolve("smoke", "pointnav"), num_envs=8, rollout=16, total_steps=8 * 16 * 5,
+                                recipe="dagger", forcing_frac=0.2, imitation_frac=0.8, replay=2)
+    algo = ppo.PPO(e_cfg, a_cfg, p_cfg)
+    state = jax.jit(algo.init)(jax.random.PRNGKey(0), pool, {})
+    update = jax.jit(algo.update, static_argnums=3)
+    steps = lambda s: int(jax.tree.leaves(s.opt_state)[0])  # clip's state is empty; Adam's count leads
+    mb, e_imit, e_ppo = p_cfg.minibatches, p_cfg.imitation_epochs, p_cfg.epochs
+    counts = []
+    for u in range(5):
+        _, traj, carry0, _ = algo.rollout(state, pool, {})
+        state, _ = update(state, pool, {}, p_cfg.epochs_at(u))
+        slot = u % 2
+        for got, want in ((state.replay.expert[slot], traj.expert), (state.replay.first[slot], traj.first),
+                          (state.replay.goal[slot], traj.goal), (state.replay.carry0[slot], carry0)):
+            np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+        counts.append(steps(state))
+    assert state.replay.feats is None  # the blind agent stores no features (orbax refuses zero-size leaves)
+    # imitating alone at updates 0-3 (replaying 0, 1, 2, 2 slots), PPO at update 4
+    want = np.cumsum([(e_imit + 0) * mb, (e_imit + 1) * mb, (e_imit + 2) * mb, (e_imit + 2) * mb, e_ppo * mb])
+    assert counts == want.tolist() and counts[-1] == p_cfg.gradient_steps
+
+
 def test_imitation_alone_learns_a_one_room_pointnav(tmp_path):
     """The blind agent in the open room, by the expert's labels alone (no reward in the
     loss): half of PPO's budget above takes it to agreeing with the expert and reaching

@@ -41,12 +41,12 @@ def algo():
 @pytest.fixture(scope="module")
 def dagger():
     """The blind smoke run under the imitation recipe: over its 4 updates teacher forcing
-    at p = 1 and 0.5, imitation alone (3 epochs), then PPO with imitation (2 epochs):
-    every phase, in chunks of 2, 1 (the phase ends) and 1."""
+    at p = 1 and 0.5, imitation alone (3 epochs, a replay ring of 2 rollouts), then PPO
+    with imitation (2 epochs): every phase, in chunks of 2, 1 (the phase ends) and 1."""
     a_cfg = config.resolve("blind", "pointnav", "smoke")
     e_cfg = envs.resolve("pointnav", "smoke", width=8, height=8, depth=False)
     p_cfg = ppo.resolve("smoke", "pointnav", recipe="dagger", forcing_frac=0.5, imitation_frac=0.75,
-                        imitation_epochs=3)
+                        imitation_epochs=3, replay=2)
     return pinned(ppo.PPO(e_cfg, a_cfg, p_cfg))
 
 
@@ -110,6 +110,7 @@ def test_same_seed_same_result_and_resume_equals_uninterrupted(recipe, opt_level
     assert strip(resumed.curve) == strip(whole.curve)
     if recipe == "dagger":  # every phase ran, and the curve says which
         assert [(r["forcing"], r["imitation_weight"]) for r in whole.curve] == [(1, 1), (0.5, 1), (0, 1), (0, 1)]
+        assert np.asarray(resumed.state.replay.filled).all()  # the ring came back from the checkpoint
 
 
 def test_chunks_restart_where_the_recipes_epochs_change():
