@@ -265,7 +265,8 @@ def compute_ceiling(a_cfg, p_cfg, peak: dict) -> dict:
     rows = complexity.inventory(a_cfg, variables, *agents.dummy_inputs(a_cfg, 2))
     frozen = sum(2 * r["dense_macs"] for r in rows if r["layer"].startswith("encoder/backbone"))
     trained = sum(2 * r["dense_macs"] for r in rows if not r["layer"].startswith("encoder/backbone"))
-    steps, passes = p_cfg.steps_per_update, 1 + 3 * p_cfg.epochs  # rollout forward, then fwd + bwd per epoch
+    # rollout forward, then fwd + bwd per epoch (the first update's: imitation's under dagger)
+    steps, passes = p_cfg.steps_per_update, 1 + 3 * p_cfg.epochs_at(0)
     seconds = steps * (frozen / (peak["conv_gflops"] * 1e9) + trained * passes / (peak["matmul_gflops"] * 1e9))
     return {"frozen_mflop_per_step": frozen / 1e6, "trained_mflop_per_step": trained / 1e6,
             "update_gflop": steps * (frozen + trained * passes) / 1e9,
@@ -295,8 +296,9 @@ def bench_train(args, preset: str) -> dict:
         pool = envs.train_pool(e_cfg)
         _, frozen = agents.split_frozen(agents.init_params(a_cfg, jax.random.PRNGKey(0)))
         state = jax.jit(algo.init)(jax.random.PRNGKey(1), pool, frozen)
+        epochs = p_cfg.epochs_at(0)  # the first update's: imitation's under dagger
         t0 = time.perf_counter()
-        update = jax.jit(algo.update).lower(state, pool, frozen).compile()
+        update = jax.jit(lambda s, p, f: algo.update(s, p, f, epochs)).lower(state, pool, frozen).compile()
         compile_s = time.perf_counter() - t0
         mem = update.memory_analysis()
         state, _ = update(state, pool, frozen)
@@ -324,7 +326,7 @@ def bench_train(args, preset: str) -> dict:
                            "ppo_epochs": max(total - rollout_s, 0.0)},
                "xla_memory_mb": (mem.temp_size_in_bytes + mem.argument_size_in_bytes
                                  + mem.output_size_in_bytes) / 2**20 if mem is not None else None,
-               "peak_rss_mb": _peak_rss_mb(), "num_envs": n, "rollout": L, "epochs": p_cfg.epochs,
+               "peak_rss_mb": _peak_rss_mb(), "num_envs": n, "rollout": L, "epochs": epochs,
                "minibatches": p_cfg.minibatches, "ceiling": compute_ceiling(a_cfg, p_cfg, peak)}
         model = f"{model}/{recipe}"
         results["models"][model] = row

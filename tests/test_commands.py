@@ -75,3 +75,12 @@ def test_navigation_bad_input_exits_2_with_one_line(tmp_path, monkeypatch, capsy
                           tmp_path, monkeypatch, capsys)
     assert code == 2 and len(lines) == 1 and words in lines[0], lines
     assert not (tmp_path / "x").exists() and not (tmp_path / "runs").exists()
+
+
+def test_the_results_document_is_what_the_kept_runs_give(root):
+    """docs/results.md's generated part equals `experiments.report` on the committed
+    results/ (regenerate it after keeping a run)."""
+    from experiments import keep, report
+    doc = (root / report.DOCUMENT).read_text()
+    assert report.BEGIN in doc
+    assert report.splice(doc, report.generate(root / keep.ROOT)) == doc

@@ -108,6 +108,37 @@ def test_a_kept_run_gives_its_weights_without_training(work, main_job, monkeypat
     assert bad.returncode == 2 and "not a finished run" in bad.stderr and len(bad.stderr.splitlines()) == 1
 
 
+def test_the_report_is_the_kept_runs_formatted(work, main_job, tmp_path):
+    """experiments.report writes each kept run's conditions and baselines, numbers and CIs
+    as its results.json has them, between the markers, leaving the hand-written rest
+    alone; --check then passes, and fails once the document is edited."""
+    from experiments import report
+    out, results = main_job
+    kept = work / "kept"
+    if not (kept / "smoke" / "objectnav" / "spikingnav_seed0" / "meta.json").exists():
+        subprocess.run([sys.executable, "-m", "experiments.keep", str(out), "--root", str(kept)], check=True,
+                       capture_output=True, cwd=work, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    doc = tmp_path / "results.md"
+    doc.write_text("# Results\n\nwritten by hand\n")
+    cmd = [sys.executable, "-m", "experiments.report", "--root", str(kept), "--document", str(doc)]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    assert subprocess.run(cmd, capture_output=True, cwd=work, env=env).returncode == 0
+    text = doc.read_text()
+    assert text.startswith("# Results\n\nwritten by hand\n") and report.BEGIN in text and report.END in text
+    lines = text.splitlines()
+    for cond, row in results["eval"].items():
+        name = "average of the seven" if cond == "avg" else cond
+        want = (f"| {name} | {row['sr']:.3f} [{row['sr_ci'][0]:.3f}, {row['sr_ci'][1]:.3f}] | "
+                f"{row['spl']:.3f} [{row['spl_ci'][0]:.3f}, {row['spl_ci'][1]:.3f}] |")
+        assert want in lines, cond
+    assert sum(line.startswith("| [") for line in lines) == len(results["baselines"]) == 2
+    assert subprocess.run(cmd, capture_output=True, cwd=work, env=env).returncode == 0
+    assert doc.read_text() == text  # regenerating changes nothing
+    assert subprocess.run(cmd + ["--check"], capture_output=True, cwd=work, env=env).returncode == 0
+    doc.write_text(text.replace("| clean |", "| clean (edited) |"))
+    assert subprocess.run(cmd + ["--check"], capture_output=True, cwd=work, env=env).returncode == 1
+
+
 def np_paired_run(w_r, w_h, r, r_hat, leak, threshold, floor):
     """The SPN stepped in numpy (float64) on a clean and a perturbed stream (S, E, D_in),
     both from rest, with its membrane floor (in thresholds) and Proposition 1's budget,
