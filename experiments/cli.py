@@ -58,13 +58,20 @@ def resolve_preset(args) -> str:
 
 
 def provenance() -> dict:
+    """The code and machine a result comes from: the commit (with "+dirty" when tracked
+    files differ from it), the device, JAX, the CPU count and the time."""
     import jax
 
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, cwd=Path(__file__).parent, timeout=5).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        commit = ""
+    def git(*args):
+        try:
+            return subprocess.run(["git", *args], capture_output=True, text=True, cwd=Path(__file__).parent,
+                                  timeout=5).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+
+    commit = git("rev-parse", "--short", "HEAD")
+    if commit and git("status", "--porcelain", "--untracked-files=no"):
+        commit += "+dirty"
     dev = jax.devices()[0]
     return {"commit": commit or "unknown", "device": f"{dev.platform}:{dev.device_kind}",
             "devices": len(jax.devices()), "jax": jax.__version__, "cpus": os.cpu_count(),
@@ -108,11 +115,12 @@ def default_out(name: str, *parts) -> Path:
     return Path("runs") / name / "_".join(str(p) for p in parts)
 
 
-def finish(args, out: Path | None, config: dict, results: dict, log=print) -> None:
+def finish(args, out: Path | None, config: dict, results: dict, log=print, started: dict | None = None) -> None:
     """Writes config.json and results.json into `out`, then the --json line (args None:
-    a study's inner job, no line)."""
+    a study's inner job, no line). `started`: the provenance taken when the job began
+    (the code that trained; the tree may have moved on by the end), else taken now."""
     if out is not None:
-        write_json(out / "config.json", {"config": config, "provenance": provenance()})
+        write_json(out / "config.json", {"config": config, "provenance": started or provenance()})
         write_json(out / "results.json", results)
         log(f"wrote {out}/config.json and {out}/results.json")
     if args is not None and args.json:

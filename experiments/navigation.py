@@ -124,6 +124,7 @@ def job(task: str, model: str, preset: str, seed: int, out: Path, *, resume: boo
     (per-episode metrics of every condition, for paired comparisons) and the figures into
     `out`. Returns the results."""
     t_start = time.perf_counter()
+    started = cli.provenance()
     over, spn = dict(ppo_overrides or {}), dict(spn or {})
     eval_cfg = eval_cfg or evaluate.PRESETS[preset]
     agent_cfg = config.resolve(model, task, preset, **spn)  # validates before any work
@@ -177,7 +178,7 @@ def job(task: str, model: str, preset: str, seed: int, out: Path, *, resume: boo
                "timings": timings, "curve": trained.curve,
                "figures": ["training_curve.png", "robustness.png"]}
     cli.finish(None, out, {"agent": trained.agent_cfg, "env": trained.env_cfg.to_dict(),
-                           "ppo": trained.ppo_cfg, "eval": eval_cfg}, results, log=log)
+                           "ppo": trained.ppo_cfg, "eval": eval_cfg}, results, log=log, started=started)
     return results
 
 

@@ -203,6 +203,10 @@ class Transition:
     spike_rate: jax.Array  # (B,) the SPN's firing rate this step (0 for other cores)
     membrane_max: jax.Array  # (B,) the SPN's largest |u| this step (0 for other cores)
     expert: jax.Array  # (B,) int32 the expert's action for obs_t (recipe ppo: unused zeros)
+    # (B,) bool the policy's argmax is the expert's label, as the rollout met the state:
+    # the agreement on states not yet trained on (the loss's `agreement` is measured while
+    # the epochs fit the rollout, so it flatters the policy while the learning rate is high)
+    agrees: jax.Array
 
 
 @struct.dataclass
@@ -367,10 +371,12 @@ class PPO:
                 expert = env_state.info["expert"]
                 forced = jax.random.bernoulli(k_force, forcing, expert.shape)
                 action = jnp.where(forced, expert, jax.random.categorical(k_act, logits))
+                agrees = logits.argmax(-1) == expert
             else:
                 key, k_act = jax.random.split(key)
                 action = jax.random.categorical(k_act, logits)
                 expert = jnp.zeros_like(action)
+                agrees = jnp.zeros(action.shape, bool)
             logp = jnp.take_along_axis(jax.nn.log_softmax(logits), action[:, None], -1)[:, 0]
             env_state = env.step(env_state, action)
             done = env_state.done > 0
@@ -379,7 +385,7 @@ class PPO:
             tr = Transition(feats=feats, goal=obs["goal"], first=first, action=action, logp=logp,
                             value=value, reward=env_state.reward, done=done,
                             success=m["success"] * done, spl=m["spl"] * done,
-                            ep_return=ep_return * done, expert=expert, **stats)
+                            ep_return=ep_return * done, expert=expert, agrees=agrees, **stats)
             return (env_state, rec, done, jnp.where(done, 0.0, ep_return), key), tr
 
         start = (state.env_state, state.carry, state.first, state.ep_return, state.key)
@@ -468,7 +474,8 @@ class PPO:
                     spl_sum=traj.spl.sum(), return_sum=traj.ep_return.sum(),
                     spike_rate=traj.spike_rate.mean(), membrane_max=traj.membrane_max.max())
         if self.imitating:
-            logs.update(forcing=weights["forcing"], imitation_weight=weights["imitation"])
+            logs.update(forcing=weights["forcing"], imitation_weight=weights["imitation"],
+                        rollout_agreement=traj.agrees.mean())
         return state, logs
 
     def _replay_pass(self, params, opt_state, replay: Replay, weights, state: TrainState, key):

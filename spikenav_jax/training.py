@@ -57,7 +57,7 @@ def schedule(num_updates: int, chunk: int, breaks: tuple[int, ...] = ()) -> list
     return [(u, min(chunk, end - u)) for start, end in zip(edges, edges[1:]) for u in range(start, end, chunk)]
 
 
-IMITATION_LOGS = ("imitation_loss", "agreement", "forcing", "imitation_weight")  # the dagger recipe's
+IMITATION_LOGS = ("imitation_loss", "agreement", "rollout_agreement", "forcing", "imitation_weight")  # dagger's
 
 
 def curve_rows(logs: dict, first_update: int, steps_per_update: int) -> list[dict]:
@@ -109,8 +109,10 @@ def summary_line(rows: list[dict], window: int = 10) -> str:
     spl = sum((r["spl"] or 0) * r["episodes"] for r in last) / eps if eps else float("nan")
     reward = np.mean([r["reward"] for r in last])
     line = f"reward/step {reward:+.4f}  SR {sr:.3f}  SPL {spl:.3f} ({eps} episodes)"
-    if "agreement" in last[-1]:  # the imitation recipe: agreement with the expert, forcing now
-        line += f"  agreement {np.mean([r['agreement'] for r in last]):.3f}  forcing {last[-1]['forcing']:.2f}"
+    if "agreement" in last[-1]:  # the imitation recipe: agreement with the expert (in the rollout, in the fit), p
+        mean = lambda k: np.mean([r[k] for r in last])
+        line += (f"  agreement {mean('rollout_agreement'):.3f} (fit {mean('agreement'):.3f})"
+                 f"  forcing {last[-1]['forcing']:.2f}")
     return line
 
 

@@ -260,4 +260,5 @@ def test_imitation_alone_learns_a_one_room_pointnav(tmp_path):
     assert (logs["imitation_loss"][:3] > 1.0).all()  # ~log 4 at first
     last = slice(-5, None)
     assert float(logs["agreement"][last].mean()) > 0.95
+    assert float(logs["rollout_agreement"][last].mean()) > 0.9  # on states met before being trained on
     assert float(logs["success_sum"][last].sum() / logs["episodes"][last].sum()) > 0.9
