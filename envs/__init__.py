@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from envs.config import PRESETS, SPLITS, TASKS, ConfigError, EnvConfig, resolve
 from envs import mapfile
+from envs.config import PRESETS, SPLITS, TASKS, ConfigError, EnvConfig, resolve
 from envs.episodes import Episode, eval_set, stack, train_pool
 from envs.tasks import ACTION_NAMES, METRICS, NavEnv
 

@@ -32,7 +32,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from envs import catalog, geodesic, render, scene as scene_lib, sighting
+from envs import catalog, geodesic, render, sighting
+from envs import scene as scene_lib
 from envs.config import ConfigError, EnvConfig, split_seed
 
 DATA_DIR = Path(__file__).parent / "data" / "episodes"
@@ -104,12 +105,12 @@ def fields_for(cfg: EnvConfig):
     return _fields_cached(cfg.task.geodesic_subdiv, cfg.scene.cell_m, cfg.task.objectnav_success_m)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _fields_cached(subdiv: int, cell_m: float, success_m: float):
     return _fields(subdiv, cell_m, success_m)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _viewer(cfg: EnvConfig):
     """Jitted fn(scene, centres (B, 2), goal_cat) -> (B,) bool: from each sub-cell's
     centre and its four corners, the sighting view shows a target pixel within the

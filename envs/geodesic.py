@@ -93,7 +93,7 @@ def move_costs(free: jax.Array) -> jax.Array:
     sub-cells, `inf` where the move touches a blocked sub-cell (or leaves the grid)."""
     padded = jnp.pad(free, REACH, constant_values=False)
     costs = []
-    for dy, dx, length, cells in MOVES:
+    for _dy, _dx, length, cells in MOVES:
         ok = free
         for oy, ox in cells:
             ok = ok & _shifted(padded, oy, ox, free.shape)

@@ -31,7 +31,8 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from envs import catalog, scene as scene_lib
+from envs import catalog
+from envs import scene as scene_lib
 from envs.config import ConfigError, EnvConfig
 from envs.episodes import object_sources, scene_episodes
 

@@ -12,7 +12,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs import catalog, render, scene as scene_lib
+from envs import catalog, render
+from envs import scene as scene_lib
 from envs.config import EnvConfig, split_seed
 
 NONE = catalog.NUM_CATEGORIES  # the 13th class

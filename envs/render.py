@@ -27,7 +27,7 @@ from flax import struct
 
 from envs import catalog
 from envs.config import CameraConfig, SceneConfig
-from envs.scene import LOW, TALL, Scene, isin, OPAQUE
+from envs.scene import LOW, OPAQUE, TALL, Scene, isin
 
 _LOOKS = catalog.look_table()
 _EPS = 1e-6

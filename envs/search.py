@@ -7,7 +7,8 @@ horizontal field of view, `task.search_range_m` long, stopped by walls and tall
 furniture) and, until a target instance stands on a swept cell, visits the rooms in
 turn: it walks down the geodesic field of the nearest room (by geodesic distance) whose
 floor is less than `task.search_coverage` swept, and turns in place at the room's
-centre until it is (or for one full turn: a corner hidden behind furniture). Once a target has been in view (or every reachable room has been
+centre until it is (or for one full turn: a corner hidden behind furniture). Once a target has
+been in view (or every reachable room has been
 swept) it is the shortest-path follower, which also looks up or down and calls End
 when success holds. The room fields are the episode's (`Episode.rooms`, built when
 `task.expert == "search"`). Pure and jittable, one agent; batch with vmap.

@@ -19,10 +19,10 @@ import functools
 
 import jax
 import jax.numpy as jnp
-from envs.brax_api import Env, State
 from flax import struct
 
 from envs import dynamics, geodesic, render
+from envs.brax_api import Env, State
 from envs.config import EnvConfig
 from envs.episodes import Episode, pool_size, take
 
@@ -168,7 +168,7 @@ class NavEnv(Env):
         return obs, nav.replace(target_visible=seen)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def compiled(cfg: EnvConfig):
     """Jitted (reset_to, step) for one agent, shared by every env of the same config
     (neither uses the pool, so one compile serves every pool and map)."""

@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-from envs.brax_api import State, VmapWrapper, Wrapper
 
 from envs import corruptions, oracle
 from envs import search as search_lib
+from envs.brax_api import State, VmapWrapper, Wrapper
 from envs.episodes import Episode, pool_size, take
 from envs.tasks import ROTATE_LEFT, ROTATE_RIGHT, NavEnv
 

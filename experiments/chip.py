@@ -282,7 +282,8 @@ def _bar_chart(rows, path, title):
     ax[0].bar(x + 0.2, [r["event_cycles"] / 1e6 for r in big], 0.4, label="event")
     ax[0].set(ylabel="M cycles / sample", title=title)
     ax[0].legend()
-    ax[1].bar(x, [r["input_spike_rate"] for r in big], color=["tab:orange" if r["binary_input"] else "tab:gray" for r in big])
+    colours = ["tab:orange" if r["binary_input"] else "tab:gray" for r in big]
+    ax[1].bar(x, [r["input_spike_rate"] for r in big], color=colours)
     ax[1].set(ylabel="input nonzero rate\n(orange: spikes)")
     ax[1].set_xticks(x, [r["layer"].split("/")[-1] for r in big], rotation=70, fontsize=7)
     fig.tight_layout()

@@ -36,7 +36,7 @@ def observations(cfg, preset: str, batch: int):
     return _views(cfg.task, preset, cfg.backbone.input_size, batch)
 
 
-@functools.lru_cache(maxsize=None)  # the variants share their inputs: render them once
+@functools.cache  # the variants share their inputs: render them once
 def _views(task: str, preset: str, size: int, batch: int):
     return evaluate.first_views(task, preset, size, batch)
 
@@ -97,7 +97,8 @@ def main():
           "  PointNav SR/SPL  ObjectNav SR/SPL")
     at = {name: i for i, name in enumerate(header)}
     for r in rows:
-        nav = lambda k: "   -- / --  " if r[at[k + "_sr"]] == "" else f"{r[at[k + '_sr']]:.3f} / {r[at[k + '_spl']]:.3f}"
+        nav = lambda k: ("   -- / --  " if r[at[k + "_sr"]] == ""
+                         else f"{r[at[k + '_sr']]:.3f} / {r[at[k + '_spl']]:.3f}")
         paper = r[at["paper_gflops"]]
         print(f"{r[0]:<11} {r[1]:8.2f} {r[at['dense_gmacs']]:11.3f} {r[at['effective_gops']]:9.3f} "
               f"{'' if paper == '' else f'{paper:.2f}':>12}  {nav('pointnav'):>15}  {nav('objectnav'):>15}")

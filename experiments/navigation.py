@@ -78,7 +78,8 @@ def blind_baseline(task: str, preset: str, seed: int, ppo_overrides: dict, eval_
     (task, preset, budget, seed) in runs/baselines/ (a finished training is reloaded);
     returns its clean per-episode metrics on `pool` (cached per evaluation config)."""
     probe = config.resolve("blind", task, preset)
-    fp = checkpoints.fingerprint(cli.to_jsonable(probe), cli.to_jsonable(ppo.resolve(preset, task, **ppo_overrides)), seed)
+    budget = ppo.resolve(preset, task, **ppo_overrides)
+    fp = checkpoints.fingerprint(cli.to_jsonable(probe), cli.to_jsonable(budget), seed)
     run_dir = Path("runs") / "baselines" / f"blind_{task}_{preset}_{fp}"
     episodes = checkpoints.fingerprint(cli.to_jsonable(eval_cfg), np.asarray(pool.episode_id).tolist())
     cached = run_dir / f"episodes_{episodes}.json"

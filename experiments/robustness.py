@@ -58,7 +58,8 @@ def main():
                        "margin_median": float(np.median(res["margin"][alive])),
                        "logit_change_median": float(np.median(res["logit_change"][alive])),
                        "logit_bound_median": float(np.median(res["logit_bound"][alive])),
-                       "bound_violations": int((cert & (res["logit_change"] > res["logit_bound"] * (1 + 1e-5) + 1e-6)).sum())}
+                       "bound_violations": int((cert & (res["logit_change"]
+                                                        > res["logit_bound"] * (1 + 1e-5) + 1e-6)).sum())}
         first = alive[:, 0]
         traces[cond] = {k: res[k][first, 0].tolist() for k in ("budget", "margin", "preserved")}
         print(f"  {cond:<14} certified {table[cond]['certified']:.3f}  preserved {table[cond]['preserved']:.3f}  "

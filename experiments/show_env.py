@@ -15,7 +15,8 @@ from matplotlib import colors as mcolors  # noqa: E402
 from PIL import Image  # noqa: E402
 
 import envs  # noqa: E402
-from envs import catalog, episodes, oracle, scene as scene_lib, tasks  # noqa: E402
+from envs import catalog, episodes, oracle, tasks  # noqa: E402
+from envs import scene as scene_lib
 from envs.config import split_seed  # noqa: E402
 from experiments import cli  # noqa: E402
 
@@ -86,7 +87,8 @@ def sheet(env, ep, states, path):
     masked = np.ma.masked_invalid(field)
     side = cfg.scene.grid * cfg.scene.cell_m
     im = axes[1].imshow(masked, origin="lower", extent=(0, side, 0, side),
-                        cmap="viridis", norm=mcolors.Normalize(0, np.nanmax(np.where(np.isfinite(field), field, np.nan))))
+                        cmap="viridis",
+                        norm=mcolors.Normalize(0, np.nanmax(np.where(np.isfinite(field), field, np.nan))))
     fig.colorbar(im, ax=axes[1], fraction=0.046, label="geodesic distance (m)")
     axes[1].set_title(f"geodesic field; shortest path {float(ep.shortest):.2f} m")
     axes[1].set_xticks([])

@@ -192,7 +192,8 @@ def main():
               f"{ret:>9}  {r['spike_rate']:10.3f}")
     results = {"task": args.task, "preset": preset, "seed": args.seed, "leaks": leaks, "thresholds": thresholds,
                "points_trained": len(pending), "matrices": mats,
-               "diverged": [[r["leak"], r["threshold"], r["diverged_at"]] for r in rows if r["diverged_at"] is not None],
+               "diverged": [[r["leak"], r["threshold"], r["diverged_at"]]
+                            for r in rows if r["diverged_at"] is not None],
                "timings": timings,
                "figures": ["heatmaps.png"], "table": "sweep.csv"}
     cli.finish(args, out, {"task": args.task, "preset": preset, "leaks": leaks, "thresholds": thresholds,

@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -190,8 +191,8 @@ def first_views(task: str, preset: str, size: int, batch: int, first: int = 0, s
     """(rgb (batch, size, size, 3) uint8, goal) of `batch` val episodes of the preset's
     world from the `first`-th on (cycling): each episode's first observation, its real
     goal included (PointNav (batch, 2) rho/phi, ObjectNav (batch,) category)."""
-    from envs.episodes import eval_set
     from envs.config import resolve
+    from envs.episodes import eval_set
 
     cfg = resolve(task, preset, width=size, height=size, depth=False)
     pool = eval_set(cfg, "val")
@@ -200,7 +201,7 @@ def first_views(task: str, preset: str, size: int, batch: int, first: int = 0, s
     return state.obs["rgb"], state.obs["goal"]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _first_view(cfg: EnvConfig):
     return jax.jit(jax.vmap(NavEnv(cfg, None).reset_to))
 

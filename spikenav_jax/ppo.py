@@ -349,7 +349,8 @@ class PPO:
             return None
         feats = jax.eval_shape(lambda rgb: self.features(frozen, rgb), obs["rgb"])
         ring = lambda x: jnp.zeros((k, length) + x.shape, x.dtype)
-        return Replay(feats=ring(feats) if feats.size else None, goal=ring(obs["goal"]), first=ring(jnp.zeros(carry_batch(carry), bool)),
+        return Replay(feats=ring(feats) if feats.size else None, goal=ring(obs["goal"]),
+                      first=ring(jnp.zeros(carry_batch(carry), bool)),
                       expert=ring(jnp.zeros(carry_batch(carry), jnp.int32)),
                       carry0=jax.tree.map(lambda x: jnp.zeros((k,) + x.shape, x.dtype), carry),
                       filled=jnp.zeros((k,), bool))
@@ -463,7 +464,8 @@ class PPO:
                 lambda po: po, (params, opt_state))
             slot = state.update % c.replay
             put = lambda ring, x: ring.at[slot].set(x)
-            replay = Replay(feats=None if replay.feats is None else put(replay.feats, traj.feats), goal=put(replay.goal, traj.goal),
+            replay = Replay(feats=None if replay.feats is None else put(replay.feats, traj.feats),
+                            goal=put(replay.goal, traj.goal),
                             first=put(replay.first, traj.first), expert=put(replay.expert, traj.expert),
                             carry0=jax.tree.map(put, replay.carry0, carry0), filled=replay.filled.at[slot].set(True))
         state = state.replace(params=params, opt_state=opt_state, key=key, update=state.update + 1,

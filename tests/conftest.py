@@ -15,12 +15,12 @@ def with_xla_flag(flag: str, **extra: str) -> dict:
 # Set before jax starts, so the commands the tests launch inherit it too.
 os.environ["XLA_FLAGS"] = with_xla_flag("--xla_backend_optimization_level=0")["XLA_FLAGS"]
 
-import jax
-import numpy as np
-import pytest
+import jax  # noqa: E402 (after XLA_FLAGS, which jax reads when it starts)
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
-import envs
-from envs import tasks
+import envs  # noqa: E402
+from envs import tasks  # noqa: E402
 
 jax.config.update("jax_platforms", "cpu")
 

@@ -232,6 +232,7 @@ def test_paper_preset_parameter_counts_are_the_papers():
 
 def test_pointwise_is_a_dense_over_the_last_axis():
     import flax.linen as nn
+
     from spikenav_jax.sse import pointwise
 
     x = jax.random.normal(jax.random.PRNGKey(0), (4, 3, 7, 7, 16))  # (T, B, 7, 7, C)
@@ -240,6 +241,7 @@ def test_pointwise_is_a_dense_over_the_last_axis():
     y = dense.apply(params, x, method=lambda m, x: pointwise(m, x))
     assert y.shape == (4, 3, 7, 7, 8)
     p = params["params"]
-    want = np.einsum("tbhwc,cd->tbhwd", np.asarray(x, np.float64), np.asarray(p["kernel"], np.float64)) + np.asarray(p["bias"])
+    kernel = np.asarray(p["kernel"], np.float64)
+    want = np.einsum("tbhwc,cd->tbhwd", np.asarray(x, np.float64), kernel) + np.asarray(p["bias"])
     np.testing.assert_allclose(np.asarray(y), want, rtol=1e-5, atol=1e-5)
     np.testing.assert_array_equal(np.asarray(y), np.asarray(dense.apply(params, x)))  # bitwise nn.Dense on (..., C)

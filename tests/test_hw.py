@@ -13,10 +13,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tests.conftest import refused
-
 from hw import accounting, core, graph, reference, sensitivity
 from spikenav_jax import neurons
+from tests.conftest import refused
 
 
 def tiny_net(params, x):
@@ -88,7 +87,8 @@ def test_a_shapes_only_walk_gives_the_same_static_counts(tiny):
         assert all(np.isnan(l.nonzero) and not l.binary for l in static)
     assert graph.inventory(looped, params, xs, values=False)[0].count == 3
     c = core.PRESETS["thruster_v2"]
-    assert core.estimate(static, c, "dense", 2)["cycles_per_sample"] == core.estimate(full, c, "dense", 2)["cycles_per_sample"]
+    cycles = lambda layers: core.estimate(layers, c, "dense", 2)["cycles_per_sample"]
+    assert cycles(static) == cycles(full)
     with pytest.raises(ValueError, match="values=True"):
         graph.inventory(lambda x: jax.lax.while_loop(lambda v: v.sum() < 10, lambda v: v + 1, x), x, values=False)
 

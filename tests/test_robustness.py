@@ -23,7 +23,7 @@ def test_proposition_1_holds_on_random_small_spns():
     rng = np.random.default_rng(1)
     certified_steps = flipped_uncertified = 0
     run = jax.jit(robustness.paired_run)
-    for trial in range(60):
+    for _ in range(60):
         n, d, a, length = 8, 5, 4, 12
         w_r = jnp.asarray(rng.normal(0, 0.6, (d, n)), jnp.float32)
         w_h = jnp.asarray(rng.normal(0, 0.15, (n, n)), jnp.float32)

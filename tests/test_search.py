@@ -62,7 +62,7 @@ def test_the_search_does_not_know_where_the_target_is(played):
     assert first_found > 5  # the balls are out of the first views
     a, b = (actions for actions, _, _, _ in runs.values())
     assert a[:first_found] == b[:first_found]
-    for actions, found, state, _ in runs.values():
+    for actions, _found, state, _ in runs.values():
         assert actions[-1] == tasks.END and float(state.metrics["success"]) == 1.0
     assert runs["north"][0] != runs["south"][0]  # and then they part
 

@@ -78,6 +78,7 @@ def test_a_kept_run_gives_its_weights_without_training(work, main_job, monkeypat
     layers); a fresh checkout without runs/ then gets those weights from train_agent, and
     a kept run from other configs is not used."""
     import jax
+
     from experiments import keep, navigation
     from spikenav_jax import checkpoints
     out, results = main_job
@@ -169,6 +170,7 @@ def test_robustness_study_writes_consistent_tables(work, main_job, monkeypatch):
     up until spikes flip: the study's `paired_run` finds the flips numpy finds, and
     certifies none of them (Proposition 1)."""
     import jax
+
     from envs.episodes import eval_set
     from experiments import navigation
     from experiments import robustness as study
@@ -383,10 +385,11 @@ def test_recipes_study_evaluates_every_milestone_of_both_recipes(work):
     assert [r["update"] for r in rows] == [2, 4, 2, 4] and rows[1]["steps"] == rows[3]["steps"] == 4 * 4 * 8
     assert rows_of(work / "rec" / "recipes.csv")[3]["sr"] == str(rows[3]["sr"])
     import jax
-    from spikenav_jax import checkpoints, evaluate
-    from experiments import navigation
+
     from envs.episodes import eval_set
-    for recipe, row in (("ppo", rows[1]), ("dagger", rows[3])):
+    from experiments import navigation
+    from spikenav_jax import checkpoints, evaluate
+    for recipe in ("ppo", "dagger"):
         run_dir = work / "rec" / recipe
         last = checkpoints.latest(run_dir)
         meta = json.loads((last / "meta.json").read_text())

@@ -86,8 +86,8 @@ def test_same_seed_same_result_and_resume_equals_uninterrupted(recipe, opt_level
     update index and the keys alone."""
     algo = request.getfixturevalue({"ppo": "algo", "dagger": "dagger"}[recipe])
     if opt_level == "default":
-        monkeypatch.setattr(algo, "chunk", jax.jit(
-            algo._chunk, static_argnums=(3, 4), compiler_options={"xla_backend_optimization_level": XLA_DEFAULT_OPT_LEVEL}))
+        options = {"xla_backend_optimization_level": XLA_DEFAULT_OPT_LEVEL}
+        monkeypatch.setattr(algo, "chunk", jax.jit(algo._chunk, static_argnums=(3, 4), compiler_options=options))
     whole = run(algo, tmp_path / "whole", milestone_every=1)
     again = run(algo)
     for a, b in zip(leaves(whole.state), leaves(again.state)):
