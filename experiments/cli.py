@@ -53,7 +53,8 @@ def resolve_preset(args) -> str:
     how = "chosen" if args.preset else "default for this machine"
     import jax
 
-    print(f"preset: {chosen} ({how}; backend {jax.default_backend()}, {len(jax.devices())} device(s))")
+    print(f"preset: {chosen} ({how}; backend {jax.default_backend()}, {len(jax.devices())} device(s): "
+          f"{jax.devices()[0].device_kind})")
     return chosen
 
 
