@@ -50,7 +50,7 @@ def train_agent(task: str, model: str, preset: str, seed: int, run_dir: Path, re
     pool_every = ppo_cfg.checkpoint_every
     variables, info = pretrain.obtain(agent_cfg, preset, seed=0, log=log)
     frozen = agents.frozen_from_pretrained(variables) if variables is not None else {}
-    fp = checkpoints.fingerprint(cli.to_jsonable(agent_cfg), env_cfg.to_dict(), cli.to_jsonable(ppo_cfg),
+    fp = checkpoints.fingerprint(cli.to_jsonable(agent_cfg), env_cfg.to_dict(), ppo.identity(ppo_cfg),
                                  seed, info["path"] and Path(info["path"]).name, pool_every)
     kept_dir = keep.find(task, model, preset, seed)
     if resume and kept_dir is not None and checkpoints.latest(run_dir) is None:
@@ -79,7 +79,7 @@ def blind_baseline(task: str, preset: str, seed: int, ppo_overrides: dict, eval_
     returns its clean per-episode metrics on `pool` (cached per evaluation config)."""
     probe = config.resolve("blind", task, preset)
     budget = ppo.resolve(preset, task, **ppo_overrides)
-    fp = checkpoints.fingerprint(cli.to_jsonable(probe), cli.to_jsonable(budget), seed)
+    fp = checkpoints.fingerprint(cli.to_jsonable(probe), ppo.identity(budget), seed)
     run_dir = Path("runs") / "baselines" / f"blind_{task}_{preset}_{fp}"
     episodes = checkpoints.fingerprint(cli.to_jsonable(eval_cfg), np.asarray(pool.episode_id).tolist())
     cached = run_dir / f"episodes_{episodes}.json"

@@ -58,7 +58,7 @@ def train_group(task: str, preset: str, seed: int, points: list[tuple[float, flo
     ppo_cfg = ppo.resolve(preset, task, **ppo_overrides)
     variables, info = pretrain.obtain(agent_cfg, preset, seed=0, log=log)
     frozen = agents.frozen_from_pretrained(variables)
-    fp = checkpoints.fingerprint(cli.to_jsonable(agent_cfg), env_cfg.to_dict(), cli.to_jsonable(ppo_cfg),
+    fp = checkpoints.fingerprint(cli.to_jsonable(agent_cfg), env_cfg.to_dict(), ppo.identity(ppo_cfg),
                                  seed, Path(info["path"]).name, points)
     leak, threshold = (np.array([p[i] for p in points], np.float32) for i in (0, 1))
     log(f"training {len(points)} SpikingNavs side by side: {ppo_cfg.num_updates} updates of "
@@ -126,7 +126,7 @@ def main():
 
     agent_probe = config.resolve("spikingnav", args.task, preset)
     # the corruptions' version too: a point evaluated under older corruptions is not mixed in
-    settings = checkpoints.fingerprint(cli.to_jsonable(agent_probe), cli.to_jsonable(budget),
+    settings = checkpoints.fingerprint(cli.to_jsonable(agent_probe), ppo.identity(budget),
                                        cli.to_jsonable(eval_cfg), args.seed, corruptions.VERSION)
     pending = []
     for pt in grid:

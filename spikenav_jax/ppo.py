@@ -136,6 +136,17 @@ RECIPES = ("ppo", "dagger")
 CORE_STATS = ("spike_rate", "membrane_max")  # what the SPN sows (spn.py), per agent and step
 
 
+# Fields added after runs were kept, with the value that leaves training as it was: left
+# out of a run's identity while they hold it, so runs kept before them stay loadable.
+ADDED_OFF = {"replay": 0}
+
+
+def identity(cfg: PPOConfig) -> dict:
+    """The config as it enters a run's fingerprint (`checkpoints.fingerprint`)."""
+    fields = dataclasses.asdict(cfg)
+    return {k: v for k, v in fields.items() if not (k in ADDED_OFF and v == ADDED_OFF[k])}
+
+
 def recipe_schedule(cfg: PPOConfig, update: jax.Array) -> dict:
     """The recipe's weights at `update` (0-based, traced): {"forcing": teacher forcing
     probability, "ppo": 1.0 with PPO's terms on, else 0.0, "imitation": the cross-entropy's

@@ -250,6 +250,15 @@ def test_the_replay_ring_holds_the_last_rollouts_and_each_is_replayed(tmp_path):
     assert counts == want.tolist() and counts[-1] == p_cfg.gradient_steps
 
 
+def test_a_runs_identity_leaves_out_added_options_while_they_are_off():
+    """Runs kept before `replay` existed keep their fingerprint while replay is off; on,
+    it is part of the identity (a checkpoint made with it is another run's)."""
+    cfg = ppo.resolve("smoke", "pointnav")
+    assert "replay" not in ppo.identity(cfg)
+    assert {**ppo.identity(cfg), "replay": 0} == dataclasses.asdict(cfg)
+    assert ppo.identity(dataclasses.replace(cfg, replay=2))["replay"] == 2
+
+
 def test_imitation_alone_learns_a_one_room_pointnav(tmp_path):
     """The blind agent in the open room, by the expert's labels alone (no reward in the
     loss): half of PPO's budget above takes it to agreeing with the expert and reaching
