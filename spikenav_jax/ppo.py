@@ -465,11 +465,12 @@ class PPO:
             perm = jax.random.permutation(key, c.num_envs).reshape(c.minibatches, -1)
             return jax.lax.scan(minibatch, carry, perm)
 
-        key, k_perm, k_replay = jax.random.split(state.key, 3)
+        key, k_perm = jax.random.split(state.key)
         (params, opt_state), aux = jax.lax.scan(epoch, (state.params, state.opt_state),
                                                 jax.random.split(k_perm, epochs))
         replay = state.replay
         if replay is not None:  # one pass over the stored rollouts while imitating alone, then store this one
+            k_replay = jax.random.fold_in(k_perm, 1)  # off, replay leaves the key stream as it was
             params, opt_state = jax.lax.cond(
                 weights["ppo"] == 0, lambda po: self._replay_pass(*po, replay, weights, state, k_replay),
                 lambda po: po, (params, opt_state))
