@@ -79,7 +79,9 @@ def resolve_preset(args) -> str:
     how = "chosen" if args.preset else "default for this machine"
     import jax
 
-    print(f"preset: {chosen} ({how}; backend {jax.default_backend()}, {len(jax.devices())} device(s): "
+    from spikenav_jax import distributed
+
+    print(f"preset: {chosen} ({how}; backend {jax.default_backend()}, {distributed.describe()}: "
           f"{jax.devices()[0].device_kind})")
     return chosen
 

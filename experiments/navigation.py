@@ -17,7 +17,7 @@ import envs
 from envs import corruptions
 from envs.episodes import eval_set
 from experiments import cli, figures, keep
-from spikenav_jax import agents, checkpoints, config, evaluate, ppo, pretrain, training
+from spikenav_jax import agents, checkpoints, config, distributed, evaluate, ppo, pretrain, training
 
 
 @dataclasses.dataclass
@@ -47,7 +47,7 @@ def train_agent(task: str, model: str, preset: str, seed: int, run_dir: Path, re
     agent_cfg = config.resolve(model, task, preset, **agent_overrides)
     env_cfg = env_config(task, preset, agent_cfg)
     ppo_cfg = ppo.resolve(preset, task, **(ppo_overrides or {}))
-    pool_every = ppo_cfg.checkpoint_every
+    pool_every = ppo_cfg.pool_chunks
     variables, info = pretrain.obtain(agent_cfg, preset, seed=0, log=log)
     frozen = agents.frozen_from_pretrained(variables) if variables is not None else {}
     fp = checkpoints.fingerprint(cli.to_jsonable(agent_cfg), env_cfg.to_dict(), ppo.identity(ppo_cfg),
@@ -113,6 +113,11 @@ def add_arguments(p) -> None:
     p.add_argument("--greedy", action="store_true", help="evaluate with argmax actions (default: sampled)")
     p.add_argument("--split", choices=("val", "test"), default="val", help="evaluation episodes")
     p.add_argument("--no-baselines", action="store_true", help="skip the random and blind agents")
+    g = p.add_argument_group("several processes (training data parallel across them; process 0 evaluates)")
+    g.add_argument("--coordinator", metavar="HOST:PORT", default=None,
+                   help="process 0's address, the same for every process; or auto (the cluster's environment)")
+    g.add_argument("--num-processes", type=int, default=None, metavar="N")
+    g.add_argument("--process-id", type=int, default=None, metavar="I", help="this process, in [0, N)")
 
 
 def run_path(task: str, model: str, preset: str, seed: int) -> Path:
@@ -137,6 +142,10 @@ def job(task: str, model: str, preset: str, seed: int, out: Path, *, resume: boo
     except training.TrainingDiverged as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(1) from None
+    distributed.leave()  # a group trains together; process 0 alone evaluates and writes
+    if not distributed.primary():
+        log(f"process {jax.process_index()}: training done; process 0 evaluates and writes {out}")
+        return {}
     train_steps_s = trained.curve[-1]["steps"] / max(trained.timings["train_s"], 1e-9) \
         if trained.timings["train_s"] > 0 else None
 
@@ -237,6 +246,15 @@ def main(task: str, doc: str) -> None:
     p = cli.parser(task, doc)
     add_arguments(p)
     args = p.parse_args()
+    if args.coordinator is not None:
+        distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+    elif args.num_processes is not None or args.process_id is not None:
+        raise cli.UsageError("--num-processes and --process-id go with --coordinator HOST:PORT")
+    with distributed.failures_end_the_run():
+        _main(task, args)
+
+
+def _main(task: str, args) -> None:
     preset = cli.resolve_preset(args)
     for name in ("steps", "num_envs"):
         value = getattr(args, name)
@@ -255,5 +273,5 @@ def main(task: str, doc: str) -> None:
                              "or choose another --out")
     results = job(task, args.model, preset, args.seed, out, resume=args.resume, ppo_overrides=over,
                   spn=spn, eval_cfg=eval_cfg, baselines=not args.no_baselines)
-    if args.json:
+    if args.json and results:
         print(json.dumps(cli.to_jsonable(results), separators=(",", ":")))

@@ -65,7 +65,7 @@ def train_group(task: str, preset: str, seed: int, points: list[tuple[float, flo
         f"{ppo_cfg.num_envs} agents x {ppo_cfg.rollout} steps each")
     result = training.run(ppo.PPO(env_cfg, agent_cfg, ppo_cfg), frozen, seed=seed,
                           run_dir=out / "groups" / fp, resume=True, fingerprint=fp,
-                          pool_every=ppo_cfg.checkpoint_every, log=log, leak=leak, threshold=threshold)
+                          pool_every=ppo_cfg.pool_chunks, log=log, leak=leak, threshold=threshold)
     return agent_cfg, env_cfg, frozen, result
 
 

@@ -9,6 +9,8 @@ evaluated afterwards).
 A folder without meta.json is incomplete (the process died while writing) and is never
 used; a checkpoint whose fingerprint (the hash of every config that shapes the run)
 differs from the run's is refused with a clear error, as is one orbax cannot read.
+In a group of processes (`distributed`) every process takes part in a save (the state's
+split fields are gathered) and process 0 alone writes; every process reads a load.
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ import orbax.checkpoint as ocp
 from flax import serialization
 
 from envs.config import ConfigError
+from spikenav_jax import distributed
 
 
 class CheckpointError(ConfigError):
@@ -45,13 +48,35 @@ def complete(run_dir: Path) -> list[Path]:
     return sorted(p for p in root.iterdir() if p.is_dir() and (p / "meta.json").exists())
 
 
+def checkpointer() -> ocp.StandardCheckpointer:
+    """Orbax's checkpointer for this process alone: in a group, orbax would otherwise wait
+    at barriers for processes that do not write (or read at other times)."""
+    if not distributed.active():
+        return ocp.StandardCheckpointer()
+    alone = ocp.options.MultiprocessingOptions(primary_host=jax.process_index(),
+                                               active_processes={jax.process_index()})
+    return ocp.StandardCheckpointer(multiprocessing_options=alone)
+
+
+def restore(path: Path, target):
+    """Orbax's restore of `target`'s tree (abstract arrays) onto this process's first local
+    device: a checkpoint records the devices it was saved from, which another process of a
+    group does not have, and each process reads on its own."""
+    local = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+    target = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=local), target)
+    return checkpointer().restore(path, target)
+
+
 def save(run_dir: Path, state, meta: dict, keep: int = 2) -> Path:
     """Writes the state, then meta.json; keeps the newest `keep` complete checkpoints."""
     path = (_root(run_dir) / f"{int(meta['update']):08d}").resolve()
+    host = distributed.to_host(state)
+    if not distributed.primary():
+        return path
     if path.exists():
         shutil.rmtree(path)
-    ckpt = ocp.StandardCheckpointer()
-    ckpt.save(path / "state", jax.device_get(state))
+    ckpt = checkpointer()
+    ckpt.save(path / "state", host)
     ckpt.wait_until_finished()
     tmp = path / ".meta.json.tmp"
     tmp.write_text(json.dumps(meta))
@@ -76,7 +101,7 @@ def load(path: Path, target, fingerprint_: str):
         raise CheckpointError(f"checkpoint {path}: made by another configuration "
                               f"({meta.get('fingerprint')} != {fingerprint_}); use another --out")
     try:
-        state = ocp.StandardCheckpointer().restore(path / "state", target)
+        state = restore(path / "state", target)
     except Exception as err:  # orbax raises several types for damaged or mismatched trees
         raise CheckpointError(f"checkpoint {path}: unreadable ({type(err).__name__})") from None
     return state, meta
@@ -91,9 +116,12 @@ def save_milestone(run_dir: Path, params, meta: dict) -> Path:
     """Writes the params of update meta["update"] (the json last: a milestone without it
     is incomplete and never listed)."""
     root = Path(run_dir) / "milestones"
-    root.mkdir(parents=True, exist_ok=True)
     name = f"{int(meta['update']):08d}"
-    (root / f"{name}.msgpack").write_bytes(serialization.to_bytes(jax.device_get(params)))
+    host = distributed.to_host(params)
+    if not distributed.primary():
+        return root / f"{name}.msgpack"
+    root.mkdir(parents=True, exist_ok=True)
+    (root / f"{name}.msgpack").write_bytes(serialization.to_bytes(host))
     tmp = root / f".{name}.json.tmp"
     tmp.write_text(json.dumps(meta))
     tmp.replace(root / f"{name}.json")

@@ -70,6 +70,9 @@ class PPOConfig:
     total_steps: int = 75_000_000  # env steps (all agents)
     chunk: int = 10  # updates per jitted call: progress, logs, checks between chunks
     checkpoint_every: int = 5  # chunks between checkpoints (and one at the end)
+    # chunks one training pool serves before fresh train scenes replace it (0: checkpoint_every):
+    # a student fitting many epochs to few scenes memorises them (docs/results.md)
+    pool_every: int = 0
     flip: bool = True  # mirror-world augmentation
     # the imitation recipe (module docstring): fractions of the run's updates
     recipe: str = "ppo"  # "ppo" | "dagger"
@@ -110,6 +113,11 @@ class PPOConfig:
         return (first * self.imitation_epochs + (self.num_updates - first) * self.epochs + replayed) * self.minibatches
 
     @property
+    def pool_chunks(self) -> int:
+        """Chunks a training pool serves (`training.pool_for`)."""
+        return self.pool_every or self.checkpoint_every
+
+    @property
     def steps_per_update(self) -> int:
         return self.num_envs * self.rollout
 
@@ -143,7 +151,7 @@ CORE_STATS = ("spike_rate", "membrane_max")  # what the SPN sows (spn.py), per a
 
 # Fields added after runs were kept, with the value that leaves training as it was: left
 # out of a run's identity while they hold it, so runs kept before them stay loadable.
-ADDED_OFF = {"replay": 0, "reach_coef": 0.0}
+ADDED_OFF = {"replay": 0, "reach_coef": 0.0, "pool_every": 0}
 
 
 def identity(cfg: PPOConfig) -> dict:
@@ -194,6 +202,7 @@ def resolve(preset: str, task: str, **overrides) -> PPOConfig:
              (cfg.imitation_coef >= 0, "imitation_coef", ">= 0"),
              (cfg.replay >= 0, "replay", "an integer >= 0"),
              (cfg.reach_coef >= 0, "reach_coef", ">= 0"),
+             (cfg.pool_every >= 0, "pool_every", "an integer >= 0 (0: checkpoint_every)"),
              (cfg.expert in EXPERTS and (cfg.expert == "shortest" or task == "objectnav"), "expert",
               f"one of {EXPERTS} ('search' for ObjectNav only)")]
     for ok, name, allowed in rules:

@@ -20,10 +20,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-import orbax.checkpoint as ocp
 
 from envs import recognition
-from spikenav_jax import backbones
+from spikenav_jax import backbones, checkpoints, distributed
 from spikenav_jax.config import AgentConfig
 
 DEFAULT_ROOT = Path("runs") / "backbones"
@@ -133,7 +132,7 @@ def accuracy(cfg: AgentConfig, spiking: bool, variables: dict, data: dict, batch
 
 def save(path: Path, variables: dict, meta: dict) -> None:
     """Writes the checkpoint, then meta.json last: a folder without it is incomplete."""
-    ckpt = ocp.StandardCheckpointer()
+    ckpt = checkpoints.checkpointer()
     ckpt.save(path / "variables", variables, force=True)
     ckpt.wait_until_finished()
     tmp = path / ".meta.json.tmp"
@@ -153,7 +152,7 @@ def load(path: Path, cfg: AgentConfig, spiking: bool) -> tuple[dict, dict]:
     size = cfg.backbone.input_size
     target = jax.eval_shape(lambda: model.init(jax.random.PRNGKey(0), jnp.zeros((1, size, size, 3), jnp.uint8)))
     try:
-        variables = ocp.StandardCheckpointer().restore(path / "variables", target)
+        variables = checkpoints.restore(path / "variables", target)
     except Exception as err:  # orbax raises several types for damaged or mismatched trees
         raise ConfigError(f"checkpoint {path}: unreadable for this config ({type(err).__name__})") from None
     return variables, meta
@@ -192,9 +191,10 @@ def obtain(cfg: AgentConfig, preset: str, seed: int = 0, log=print) -> tuple[dic
     variables = train(cfg, spiking, data["train"], pre, seed=seed)
     acc = {s: accuracy(cfg, spiking, variables, d) for s, d in data.items()}
     path = checkpoint_dir(key, spiking)
-    path.mkdir(parents=True, exist_ok=True)
-    save(path, variables, {"backbone": "snn" if spiking else "ann", "preset": preset, "key": key,
-                           "steps": pre.steps, "accuracy": acc})
+    if distributed.primary():  # in a group every process pretrains the same backbone; one writes it
+        path.mkdir(parents=True, exist_ok=True)
+        save(path, variables, {"backbone": "snn" if spiking else "ann", "preset": preset, "key": key,
+                               "steps": pre.steps, "accuracy": acc})
     seconds = time.perf_counter() - t0
     log(f"pretrained in {seconds:.0f} s: accuracy {acc}; checkpoint {path}")
     return variables, {"path": str(path), "pretrain_s": seconds}

@@ -7,9 +7,9 @@ Per-agent arrays (leading axis num_envs: env states, recurrent carries, flags) a
 along that axis; parameters and optimiser state are replicated. Jitted PPO then runs
 SPMD: XLA partitions the rollout and the loss by agents and averages the gradients with
 an all-reduce, so one device and N devices give the same update up to float
-reassociation. Several processes (hosts) are not supported yet: no command calls
-`jax.distributed.initialize()`, and the training loop reads global arrays on the host.
-The replay ring of the imitation recipe (`ppo.Replay`) is replicated, not split.
+reassociation. In a group of processes (`distributed`) the mesh spans every process's
+devices and each process supplies its own shards. The replay ring of the imitation
+recipe (`ppo.Replay`) is replicated, not split.
 """
 from __future__ import annotations
 
@@ -44,6 +44,13 @@ def place(state, mesh_: Mesh):
     return jax.tree.map(lambda x: _put(x, whole), state).replace(
         env_state=per_agent(state.env_state), carry=per_agent(state.carry),
         first=per_agent(state.first), ep_return=per_agent(state.ep_return))
+
+
+def replicate(tree, mesh_: Mesh):
+    """A whole copy of `tree` on every device of the mesh (the pool, the frozen backbone):
+    in a group of processes a program's inputs must all be global arrays."""
+    whole = NamedSharding(mesh_, P())
+    return jax.tree.map(lambda x: _put(x, whole), tree)
 
 
 def place_grid(state, mesh_: Mesh):

@@ -22,7 +22,7 @@ import numpy as np
 
 from envs import episodes
 from envs.config import EnvConfig
-from spikenav_jax import checkpoints, sharding
+from spikenav_jax import checkpoints, distributed, sharding
 from spikenav_jax.ppo import PPO, TrainState
 
 
@@ -90,8 +90,8 @@ def _finite(state: TrainState, logs: dict) -> bool:
 def _finite_points(state: TrainState, logs: dict) -> np.ndarray:
     """(G,) bool: a grid point's losses, gradient norms and parameters are all finite."""
     ok = np.all([np.all(np.isfinite(np.asarray(logs[k])), axis=1) for k in CHECKED_LOGS], axis=0)
-    for x in jax.tree.leaves(state.params):
-        ok &= np.all(np.isfinite(np.asarray(x)).reshape(len(ok), -1), axis=1)
+    for x in jax.tree.leaves(distributed.to_host(state.params)):
+        ok &= np.all(np.isfinite(x).reshape(len(ok), -1), axis=1)
     return ok
 
 
@@ -125,9 +125,10 @@ def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, res
     `checkpoint_every` chunks and at the end; `resume` continues from the newest
     complete checkpoint there. `stop_after` (tests) stops after that many chunks,
     as a kill would. The agent batch is sharded over `devices` (default: all local
-    devices; see `sharding`). With `milestone_every` (chunks; single runs with a
-    `run_dir`), the params alone are kept at those chunks and at the end
-    (`checkpoints.save_milestone`: learning curves evaluated afterwards).
+    devices, or a process group's; see `sharding`, `distributed`). With
+    `milestone_every` (chunks; single runs with a `run_dir`), the params alone are kept
+    at those chunks and at the end (`checkpoints.save_milestone`: learning curves
+    evaluated afterwards).
 
     Grid mode: `leak` and `threshold` of shape (G,) train G agents in one vmapped program,
     all from the same seed (common random numbers: the points differ only in the SPN's
@@ -161,9 +162,13 @@ def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, res
         log(f"resumed from update {resumed} ({checkpoints.latest(run_dir)})")
     if state is None:
         state = init(jax.random.PRNGKey(seed), pool0, frozen, leak, threshold)
-    devices = jax.devices() if devices is None else devices
+    devices = distributed.devices() if devices is None else devices
+    inputs = lambda tree: tree  # the pool and the frozen backbone, as the chunk takes them
     if len(devices) > 1:
-        state = (sharding.place_grid if grid else sharding.place)(state, sharding.mesh(devices))
+        mesh = sharding.mesh(devices)
+        state = (sharding.place_grid if grid else sharding.place)(state, mesh)
+        inputs = functools.partial(sharding.replicate, mesh_=mesh)
+        frozen = inputs(frozen)
     if grid and not curve:
         curve = [[] for _ in range(points)]
     timings = {"train_s": resumed_train_s}  # chunk time, first compile included, summed over resumes
@@ -171,10 +176,10 @@ def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, res
     for index, (first, length) in enumerate(plan):
         if first + length <= int(np.max(np.asarray(state.update))):
             continue  # done before the checkpoint we resumed from
-        pool = pool_for(algo.env_cfg, index, pool_every)
+        pool = inputs(pool_for(algo.env_cfg, index, pool_every))
         t0 = time.perf_counter()
         new_state, logs = chunk(state, pool, frozen, length, c.epochs_at(first))
-        jax.block_until_ready(logs)
+        logs = distributed.to_host(logs)  # in a group of processes, gathered
         dt = time.perf_counter() - t0
         if grid:
             for g in np.nonzero(~_finite_points(new_state, logs))[0]:

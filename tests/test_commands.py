@@ -73,6 +73,10 @@ def test_bench_refuses_a_batch_the_devices_cannot_split_before_timing_any(root):
     (("--ppo", "reach_coef=lots"), "--ppo reach_coef must be a float, got 'lots'"),
     (("--ppo", "flip=maybe"), "--ppo flip must be a bool"),
     (("--ppo", "reach_coef=-1"), "reach_coef must be >= 0"),
+    (("--num-processes", "2"), "--num-processes and --process-id go with --coordinator"),
+    (("--coordinator", "localhost", "--num-processes", "2", "--process-id", "0"), "--coordinator must be HOST:PORT"),
+    (("--coordinator", "localhost:1", "--num-processes", "2"), "needs --num-processes N and --process-id I"),
+    (("--coordinator", "localhost:1", "--num-processes", "2", "--process-id", "2"), "--process-id must be in [0,"),
 ])
 def test_navigation_bad_input_exits_2_with_one_line(tmp_path, monkeypatch, capsys, args, words):
     from experiments import navigation
