@@ -348,7 +348,7 @@ class PPO:
         f = jax.lax.stop_gradient(self.agent.apply(frozen, rgb, method=self.agent.features))
         return jnp.moveaxis(f, 0, 1).astype(bool) if self._spiking_feats else f
 
-    def _unstore(self, feats, batch_axis: int):
+    def unstore(self, feats, batch_axis: int):
         """Stored features -> the agent's layout (SSE: time axis before the batch axis)."""
         if self._spiking_feats:
             return jnp.moveaxis(feats, batch_axis + 1, batch_axis).astype(jnp.float32)
@@ -359,7 +359,7 @@ class PPO:
         {"spike_rate", "membrane_max"}: the SPN's firing rate and largest |u| per agent
         (B,), zeros for other cores)."""
         (carry, (logits, value)), inter = self.agent.apply(
-            {"params": params}, carry, self._unstore(feats, 0), goal, first, leak, threshold,
+            {"params": params}, carry, self.unstore(feats, 0), goal, first, leak, threshold,
             method=self.agent.step, mutable=["intermediates"])
         sown = inter.get("intermediates", {}).get("core", {})
         stats = {k: sown[k][0] if k in sown else jnp.zeros_like(value) for k in CORE_STATS}
@@ -444,7 +444,7 @@ class PPO:
     def _unroll(self, params, carry0, seq, leak, threshold):
         """The agent over stored (L, b) sequences from carry0: (logits, values, the fused
         input r (L, b, D_in))."""
-        r = self.agent.apply({"params": params}, self._unstore(seq.feats, 1), seq.goal,
+        r = self.agent.apply({"params": params}, self.unstore(seq.feats, 1), seq.goal,
                              method=self.agent.fused)
         _, (logits, values) = self.agent.apply({"params": params}, carry0, r, seq.first, leak, threshold,
                                                method=self.agent.unroll_fused)

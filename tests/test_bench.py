@@ -47,3 +47,21 @@ def test_the_plans_memory_is_a_direct_compiles(report):
     want = (mem.argument_size_in_bytes + mem.output_size_in_bytes - mem.alias_size_in_bytes
             + mem.temp_size_in_bytes) / 2**20
     assert report["updates"]["ppo"]["compiles"]["2"]["total_mb"] == pytest.approx(want)
+
+
+def test_the_device_check_reports_each_part():
+    """The device check at smoke on this CPU: every env setting and batch, both encoders,
+    an update per recipe whose speed is its own steps over its own time."""
+    from experiments.bench import device
+    args = argparse.Namespace(task="pointnav", batches=[4, 8], steps=2, seconds=0.05)
+    out = device.run(args, "smoke")
+    assert [(r["setting"], r["batch"]) for r in out["env"]] == [(s, b) for s in ("rgbd_64", "rgb_224") for b in (4, 8)]
+    assert all(r["steps_per_s"] > 0 and r["xla_memory_mb"] > 0 for r in out["env"])
+    assert set(out["encoders"]) == {"ann", "sse"} and all(e["fps"] > 0 for e in out["encoders"].values())
+    assert set(out["updates"]) == set(ppo.RECIPES)
+    for recipe, row in out["updates"].items():
+        p_cfg = ppo.resolve("smoke", "pointnav", recipe=recipe)
+        assert row["env_steps_per_s"] == pytest.approx(p_cfg.num_envs * p_cfg.rollout / row["update_s"])
+        assert row["xla_memory_mb"] > 0 and row["epochs"] == p_cfg.epochs_at(0)
+    assert out["platform"] == "cpu" and out["device_memory"] is None  # XLA's CPU client keeps no counters
+    assert out["wall_s"] > 0

@@ -111,11 +111,11 @@ def test_epochs_rerun_the_carry_from_the_rollouts_start(smoke):
     _, traj, carry0, _ = jax.jit(algo.rollout)(state, pool, frozen)
     assert traj.done.any() and traj.first[1:].any()
     agent = algo.agent
-    _, (logits, _) = agent.apply({"params": state.params}, carry0, algo._unstore(traj.feats, 1),
+    _, (logits, _) = agent.apply({"params": state.params}, carry0, algo.unstore(traj.feats, 1),
                                  traj.goal, traj.first, state.leak, state.threshold, method=agent.unroll)
     logp = jnp.take_along_axis(jax.nn.log_softmax(logits), traj.action[..., None], -1)[..., 0]
     np.testing.assert_allclose(np.asarray(logp), np.asarray(traj.logp), atol=1e-5)
-    _, (wrong, _) = agent.apply({"params": state.params}, carry0, algo._unstore(traj.feats, 1),
+    _, (wrong, _) = agent.apply({"params": state.params}, carry0, algo.unstore(traj.feats, 1),
                                 traj.goal, traj.done, state.leak, state.threshold, method=agent.unroll)
     assert not np.allclose(np.asarray(wrong), np.asarray(logits), atol=1e-5)
 

@@ -7,7 +7,9 @@
     python -m experiments.bench train --json      # PPO end to end: env steps/s, time split, memory
     python -m experiments.bench sweep --points 4  # a vmapped leak/threshold grid vs one run after another
     python -m experiments.bench plan --preset paper --batches 1024 16384  # memory and hours before renting a GPU
+    python -m experiments.bench device --out runs/device  # on a GPU: the env, encoders, an update, one JSON
     XLA_FLAGS=--xla_force_host_platform_device_count=2 python -m experiments.bench env
 
-With several devices the agent batch is sharded across them (data parallel).
+With several devices the agent batch is sharded across them (data parallel). `--out DIR`
+writes config.json and results.json there.
 """

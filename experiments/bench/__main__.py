@@ -6,11 +6,11 @@ import importlib
 import envs
 from experiments import bench, cli
 
-BENCHES = ("env", "corruptions", "models", "train", "sweep", "plan")
+BENCHES = ("env", "corruptions", "models", "train", "sweep", "plan", "device")
 
 
 def main():
-    p = cli.parser("bench", bench.__doc__.splitlines()[0], out=False)
+    p = cli.parser("bench", bench.__doc__.splitlines()[0])
     p.add_argument("what", choices=sorted(BENCHES))
     p.add_argument("--task", choices=envs.TASKS, default="objectnav")
     p.add_argument("--batches", type=int, nargs="+", default=[1, 256, 1024, 4096])
@@ -32,7 +32,8 @@ def main():
     preset = cli.resolve_preset(args)
     results = importlib.import_module(f"experiments.bench.{args.what}").run(args, preset)
     results["provenance"] = cli.provenance()
-    cli.finish(args, None, {}, results)
+    cli.finish(args, args.out, {"bench": args.what, **{k: v for k, v in vars(args).items() if k != "out"}},
+               results)
 
 
 if __name__ == "__main__":

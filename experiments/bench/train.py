@@ -31,36 +31,57 @@ def compute_ceiling(a_cfg, p_cfg, peak: dict) -> dict:
             "update_s_at_peak": seconds, "env_steps_per_s_at_peak": steps / seconds}
 
 
+def build(model: str, task: str, preset: str, recipe: str):
+    """(algo, state, pool, frozen) of one training update of `model` under `recipe` at the
+    preset (its agents, rollout, epochs); backbones with initial weights (the cost of dense
+    compute does not depend on them)."""
+    from spikenav_jax import agents, config, ppo
+
+    a_cfg = config.resolve(model, task, preset)
+    size = a_cfg.backbone.input_size
+    e_cfg = envs.resolve(task, preset, width=size, height=size, depth=False)
+    algo = ppo.PPO(e_cfg, a_cfg, ppo.resolve(preset, task, recipe=recipe))
+    pool = envs.train_pool(e_cfg)
+    _, frozen = agents.split_frozen(agents.init_params(a_cfg, jax.random.PRNGKey(0)))
+    return algo, jax.jit(algo.init)(jax.random.PRNGKey(1), pool, frozen), pool, frozen
+
+
+def time_update(algo, state, pool, frozen) -> tuple[dict, object]:
+    """The first update (imitation's epochs under dagger) compiled and timed end to end:
+    ({"env_steps_per_s", "update_s", "compile_s", "xla_memory_mb"}, the state after the
+    warm-up call)."""
+    epochs = algo.cfg.epochs_at(0)
+    t0 = time.perf_counter()
+    update = jax.jit(lambda s, p, f: algo.update(s, p, f, epochs)).lower(state, pool, frozen).compile()
+    compile_s = time.perf_counter() - t0
+    mem = update.memory_analysis()
+    state, _ = update(state, pool, frozen)
+    total = timing.best_seconds(update, (state, pool, frozen))
+    xla_mb = (mem.temp_size_in_bytes + mem.argument_size_in_bytes + mem.output_size_in_bytes) / 2**20 \
+        if mem is not None else None
+    return {"env_steps_per_s": algo.cfg.steps_per_update / total, "update_s": total, "compile_s": compile_s,
+            "xla_memory_mb": xla_mb}, state
+
+
 def run(args, preset: str) -> dict:
     """One training update of SpikingNav (under each recipe: PPO alone, and imitation with
     PPO, whose env also labels every state with the expert's action) and of ANNNav (the
-    preset's recipe) at the preset (its agents, rollout, epochs), end to end, and its parts
-    timed apart on the same inputs: the env alone (random actions), the frozen backbone
-    alone over the rollout's frames, and the epochs (loss, gradients, Adam) on the stored
-    rollout. Backbones with initial weights (the cost of dense compute does not depend on
-    them). Rows are named model/recipe."""
-    from spikenav_jax import agents, config, ppo
+    preset's recipe) at the preset, end to end (`time_update`), and its parts timed apart on
+    the same inputs: the env alone (random actions), the frozen backbone alone over the
+    rollout's frames, and the epochs (loss, gradients, Adam) on the stored rollout. Rows are
+    named model/recipe."""
+    from spikenav_jax import ppo
 
     peak = timing.peak_gflops(args.seconds)
     print(f"  peak: matmul {peak['matmul_gflops']:.1f} GFLOP/s, conv {peak['conv_gflops']:.1f} GFLOP/s", flush=True)
     results = {"preset": preset, "task": args.task, "peak": peak, "models": {}}
     default = ppo.resolve(preset, args.task).recipe
     for model, recipe in [("spikingnav", r) for r in ppo.RECIPES] + [("annnav", default)]:
-        a_cfg = config.resolve(model, args.task, preset)
+        algo, state, pool, frozen = build(model, args.task, preset, recipe)
+        a_cfg, p_cfg = algo.agent_cfg, algo.cfg
         size = a_cfg.backbone.input_size
-        e_cfg = envs.resolve(args.task, preset, width=size, height=size, depth=False)
-        p_cfg = ppo.resolve(preset, args.task, recipe=recipe)
-        algo = ppo.PPO(e_cfg, a_cfg, p_cfg)
-        pool = envs.train_pool(e_cfg)
-        _, frozen = agents.split_frozen(agents.init_params(a_cfg, jax.random.PRNGKey(0)))
-        state = jax.jit(algo.init)(jax.random.PRNGKey(1), pool, frozen)
-        epochs = p_cfg.epochs_at(0)  # the first update's: imitation's under dagger
-        t0 = time.perf_counter()
-        update = jax.jit(lambda s, p, f: algo.update(s, p, f, epochs)).lower(state, pool, frozen).compile()
-        compile_s = time.perf_counter() - t0
-        mem = update.memory_analysis()
-        state, _ = update(state, pool, frozen)
-        total = timing.best_seconds(update, (state, pool, frozen))
+        whole, state = time_update(algo, state, pool, frozen)
+        total = whole["update_s"]
 
         env = algo.env(pool)
         n, L = p_cfg.num_envs, p_cfg.rollout
@@ -78,13 +99,11 @@ def run(args, preset: str) -> dict:
         jax.block_until_ready(rollout(state, pool, frozen))
         rollout_s = timing.best_seconds(rollout, (state, pool, frozen))
         steps = p_cfg.steps_per_update
-        row = {"env_steps_per_s": steps / total, "update_s": total, "compile_s": compile_s,
+        row = {**whole,
                "split_s": {"env": env_s, "backbone": backbone_s,
                            "policy_in_rollout": max(rollout_s - env_s - backbone_s, 0.0),
                            "ppo_epochs": max(total - rollout_s, 0.0)},
-               "xla_memory_mb": (mem.temp_size_in_bytes + mem.argument_size_in_bytes
-                                 + mem.output_size_in_bytes) / 2**20 if mem is not None else None,
-               "peak_rss_mb": timing.peak_rss_mb(), "num_envs": n, "rollout": L, "epochs": epochs,
+               "peak_rss_mb": timing.peak_rss_mb(), "num_envs": n, "rollout": L, "epochs": p_cfg.epochs_at(0),
                "minibatches": p_cfg.minibatches, "ceiling": compute_ceiling(a_cfg, p_cfg, peak)}
         model = f"{model}/{recipe}"
         results["models"][model] = row
