@@ -1,9 +1,10 @@
 """The world: scenes, geodesics, renderer, PointNav/ObjectNav, wrappers.
 
-    env = envs.make("objectnav", preset="cpu")            # train pool, 500-step episodes
-    env = envs.make("pointnav", preset="cpu", split="val") # fixed val set, 300 steps
-    state = env.reset(jax.random.PRNGKey(0)); state = env.step(state, 0)
+env = envs.make("objectnav", preset="cpu")            # train pool, 500-step episodes
+env = envs.make("pointnav", preset="cpu", split="val") # fixed val set, 300 steps
+state = env.reset(jax.random.PRNGKey(0)); state = env.step(state, 0)
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -13,12 +14,29 @@ from envs.config import PRESETS, SPLITS, TASKS, ConfigError, EnvConfig, resolve
 from envs.episodes import Episode, eval_set, stack, train_pool
 from envs.tasks import ACTION_NAMES, METRICS, NavEnv
 
-__all__ = ["make", "resolve", "NavEnv", "Episode", "EnvConfig", "ConfigError",
-           "TASKS", "PRESETS", "SPLITS", "ACTION_NAMES", "METRICS"]
+__all__ = [
+    "make",
+    "resolve",
+    "NavEnv",
+    "Episode",
+    "EnvConfig",
+    "ConfigError",
+    "TASKS",
+    "PRESETS",
+    "SPLITS",
+    "ACTION_NAMES",
+    "METRICS",
+]
 
 
-def make(task: str, preset: str = "cpu", split: str = "train", pool: Episode | None = None,
-         map_file: str | None = None, **overrides) -> NavEnv:
+def make(
+    task: str,
+    preset: str = "cpu",
+    split: str = "train",
+    pool: Episode | None = None,
+    map_file: str | None = None,
+    **overrides,
+) -> NavEnv:
     """A brax `Env` for one agent of `task` ("pointnav" or "objectnav").
 
     split "train" draws resets from a generated train pool (episodes of `max_steps`);

@@ -1,6 +1,7 @@
 """The parts of brax we build on (`Env`, `State`, `Wrapper`, `VmapWrapper`), imported
 quietly: brax pulls in MuJoCo's MJX, whose import prints the absence of NVIDIA Warp to
 stdout, which would break our commands' "first printed line" contract."""
+
 import contextlib
 import io
 

@@ -5,6 +5,7 @@ lives here, and `resolve(task, preset, **overrides)` is the only way configs are
 Overrides are flat field names (``width=64``, ``hfov_deg=39.5``, ``actuation_noise=True``);
 an unknown name or a value out of range raises `ConfigError` naming the parameter.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -162,35 +163,46 @@ class EnvConfig:
         distance rule, and the success camera the ObjectNav goal regions are checked
         with."""
         c = self.success_camera
-        key = {"world": self.world_hash(), "distances": DISTANCE_RULE,
-               "success_camera": [c.width, c.hfov_deg, c.aspect, c.camera_height_m,
-                                  c.sprites_per_column]}
+        key = {
+            "world": self.world_hash(),
+            "distances": DISTANCE_RULE,
+            "success_camera": [c.width, c.hfov_deg, c.aspect, c.camera_height_m, c.sprites_per_column],
+        }
         return hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
 
     def world_hash(self) -> str:
         """Hash of what determines the scenes (not camera, not rewards): names the
         pretrained backbones, whose views depend on the scenes alone."""
         t, p = self.task, self.pool
-        key = {"scene": dataclasses.asdict(self.scene), "task": t.task,
-               "radius": t.agent_radius_m, "subdiv": t.geodesic_subdiv,
-               "success": [t.pointnav_success_m, t.objectnav_success_m],
-               "eval": [p.min_geodesic_m, p.eval_scenes, p.eval_episodes_per_scene]}
+        key = {
+            "scene": dataclasses.asdict(self.scene),
+            "task": t.task,
+            "radius": t.agent_radius_m,
+            "subdiv": t.geodesic_subdiv,
+            "success": [t.pointnav_success_m, t.objectnav_success_m],
+            "eval": [p.min_geodesic_m, p.eval_scenes, p.eval_episodes_per_scene],
+        }
         return hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
 
 
 _PRESETS = {
     "smoke": dict(
-        scene=SceneConfig(size_m=4.0, min_rooms=2, max_rooms=3, min_room_m=1.5,
-                          max_objects=12, furniture_per_room=(0, 1),
-                          categories_per_scene=(3, 5), distractors=(1, 2)),
+        scene=SceneConfig(
+            size_m=4.0,
+            min_rooms=2,
+            max_rooms=3,
+            min_room_m=1.5,
+            max_objects=12,
+            furniture_per_room=(0, 1),
+            categories_per_scene=(3, 5),
+            distractors=(1, 2),
+        ),
         camera=CameraConfig(width=28, height=28),  # the smoke backbone's input
         task=dict(success_view_px=28),
-        pool=PoolConfig(scenes=2, episodes_per_scene=4, min_geodesic_m=0.75,
-                        eval_scenes=2, eval_episodes_per_scene=4),
+        pool=PoolConfig(scenes=2, episodes_per_scene=4, min_geodesic_m=0.75, eval_scenes=2, eval_episodes_per_scene=4),
     ),
     "cpu": dict(
-        scene=SceneConfig(size_m=6.0, min_rooms=3, max_rooms=4, max_objects=20,
-                          categories_per_scene=(5, 8)),
+        scene=SceneConfig(size_m=6.0, min_rooms=3, max_rooms=4, max_objects=20, categories_per_scene=(5, 8)),
         camera=CameraConfig(width=56, height=56),
         task=dict(success_view_px=56),
         pool=PoolConfig(scenes=16, episodes_per_scene=8),
@@ -209,12 +221,10 @@ def _check(cfg: EnvConfig) -> EnvConfig:
     rules = [
         (t.task in TASKS, "task", f"one of {TASKS}"),
         (t.max_steps >= 1 and t.eval_max_steps >= 1, "max_steps/eval_max_steps", "an integer >= 1"),
-        (0 < t.agent_radius_m < s.cell_m * s.door_cells / 2, "agent_radius_m",
-         "in (0, door width / 2)"),
+        (0 < t.agent_radius_m < s.cell_m * s.door_cells / 2, "agent_radius_m", "in (0, door width / 2)"),
         (t.geodesic_subdiv in (1, 3, 5), "geodesic_subdiv", "1, 3 or 5"),
         (t.move_substeps >= 1, "move_substeps", "an integer >= 1"),
-        (t.horizon_min_deg <= 0 <= t.horizon_max_deg, "horizon_min_deg/horizon_max_deg",
-         "min <= 0 <= max"),
+        (t.horizon_min_deg <= 0 <= t.horizon_max_deg, "horizon_min_deg/horizon_max_deg", "min <= 0 <= max"),
         (s.grid >= 8, "size_m", f">= {8 * s.cell_m} m (8 cells)"),
         (2 <= s.min_rooms <= s.max_rooms, "min_rooms/max_rooms", "2 <= min_rooms <= max_rooms"),
         (s.max_objects >= 1, "max_objects", "an integer >= 1"),
@@ -224,10 +234,12 @@ def _check(cfg: EnvConfig) -> EnvConfig:
         (c.camera_height_m < s.wall_height_m, "camera_height_m", "below wall_height_m"),
         (c.sprites_per_column >= 1, "sprites_per_column", "an integer >= 1"),
         (p.scenes >= 1 and p.episodes_per_scene >= 1, "scenes/episodes_per_scene", ">= 1"),
-        (t.expert in EXPERTS and (t.expert == "shortest" or t.task == "objectnav"), "expert",
-         f"one of {EXPERTS} ('search' for ObjectNav only)"),
-        (t.search_range_m > 0 and 0 < t.search_coverage <= 1, "search_range_m/search_coverage",
-         "> 0 and in (0, 1]"),
+        (
+            t.expert in EXPERTS and (t.expert == "shortest" or t.task == "objectnav"),
+            "expert",
+            f"one of {EXPERTS} ('search' for ObjectNav only)",
+        ),
+        (t.search_range_m > 0 and 0 < t.search_coverage <= 1, "search_range_m/search_coverage", "> 0 and in (0, 1]"),
         (0 <= t.expert_slack_m < t.step_m, "expert_slack_m", "in [0, step_m)"),
     ]
     for ok, name, allowed in rules:
@@ -244,8 +256,7 @@ def resolve(task: str = "objectnav", preset: str = "cpu", **overrides) -> EnvCon
         raise ConfigError(f"preset must be one of {PRESETS}, got {preset!r}")
     parts = dict(_PRESETS[preset])
     parts["task"] = TaskConfig(task=task, **parts["task"])
-    names = {f.name: key for key in ("task", "scene", "camera", "pool")
-             for f in dataclasses.fields(type(parts[key]))}
+    names = {f.name: key for key in ("task", "scene", "camera", "pool") for f in dataclasses.fields(type(parts[key]))}
     grouped: dict[str, dict] = {}
     for name, value in overrides.items():
         if name not in names or name == "task":

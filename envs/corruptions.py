@@ -20,6 +20,7 @@ Rendering at 400x300 and resizing would cost ~40x the pixels of a 56x56 observat
 inside every training and evaluation step; mapping the constants costs nothing and
 keeps each corruption's footprint, which is what the robustness numbers depend on.
 """
+
 from __future__ import annotations
 
 import math
@@ -52,8 +53,13 @@ SPECKLE_C = (0.15, 0.2, 0.35, 0.45, 0.6)
 DEFOCUS = ((3, 0.1), (4, 0.5), (6, 0.5), (8, 0.5), (10, 0.5))  # (radius, alias sigma)
 MOTION = ((10, 3), (15, 5), (15, 8), (15, 12), (20, 15))  # (radius, sigma)
 LOW_LIGHT_C = (0.1, 0.2, 0.3, 0.4, 0.5)
-SPATTER = ((0.65, 0.3, 4, 0.69, 0.6, 0), (0.65, 0.3, 3, 0.68, 0.6, 0), (0.65, 0.3, 2, 0.68, 0.5, 0),
-           (0.65, 0.3, 1, 0.65, 1.5, 1), (0.67, 0.4, 1, 0.65, 1.5, 1))  # loc, scale, sigma, thr, s2, mud
+SPATTER = (
+    (0.65, 0.3, 4, 0.69, 0.6, 0),
+    (0.65, 0.3, 3, 0.68, 0.6, 0),
+    (0.65, 0.3, 2, 0.68, 0.5, 0),
+    (0.65, 0.3, 1, 0.65, 1.5, 1),
+    (0.67, 0.4, 1, 0.65, 1.5, 1),
+)  # loc, scale, sigma, thr, s2, mud
 WATER_RGB = (175 / 255, 238 / 255, 238 / 255)
 MUD_RGB = (63 / 255, 42 / 255, 20 / 255)
 
@@ -73,8 +79,7 @@ def env_overrides(name: str) -> dict:
     return {"hfov_deg": LOWER_FOV_DEG} if name == "lower_fov" else {}
 
 
-def corrupt(name: str, key: jax.Array, rgb: jax.Array, severity: int = 5,
-            scene_id: jax.Array | int = 0) -> jax.Array:
+def corrupt(name: str, key: jax.Array, rgb: jax.Array, severity: int = 5, scene_id: jax.Array | int = 0) -> jax.Array:
     """Applies corruption `name` at `severity` to uint8 images (..., H, W, 3)."""
     check(name, severity)
     lead = rgb.shape[:-3]
@@ -112,14 +117,15 @@ def _in_passes(fn, xs, chunk: int, streams: int):
         return jax.lax.map(fn, xs, batch_size=chunk)
 
     def one_pass(a):
-        return jnp.concatenate([jax.vmap(fn)(jax.tree.map(lambda x: x[i * chunk:(i + 1) * chunk], a))
-                                for i in range(streams)])
+        return jnp.concatenate(
+            [jax.vmap(fn)(jax.tree.map(lambda x: x[i * chunk : (i + 1) * chunk], a)) for i in range(streams)]
+        )
 
-    head = jax.lax.map(one_pass, jax.tree.map(lambda x: x[:full * per].reshape((full, per) + x.shape[1:]), xs))
+    head = jax.lax.map(one_pass, jax.tree.map(lambda x: x[: full * per].reshape((full, per) + x.shape[1:]), xs))
     head = head.reshape((full * per,) + head.shape[2:])
     if full * per == n:
         return head
-    rest = jax.lax.map(fn, jax.tree.map(lambda x: x[full * per:], xs), batch_size=chunk)
+    rest = jax.lax.map(fn, jax.tree.map(lambda x: x[full * per :], xs), batch_size=chunk)
     return jnp.concatenate([head, rest])
 
 
@@ -149,6 +155,7 @@ def _scales(h: int, w: int) -> tuple[float, float]:
 
 
 # --- kernels built at camera resolution, integrated onto observation pixels ------------
+
 
 def _resample_kernel(k: np.ndarray, sy: float, sx: float) -> np.ndarray:
     """A kernel on camera pixels -> the same kernel on observation pixels: each camera
@@ -199,7 +206,7 @@ def defocus_kernel(radius: float, alias: float) -> np.ndarray:
     smooth = np.zeros_like(disk)
     for i in range(ksize):
         for j in range(ksize):
-            smooth += g[i] * g[j] * padded[i:i + disk.shape[0], j:j + disk.shape[1]]
+            smooth += g[i] * g[j] * padded[i : i + disk.shape[0], j : j + disk.shape[1]]
     return smooth
 
 
@@ -216,7 +223,7 @@ def _conv2d(x: jax.Array, k: np.ndarray, mode: str) -> jax.Array:
     out = jnp.zeros_like(x)
     for (i, j), v in np.ndenumerate(k):
         if v != 0:
-            out = out + float(v) * xp[i:i + h, j:j + w]
+            out = out + float(v) * xp[i : i + h, j : j + w]
     return out
 
 
@@ -245,13 +252,13 @@ def _conv2d_rows_fft(x: jax.Array, k: np.ndarray, mode: str) -> jax.Array:
     rows = _pad_index(h, ry, h + 2 * ry, mode)
     cols = _pad_index(w, rx, n, mode)
     lines = jnp.swapaxes(x, 1, 2)  # (H, C, W): each image row's channels as lines
-    top, bottom = rows[:half + 2 * ry], rows[h - half:]
+    top, bottom = rows[: half + 2 * ry], rows[h - half :]
     z = jax.lax.complex(lines[top][..., cols], lines[bottom][..., cols])  # (half + 2 ry, C, n)
     # correlation with row k[i] = circular convolution with its mirror image, centred
     # on column 0 (so a symmetric row has a real spectrum); the output then starts at rx
     taps = np.zeros((kh, n))
-    taps[:, :rx + 1] = k[:, rx::-1]
-    taps[:, n - (kw - 1 - rx):] = k[:, kw - 1:rx:-1]
+    taps[:, : rx + 1] = k[:, rx::-1]
+    taps[:, n - (kw - 1 - rx) :] = k[:, kw - 1 : rx : -1]
     spec = np.fft.fft(taps, axis=-1)
     real = np.allclose(spec.imag, 0.0, atol=1e-12)
     spec = spec.real.astype(np.float32) if real else spec.astype(np.complex64)
@@ -259,13 +266,13 @@ def _conv2d_rows_fft(x: jax.Array, k: np.ndarray, mode: str) -> jax.Array:
     folded = np.array_equal(k, k[::-1])
     out = 0.0
     for i in range(ry + 1 if folded else kh):
-        a = f[i:i + half]
+        a = f[i : i + half]
         j = kh - 1 - i
         if folded and j != i:
-            a = a + f[j:j + half]
+            a = a + f[j : j + half]
         out = out + spec[i] * a
-    both = jnp.fft.ifft(out, axis=-1)[..., rx:rx + w]  # (half, C, w)
-    full = jnp.concatenate([jnp.real(both), jnp.imag(both)[2 * half - h:]], axis=0)
+    both = jnp.fft.ifft(out, axis=-1)[..., rx : rx + w]  # (half, C, w)
+    full = jnp.concatenate([jnp.real(both), jnp.imag(both)[2 * half - h :]], axis=0)
     return jnp.swapaxes(full, 1, 2)
 
 
@@ -504,7 +511,8 @@ def crack_segments(scene_id, size: float = 1.0) -> jax.Array:
     angles = arm_angles[:, None] + sides * 0.7
     br_keys = jax.random.split(k_walk, CRACK_ARMS * CRACK_BRANCHES).reshape(CRACK_ARMS, CRACK_BRANCHES, -1)
     branches = jax.vmap(jax.vmap(lambda k, s, a: walk(k, s, a, BRANCH_SEGMENTS, BRANCH_STEP * scale)))(
-        br_keys, starts, angles)
+        br_keys, starts, angles
+    )
     return jnp.concatenate([arms.reshape(-1, 2, 2), branches.reshape(-1, 2, 2)])
 
 
@@ -518,8 +526,7 @@ def crack_mask(scene_id, h: int, w: int, size: float = 1.0) -> jax.Array:
     cols = jnp.round(pts[..., 0] * (w - 1)).astype(jnp.int32).reshape(-1)
     rows = jnp.round(pts[..., 1] * (h - 1)).astype(jnp.int32).reshape(-1)
     inside = (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h)
-    mask = jnp.zeros((h, w)).at[jnp.clip(rows, 0, h - 1), jnp.clip(cols, 0, w - 1)].max(
-        inside.astype(jnp.float32))
+    mask = jnp.zeros((h, w)).at[jnp.clip(rows, 0, h - 1), jnp.clip(cols, 0, w - 1)].max(inside.astype(jnp.float32))
     if max(h, w) >= 2 * CAMERA_H / 1.5:  # lines stay ~1.5 camera pixels wide when large
         mask = jax.lax.reduce_window(mask, 0.0, jax.lax.max, (3, 3), (1, 1), "SAME")
     return mask
@@ -538,5 +545,11 @@ def _crack(key, x, severity, scene_id):
     return out + glint * (1 - out) * 0.6
 
 
-_FUNCS = {"speckle_noise": _speckle, "defocus_blur": _defocus, "motion_blur": _motion,
-          "low_lighting": _low_light, "spatter": _spatter, "camera_crack": _crack}
+_FUNCS = {
+    "speckle_noise": _speckle,
+    "defocus_blur": _defocus,
+    "motion_blur": _motion,
+    "low_lighting": _low_light,
+    "spatter": _spatter,
+    "camera_crack": _crack,
+}

@@ -5,6 +5,7 @@ agent advances to the last point before the first collision (so it stops at, or
 slides no further than, the free space allows). A position collides when the disc
 overlaps any blocking cell square or leaves the grid.
 """
+
 from __future__ import annotations
 
 import jax
@@ -31,8 +32,9 @@ def collides(blocking: jax.Array, pos: jax.Array, radius: float, cell: float) ->
     return hit
 
 
-def move_ahead(blocking: jax.Array, pos: jax.Array, yaw: jax.Array, dist: jax.Array,
-               cfg: TaskConfig, cell: float) -> tuple[jax.Array, jax.Array]:
+def move_ahead(
+    blocking: jax.Array, pos: jax.Array, yaw: jax.Array, dist: jax.Array, cfg: TaskConfig, cell: float
+) -> tuple[jax.Array, jax.Array]:
     """Moves up to `dist` metres along yaw. Returns (new pos (2,), distance moved)."""
     fracs = jnp.arange(1, cfg.move_substeps + 1) / cfg.move_substeps
     heading = jnp.stack([jnp.cos(yaw), jnp.sin(yaw)])

@@ -20,6 +20,7 @@ or "category": name (ObjectNav), "shortest_path_m": metres}, ...]}. On load the 
 are regenerated from their seeds and each shortest path is checked against the stored
 one, so a file made under another world config is refused.
 """
+
 from __future__ import annotations
 
 import functools
@@ -83,14 +84,15 @@ def _fields(subdiv: int, cell: float, success_m: float):
     @jax.jit
     def point_fields(free, goals_rc):  # (n, n), (E, 2) -> (E, n, n) metres
         n = free.shape[0]
-        src = jax.nn.one_hot(goals_rc[:, 0], n, dtype=bool)[:, :, None] & \
-            jax.nn.one_hot(goals_rc[:, 1], n, dtype=bool)[:, None, :]
+        src = (
+            jax.nn.one_hot(goals_rc[:, 0], n, dtype=bool)[:, :, None]
+            & jax.nn.one_hot(goals_rc[:, 1], n, dtype=bool)[:, None, :]
+        )
         return jax.vmap(lambda s: geodesic.distance_field(free, s))(src) * sub
 
     @jax.jit
     def in_sight(kind, obj_kind, obj_pos, free, cats):  # cats (C,) -> (C, n, n) bool
-        return jax.vmap(lambda k: object_sources(kind, obj_kind, obj_pos, free, k,
-                                                 success_m, cell, subdiv))(cats)
+        return jax.vmap(lambda k: object_sources(kind, obj_kind, obj_pos, free, k, success_m, cell, subdiv))(cats)
 
     @jax.jit
     def source_fields(free, sources):  # (n, n), (C, n, n) -> (C, n, n) metres
@@ -145,9 +147,16 @@ def goal_regions(sc: scene_lib.Scene, cfg: EnvConfig, free: np.ndarray, cats: np
     sub = cfg.scene.cell_m / cfg.task.geodesic_subdiv
     _, in_sight, _, _ = fields_for(cfg)
     padded = np.full(_slots(cfg, len(cats)), -1, np.int32)  # -1 matches no object
-    padded[:len(cats)] = cats
-    regions = np.array(in_sight(jnp.asarray(sc.kind), jnp.asarray(sc.obj_kind), jnp.asarray(sc.obj_pos),
-                                jnp.asarray(free), jnp.asarray(padded)))[:len(cats)]
+    padded[: len(cats)] = cats
+    regions = np.array(
+        in_sight(
+            jnp.asarray(sc.kind),
+            jnp.asarray(sc.obj_kind),
+            jnp.asarray(sc.obj_pos),
+            jnp.asarray(free),
+            jnp.asarray(padded),
+        )
+    )[: len(cats)]
     view, scene = _viewer(cfg), jax.tree.map(jnp.asarray, sc)
     reach = cfg.task.objectnav_success_m - sub  # the sighting's: beyond it no view counts
     for c, cat in enumerate(cats):
@@ -159,9 +168,11 @@ def goal_regions(sc: scene_lib.Scene, cfg: EnvConfig, free: np.ndarray, cats: np
         rc, pos = rc[near], pos[near]
         seen = np.zeros(len(rc), bool)
         for first in range(0, len(rc), _VIEW_BATCH):
-            chunk = pos[first:first + _VIEW_BATCH]
+            chunk = pos[first : first + _VIEW_BATCH]
             padded = np.concatenate([chunk, np.repeat(chunk[:1], _VIEW_BATCH - len(chunk), 0)])
-            seen[first:first + len(chunk)] = np.asarray(view(scene, jnp.asarray(padded), jnp.int32(cat)))[:len(chunk)]
+            seen[first : first + len(chunk)] = np.asarray(view(scene, jnp.asarray(padded), jnp.int32(cat)))[
+                : len(chunk)
+            ]
         regions[c][tuple(rc[~seen].T)] = False
     return regions
 
@@ -192,8 +203,14 @@ def room_fields(sc: scene_lib.Scene, cfg: EnvConfig, free: np.ndarray) -> np.nda
     return np.asarray(source_fields(jnp.asarray(free), jnp.asarray(sources)))
 
 
-def scene_episodes(sc: scene_lib.Scene, cfg: EnvConfig, rng: np.random.Generator, count: int,
-                    first_id: int, fixed: list[dict] | None = None) -> list[dict]:
+def scene_episodes(
+    sc: scene_lib.Scene,
+    cfg: EnvConfig,
+    rng: np.random.Generator,
+    count: int,
+    first_id: int,
+    fixed: list[dict] | None = None,
+) -> list[dict]:
     """Samples `count` episodes in one scene (or rebuilds the `fixed` ones)."""
     sub = cfg.scene.cell_m / cfg.task.geodesic_subdiv
     kind = np.asarray(sc.kind)
@@ -209,8 +226,9 @@ def scene_episodes(sc: scene_lib.Scene, cfg: EnvConfig, rng: np.random.Generator
         goal_pos = (goals[:, ::-1] + 0.5) * sub
         cats = np.full(len(goals), -1, np.int32)
     else:
-        present = np.array(sorted({int(k) for k in np.asarray(sc.obj_kind)
-                                   if 0 <= k < catalog.NUM_CATEGORIES}), np.int32)
+        present = np.array(
+            sorted({int(k) for k in np.asarray(sc.obj_kind) if 0 <= k < catalog.NUM_CATEGORIES}), np.int32
+        )
         if fixed is not None:
             wanted = np.array([catalog.CATEGORIES.index(e["category"]) for e in fixed], np.int32)
             unique, cats = np.unique(wanted, return_inverse=True)
@@ -221,7 +239,7 @@ def scene_episodes(sc: scene_lib.Scene, cfg: EnvConfig, rng: np.random.Generator
             cats = rng.choice(winnable, count) if len(winnable) else np.zeros(0, np.int64)
             unique = present
         slots = np.zeros((_slots(cfg, len(regions)),) + free.shape, bool)
-        slots[:len(regions)] = regions
+        slots[: len(regions)] = regions
         fields = np.asarray(source_fields(jnp.asarray(free), jnp.asarray(slots)))[cats]
         cats = unique[cats].astype(np.int32)
         goal_pos = np.zeros((len(cats), 2), np.float32)
@@ -240,12 +258,22 @@ def scene_episodes(sc: scene_lib.Scene, cfg: EnvConfig, rng: np.random.Generator
             r, c = ok[rng.integers(len(ok))]
             start = np.array([(c + 0.5) * sub, (r + 0.5) * sub], np.float32)
             yaw = float(rng.uniform(0, 2 * math.pi))
-        out.append(dict(scene=sc, start_pos=start, start_yaw=np.float32(yaw),
-                        goal_pos=goal_pos[i].astype(np.float32), goal_cat=np.int32(cats[i]),
-                        geo=f.astype(np.float32), episode_id=np.int32(first_id + len(out)), rooms=rooms))
+        out.append(
+            dict(
+                scene=sc,
+                start_pos=start,
+                start_yaw=np.float32(yaw),
+                goal_pos=goal_pos[i].astype(np.float32),
+                goal_cat=np.int32(cats[i]),
+                geo=f.astype(np.float32),
+                episode_id=np.int32(first_id + len(out)),
+                rooms=rooms,
+            )
+        )
     if out:  # SPL's l: the same geodesic lookup the task uses along the way
-        short = distance_at(jnp.asarray(np.stack([e["geo"] for e in out])),
-                            jnp.asarray(np.stack([e["start_pos"] for e in out])))
+        short = distance_at(
+            jnp.asarray(np.stack([e["geo"] for e in out])), jnp.asarray(np.stack([e["start_pos"] for e in out]))
+        )
         for e, v in zip(out, np.asarray(short)):
             e["shortest"] = np.float32(v)
     return out
@@ -286,6 +314,7 @@ def take(pool: Episode, index) -> Episode:
 
 # --- fixed evaluation sets -------------------------------------------------------------
 
+
 def episode_file(cfg: EnvConfig, split: str, data_dir: Path | None = None) -> Path:
     """Where the fixed set of this world config lives (named by `episodes_hash`)."""
     return (data_dir or DATA_DIR) / f"{cfg.task.task}_{split}_{cfg.episodes_hash()}.json"
@@ -296,22 +325,35 @@ def build_eval_set(cfg: EnvConfig, split: str) -> list[dict]:
     if split not in ("val", "test"):
         raise ConfigError(f"split must be 'val' or 'test' for a fixed set, got {split!r}")
     seeds = [split_seed(split, i) for i in range(cfg.pool.eval_scenes)]
-    return sample(cfg, seeds, cfg.pool.eval_episodes_per_scene,
-                  rng_seed=1 + (split == "test") + 10 * (cfg.task.task == "objectnav"))
+    return sample(
+        cfg,
+        seeds,
+        cfg.pool.eval_episodes_per_scene,
+        rng_seed=1 + (split == "test") + 10 * (cfg.task.task == "objectnav"),
+    )
 
 
 def save_eval_set(episodes: list[dict], cfg: EnvConfig, split: str, path: Path) -> None:
     rows = []
     for e in episodes:
-        row = {"scene": int(e["scene"].scene_id), "start": [round(float(v), 4) for v in e["start_pos"]],
-               "yaw": round(float(e["start_yaw"]), 6), "shortest_path_m": round(float(e["shortest"]), 4)}
+        row = {
+            "scene": int(e["scene"].scene_id),
+            "start": [round(float(v), 4) for v in e["start_pos"]],
+            "yaw": round(float(e["start_yaw"]), 6),
+            "shortest_path_m": round(float(e["shortest"]), 4),
+        }
         if cfg.task.task == "pointnav":
             row["goal"] = [round(float(v), 4) for v in e["goal_pos"]]
         else:
             row["category"] = catalog.CATEGORIES[int(e["goal_cat"])]
         rows.append(row)
-    doc = {"format": FILE_FORMAT, "task": cfg.task.task, "split": split,
-           "episodes_hash": cfg.episodes_hash(), "episodes": rows}
+    doc = {
+        "format": FILE_FORMAT,
+        "task": cfg.task.task,
+        "split": split,
+        "episodes_hash": cfg.episodes_hash(),
+        "episodes": rows,
+    }
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(doc, separators=(",", ":")))
@@ -328,8 +370,9 @@ def load_eval_set(cfg: EnvConfig, path: Path) -> list[dict]:
     if doc.get("format") != FILE_FORMAT or doc.get("task") != cfg.task.task:
         raise ConfigError(f"episode file {path}: format/task mismatch")
     if doc.get("episodes_hash") != cfg.episodes_hash():
-        raise ConfigError(f"episode file {path}: made for another world config "
-                          f"({doc.get('episodes_hash')} != {cfg.episodes_hash()})")
+        raise ConfigError(
+            f"episode file {path}: made for another world config ({doc.get('episodes_hash')} != {cfg.episodes_hash()})"
+        )
     by_scene: dict[int, list[dict]] = {}
     for row in rows:
         by_scene.setdefault(row["scene"], []).append(row)
@@ -339,8 +382,9 @@ def load_eval_set(cfg: EnvConfig, path: Path) -> list[dict]:
         out += scene_episodes(sc, cfg, np.random.default_rng(0), len(group), len(out), fixed=group)
     for row, e in zip([r for g in by_scene.values() for r in g], out):
         if abs(float(e["shortest"]) - row["shortest_path_m"]) > 1e-3:
-            raise ConfigError(f"episode file {path}: episode in scene {row['scene']} does not "
-                              "match the regenerated world")
+            raise ConfigError(
+                f"episode file {path}: episode in scene {row['scene']} does not match the regenerated world"
+            )
     return out
 
 

@@ -14,6 +14,7 @@ Relaxed to a fixed point by a bounded `while_loop`, one Bellman-Ford sweep per
 iteration. Fields are computed once per episode; a step only looks one up
 (`distance_at`).
 """
+
 from __future__ import annotations
 
 import math
@@ -49,8 +50,7 @@ def _cover(dy: int, dx: int) -> tuple[tuple[int, int], ...]:
 
 def _moves() -> tuple[tuple[int, int, float, tuple], ...]:
     """(dy, dx, length in sub-cells, covered offsets) for the 40 moves."""
-    offsets = {(sy * a, sx * b) for x, y in _OCTANT for a, b in ((y, x), (x, y))
-               for sy in (1, -1) for sx in (1, -1)}
+    offsets = {(sy * a, sx * b) for x, y in _OCTANT for a, b in ((y, x), (x, y)) for sy in (1, -1) for sx in (1, -1)}
     return tuple((dy, dx, math.hypot(dy, dx), _cover(dy, dx)) for dy, dx in sorted(offsets))
 
 
@@ -85,7 +85,7 @@ def free_subgrid(blocking: jax.Array, subdiv: int, radius_m: float, cell_m: floa
 
 def _shifted(padded: jax.Array, dy: int, dx: int, shape) -> jax.Array:
     """y[i, j] = x[i + dy, j + dx] of the array `padded` by REACH on every side."""
-    return padded[REACH + dy:REACH + dy + shape[0], REACH + dx:REACH + dx + shape[1]]
+    return padded[REACH + dy : REACH + dy + shape[0], REACH + dx : REACH + dx + shape[1]]
 
 
 def move_costs(free: jax.Array) -> jax.Array:

@@ -6,6 +6,7 @@
 `terminated` is an End call; `truncated` is running out of steps. `info` holds the
 episode metrics (success, spl, ...) on the last step.
 """
+
 from __future__ import annotations
 
 import gymnasium as gym
@@ -28,9 +29,11 @@ class GymnasiumEnv(gym.Env):
         if cam.depth:
             obs["depth"] = spaces.Box(0.0, cam.max_depth_m, (cam.height, cam.width, 1), np.float32)
         if env.is_pointnav:
-            obs["goal"] = spaces.Box(np.array([0.0, -np.pi], np.float32),
-                                     np.array([env.cfg.scene.size_m * 1.5, np.pi], np.float32),
-                                     dtype=np.float32)
+            obs["goal"] = spaces.Box(
+                np.array([0.0, -np.pi], np.float32),
+                np.array([env.cfg.scene.size_m * 1.5, np.pi], np.float32),
+                dtype=np.float32,
+            )
         else:
             obs["goal"] = spaces.Discrete(catalog.NUM_CATEGORIES)
         self.observation_space = spaces.Dict(obs)

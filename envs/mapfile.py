@@ -22,6 +22,7 @@ A malformed map raises `MapError` naming the line and column: unknown symbol, op
 boundary (floor touching the outside or the map's edge), no start, an unreachable
 goal or object, or a map larger than the config's grid.
 """
+
 from __future__ import annotations
 
 import zlib
@@ -73,17 +74,20 @@ def parse(text: str, cfg: EnvConfig, name: str = "<map>") -> UserMap:
     g, cell = cfg.scene.grid, cfg.scene.cell_m
     rows, cols = len(grid_lines), max(len(line) for _, line in grid_lines)
     if rows > g or cols > g:
-        raise MapError(f"{name}: map is {rows} x {cols} cells; this config holds at most "
-                       f"{g} x {g} (size_m={cfg.scene.size_m})")
+        raise MapError(
+            f"{name}: map is {rows} x {cols} cells; this config holds at most {g} x {g} (size_m={cfg.scene.size_m})"
+        )
     sym = np.full((g, g), " ", dtype="<U1")
     where = {}
     for i, (number, line) in enumerate(grid_lines):
         r = rows - 1 - i  # first line is north (largest y)
         for c, ch in enumerate(line):
             if ch not in TERRAIN and ch not in OBJECT_SYMBOLS:
-                raise MapError(f"{name}: line {number}, column {c + 1}: unknown symbol {ch!r}; "
-                               f"allowed: {''.join(sorted(TERRAIN - {' '}))} and objects "
-                               f"{''.join(sorted(OBJECT_SYMBOLS))}")
+                raise MapError(
+                    f"{name}: line {number}, column {c + 1}: unknown symbol {ch!r}; "
+                    f"allowed: {''.join(sorted(TERRAIN - {' '}))} and objects "
+                    f"{''.join(sorted(OBJECT_SYMBOLS))}"
+                )
             sym[r, c] = ch
             where[(r, c)] = (number, c + 1)
     inside = (sym != " ") & (sym != "#")
@@ -93,14 +97,16 @@ def parse(text: str, cfg: EnvConfig, name: str = "<map>") -> UserMap:
         for dr, dc in ((0, 1), (1, 0), (0, -1), (-1, 0)):
             rr, cc = r + dr, c + dc
             if not (0 <= rr < rows and 0 <= cc < cols) or sym[rr, cc] == " ":
-                raise MapError(f"{name}: line {number}, column {col}: open boundary "
-                               "(floor touches the outside; close it with '#')")
+                raise MapError(
+                    f"{name}: line {number}, column {col}: open boundary (floor touches the outside; close it with '#')"
+                )
     starts = [rc for rc, s in np.ndenumerate(sym) if s == "S"]
     if not starts:
         raise MapError(f"{name}: no start: draw one 'S'")
     if len(starts) > 1:
-        raise MapError(f"{name}: line {where[starts[1]][0]}, column {where[starts[1]][1]}: "
-                       "a second start 'S'; draw exactly one")
+        raise MapError(
+            f"{name}: line {where[starts[1]][0]}, column {where[starts[1]][1]}: a second start 'S'; draw exactly one"
+        )
     goals = [rc for rc, s in np.ndenumerate(sym) if s == "G"]
 
     map_id = zlib.crc32(text.encode()) & 0x7FFFFFFF
@@ -121,8 +127,10 @@ def parse(text: str, cfg: EnvConfig, name: str = "<map>") -> UserMap:
             d.kind[r, c] = scene_lib.LOW if on_table else scene_lib.BLOCK
             d.fheight[r, c] = TABLE_HEIGHT if on_table else 0.0
             if not d.add_object(k, (c + 0.5) * cell, (r + 0.5) * cell, float(d.fheight[r, c])):
-                raise MapError(f"{name}: line {where[(r, c)][0]}, column {where[(r, c)][1]}: "
-                               f"more than max_objects={cfg.scene.max_objects} objects")
+                raise MapError(
+                    f"{name}: line {where[(r, c)][0]}, column {where[(r, c)][1]}: "
+                    f"more than max_objects={cfg.scene.max_objects} objects"
+                )
     sc = d.finish()
 
     target = None
@@ -140,15 +148,21 @@ def parse(text: str, cfg: EnvConfig, name: str = "<map>") -> UserMap:
             raise MapError(f"{name}: line {number}: yaw must be a number of degrees") from None
     free = _check_reachable(sc, cfg, starts[0], goals, where, name)
     spot = lambda rc: _free_spot(free, rc, cfg)
-    return UserMap(scene=sc, start_pos=spot(starts[0]), start_yaw=float(np.deg2rad(yaw)),
-                   goal_pos=spot(goals[0]) if goals else None, target=target, name=name)
+    return UserMap(
+        scene=sc,
+        start_pos=spot(starts[0]),
+        start_yaw=float(np.deg2rad(yaw)),
+        goal_pos=spot(goals[0]) if goals else None,
+        target=target,
+        name=name,
+    )
 
 
 def _free_spot(free, rc, cfg: EnvConfig) -> np.ndarray:
     """The free sub-cell centre nearest the centre of cell rc (x, y metres): a cell
     beside a wall is drawable, but the agent's disc rests a little away from it."""
     s, sub = cfg.task.geodesic_subdiv, cfg.scene.cell_m / cfg.task.geodesic_subdiv
-    block = free[rc[0] * s:(rc[0] + 1) * s, rc[1] * s:(rc[1] + 1) * s]
+    block = free[rc[0] * s : (rc[0] + 1) * s, rc[1] * s : (rc[1] + 1) * s]
     ij = np.argwhere(block)
     mid = (s - 1) / 2
     i, j = ij[np.argmin(((ij - mid) ** 2).sum(1))]
@@ -174,33 +188,47 @@ def _label_rooms(d, sym, inside, name):
                     stack.append((rr, cc))
         label += 1
     for r, c in zip(*np.nonzero(sym == "D")):
-        d.room[r, c] = max(d.room[r - 1:r + 2, c - 1:c + 2].max(), 0)
+        d.room[r, c] = max(d.room[r - 1 : r + 2, c - 1 : c + 2].max(), 0)
 
 
 def _check_reachable(sc, cfg: EnvConfig, start, goals, where, name):
     s = cfg.task.geodesic_subdiv
     free = scene_lib.navigable(np.asarray(sc.kind), cfg.task, cfg.scene.cell_m)
     sub_start = np.zeros_like(free)
-    sub_start[start[0] * s:(start[0] + 1) * s, start[1] * s:(start[1] + 1) * s] = True
+    sub_start[start[0] * s : (start[0] + 1) * s, start[1] * s : (start[1] + 1) * s] = True
     if not (free & sub_start).any():
-        raise MapError(f"{name}: line {where[start][0]}, column {where[start][1]}: the start "
-                       f"is too close to an obstacle for the agent's {cfg.task.agent_radius_m} m radius")
+        raise MapError(
+            f"{name}: line {where[start][0]}, column {where[start][1]}: the start "
+            f"is too close to an obstacle for the agent's {cfg.task.agent_radius_m} m radius"
+        )
     reach = np.isfinite(np.asarray(scene_lib.distance_field_jit(jnp.asarray(free), jnp.asarray(sub_start & free))))
     for rc in goals:
-        if not reach[rc[0] * s:(rc[0] + 1) * s, rc[1] * s:(rc[1] + 1) * s].any():
-            raise MapError(f"{name}: line {where[rc][0]}, column {where[rc][1]}: unreachable goal "
-                           f"(walled off, or too tight for the agent's {cfg.task.agent_radius_m} m radius)")
+        if not reach[rc[0] * s : (rc[0] + 1) * s, rc[1] * s : (rc[1] + 1) * s].any():
+            raise MapError(
+                f"{name}: line {where[rc][0]}, column {where[rc][1]}: unreachable goal "
+                f"(walled off, or too tight for the agent's {cfg.task.agent_radius_m} m radius)"
+            )
     for n, k in enumerate(np.asarray(sc.obj_kind)):
         if not 0 <= k < catalog.NUM_CATEGORIES:
             continue
-        region = np.asarray(object_sources(jnp.asarray(sc.kind), jnp.asarray(sc.obj_kind[n:n + 1]),
-                                           jnp.asarray(sc.obj_pos[n:n + 1]), jnp.asarray(free), k,
-                                           cfg.task.objectnav_success_m, cfg.scene.cell_m, s))
+        region = np.asarray(
+            object_sources(
+                jnp.asarray(sc.kind),
+                jnp.asarray(sc.obj_kind[n : n + 1]),
+                jnp.asarray(sc.obj_pos[n : n + 1]),
+                jnp.asarray(free),
+                k,
+                cfg.task.objectnav_success_m,
+                cfg.scene.cell_m,
+                s,
+            )
+        )
         if not (region & reach).any():
             x, y = sc.obj_pos[n]
             rc = (int(y / cfg.scene.cell_m), int(x / cfg.scene.cell_m))
-            raise MapError(f"{name}: line {where[rc][0]}, column {where[rc][1]}: unreachable "
-                           f"goal object {catalog.CATEGORIES[k]}")
+            raise MapError(
+                f"{name}: line {where[rc][0]}, column {where[rc][1]}: unreachable goal object {catalog.CATEGORIES[k]}"
+            )
     return free
 
 
@@ -222,8 +250,11 @@ def episodes(user_map: UserMap, cfg: EnvConfig) -> list[dict]:
             raise MapError(f"{user_map.name}: PointNav needs a goal: draw one 'G'")
         fixed = [dict(goal=user_map.goal_pos.tolist())]
     else:
-        cats = [user_map.target] if user_map.target is not None else sorted(
-            {int(k) for k in np.asarray(sc.obj_kind) if 0 <= k < catalog.NUM_CATEGORIES})
+        cats = (
+            [user_map.target]
+            if user_map.target is not None
+            else sorted({int(k) for k in np.asarray(sc.obj_kind) if 0 <= k < catalog.NUM_CATEGORIES})
+        )
         if not cats:
             raise MapError(f"{user_map.name}: ObjectNav needs a target object on the map")
         fixed = [dict(category=catalog.CATEGORIES[k]) for k in cats]
@@ -232,6 +263,8 @@ def episodes(user_map: UserMap, cfg: EnvConfig) -> list[dict]:
     out = scene_episodes(sc, cfg, np.random.default_rng(0), len(fixed), 0, fixed=fixed)
     for row, e in zip(fixed, out):
         if not np.isfinite(e["shortest"]):
-            raise MapError(f"{user_map.name}: no reachable place within {cfg.task.objectnav_success_m} m "
-                           f"shows the {row['category']} to the success camera")
+            raise MapError(
+                f"{user_map.name}: no reachable place within {cfg.task.objectnav_success_m} m "
+                f"shows the {row['category']} to the success camera"
+            )
     return out

@@ -12,6 +12,7 @@ heading is up to half a turn off the bearing) it alternates between the two head
 either side of the bearing. Pure and jittable: a reference
 for solvability of episodes, for pictures, and a scripted policy for tests.
 """
+
 from __future__ import annotations
 
 import jax
@@ -58,15 +59,17 @@ def action(env: NavEnv, nav: NavState) -> jax.Array:
         return jnp.where(at_goal, END, turn).astype(jnp.int32)
     # the full success distance: a region cell sights an instance within one sub-cell
     # less, and the agent stands within a sub-cell of it
-    _, yaw, horizon, _ = sighting.sight(nav.episode.scene, nav.pos, nav.episode.goal_cat,
-                                        t.objectnav_success_m, t, env.cfg.success_camera)
+    _, yaw, horizon, _ = sighting.sight(
+        nav.episode.scene, nav.pos, nav.episode.goal_cat, t.objectnav_success_m, t, env.cfg.success_camera
+    )
     dyaw = jnp.arctan2(jnp.sin(yaw - nav.yaw), jnp.cos(yaw - nav.yaw))
     half_look = t.look_deg / 2
     # facing it and still nothing on screen: turn to the heading on the instance's other
     # side (and back, the next step): the two views bracketing its bearing
     other_side = jnp.where(dyaw > 0, ROTATE_LEFT, ROTATE_RIGHT)
-    look = jnp.where(nav.horizon < horizon - half_look, LOOK_DOWN,
-                     jnp.where(nav.horizon > horizon + half_look, LOOK_UP, other_side))
+    look = jnp.where(
+        nav.horizon < horizon - half_look, LOOK_DOWN, jnp.where(nav.horizon > horizon + half_look, LOOK_UP, other_side)
+    )
     sight_view = _turn_toward(dyaw, jnp.deg2rad(t.turn_deg / 2), look)
     in_region = nav.geo <= sub
     return jnp.where(nav.target_visible, END, jnp.where(in_region, sight_view, turn)).astype(jnp.int32)
@@ -88,7 +91,7 @@ def solve(env: NavEnv, batch: int = 256, key: jax.Array | None = None) -> dict:
     for first in range(0, size, batch):
         index = jnp.minimum(jnp.arange(first, first + batch), size - 1)  # the last batch padded
         metrics = run(take(env.pool, index), jax.random.split(jax.random.fold_in(key, first), batch))
-        out.append(jax.tree.map(lambda x: np.asarray(x)[:min(batch, size - first)], metrics))
+        out.append(jax.tree.map(lambda x: np.asarray(x)[: min(batch, size - first)], metrics))
     return {m: np.concatenate([o[m] for o in out]) for m in out[0]}
 
 

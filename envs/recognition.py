@@ -4,6 +4,7 @@ covers at least `min_fraction` of the view. Train, val and test views come from 
 disjoint scene-seed ranges of their splits. It pretrains the backbones (no ImageNet
 weights can be had here) and is the recognition half of the retention figure.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -38,9 +39,11 @@ PRESETS = {
 
 def label_of(pixels: jax.Array, obj_kind: jax.Array, total: int, min_fraction: float) -> jax.Array:
     """The category with the most pixels (summed over its instances), or NONE."""
-    per_cat = jnp.zeros(catalog.NUM_CATEGORIES, jnp.int32).at[
-        jnp.clip(obj_kind, 0, catalog.NUM_CATEGORIES - 1)].add(
-        jnp.where((obj_kind >= 0) & (obj_kind < catalog.NUM_CATEGORIES), pixels, 0))
+    per_cat = (
+        jnp.zeros(catalog.NUM_CATEGORIES, jnp.int32)
+        .at[jnp.clip(obj_kind, 0, catalog.NUM_CATEGORIES - 1)]
+        .add(jnp.where((obj_kind >= 0) & (obj_kind < catalog.NUM_CATEGORIES), pixels, 0))
+    )
     best = jnp.argmax(per_cat)
     return jnp.where(per_cat[best] >= min_fraction * total, best, NONE).astype(jnp.int32)
 
@@ -50,9 +53,12 @@ def build(env_cfg: EnvConfig, rec: RecognitionConfig, split: str, seed: int = 0)
     cam, world = env_cfg.camera, env_cfg.scene
     sub = world.cell_m / env_cfg.task.geodesic_subdiv
     total = cam.width * cam.height
-    draw = jax.jit(jax.vmap(
-        lambda sc, p, y, h: _labelled(render.render(sc, p, y, h, cam, world), sc, total, rec.min_fraction),
-        in_axes=(None, 0, 0, 0)))
+    draw = jax.jit(
+        jax.vmap(
+            lambda sc, p, y, h: _labelled(render.render(sc, p, y, h, cam, world), sc, total, rec.min_fraction),
+            in_axes=(None, 0, 0, 0),
+        )
+    )
     rng = np.random.default_rng([seed, ("train", "val", "test").index(split)])
     rgbs, labels, scenes = [], [], []
     for i in range(rec.scenes[split]):

@@ -16,6 +16,7 @@ packed colour; XLA's CPU loop fusion would otherwise recompute it for every pixe
 Depth is planar: the distance along the agent's horizontal forward axis. Pitch is a
 vertical shear (see CameraConfig).
 """
+
 from __future__ import annotations
 
 import math
@@ -46,8 +47,14 @@ def _max_crossings(profiles: np.ndarray) -> int:
 
 _CROSSINGS = _max_crossings(_LOOKS["profile"])
 # Per object kind, as rows: the 8 profile knots, pattern frequency, pattern id, split.
-_LOOK_ROWS = np.concatenate([_LOOKS["profile"].T, _LOOKS["pattern_freq"][None],
-                             _LOOKS["pattern"][None].astype(np.float32), _LOOKS["split"][None]])
+_LOOK_ROWS = np.concatenate(
+    [
+        _LOOKS["profile"].T,
+        _LOOKS["pattern_freq"][None],
+        _LOOKS["pattern"][None].astype(np.float32),
+        _LOOKS["split"][None],
+    ]
+)
 _FAR = 1e6  # beyond any profile position q or row slope s, and finite
 # Floor materials as one int32 each: R | G << 8 | B << 16 | pattern << 24.
 _FLOOR_CODES = (catalog.FLOOR_MATERIALS.astype(np.int32) << np.array([0, 8, 16, 24], np.int32)).sum(-1).astype(np.int32)
@@ -79,6 +86,7 @@ class Hits:
     """What one ray per column met, each (W,): the first opaque cell (wall or cabinet)
     and the first run of low furniture in front of it. Depths in cells of planar
     distance; face 0 is a cell's x face, 1 its y face."""
+
     z_wall: jax.Array
     wall_face: jax.Array
     wall_kind: jax.Array
@@ -186,10 +194,18 @@ def _march(kind: jax.Array, pos_c: jax.Array, dx: jax.Array, dy: jax.Array, step
     before = jax.tree.map(lambda a, b: jnp.where(met, a, b), before, start)
     has = z_in < jnp.inf
     f_cell = f_code // 2
-    return Hits(z_wall=jnp.where(met, t, 0.0), wall_face=jnp.where(met, face, 0), wall_kind=kind[cell],
-                wall_cell=cell, before_wall=before, has_furniture=has,
-                z_furniture_in=jnp.where(has, z_in, 0.0), z_furniture_out=jnp.where(z_out < jnp.inf, z_out, 0.0),
-                furniture_face=f_code % 2, furniture_cell=(f_cell // g, f_cell % g))
+    return Hits(
+        z_wall=jnp.where(met, t, 0.0),
+        wall_face=jnp.where(met, face, 0),
+        wall_kind=kind[cell],
+        wall_cell=cell,
+        before_wall=before,
+        has_furniture=has,
+        z_furniture_in=jnp.where(has, z_in, 0.0),
+        z_furniture_out=jnp.where(z_out < jnp.inf, z_out, 0.0),
+        furniture_face=f_code % 2,
+        furniture_cell=(f_cell // g, f_cell % g),
+    )
 
 
 def _materialise(x: jax.Array) -> jax.Array:
@@ -282,8 +298,9 @@ def _wall_shade(pattern, stripes, tile_u, panel_u, h):
     """Texture factor of wall materials, h height (metres)."""
     tiles = 1 - 0.3 * ((tile_u > 0) | _line(h / 0.3, 0.06))
     panels = jnp.where(h < 0.9, 0.82 - 0.2 * panel_u, 1.0)
-    return _choose(pattern, [(catalog.WALL_STRIPES, stripes), (catalog.WALL_TILES, tiles),
-                             (catalog.WALL_PANELS, panels)], 1.0)
+    return _choose(
+        pattern, [(catalog.WALL_STRIPES, stripes), (catalog.WALL_TILES, tiles), (catalog.WALL_PANELS, panels)], 1.0
+    )
 
 
 def _cabinet_shade(seam_u, h):
@@ -316,13 +333,23 @@ def _object_shade(pattern, freq, phase, turn, ribs, seam_u, leaf_u, screen_u, ro
     seams = 1 - 0.75 * (_line(v * freq * 0.5, 0.04) | (seam_u > 0))
     leaves = 0.7 + 0.5 * _frac(leaf_u + jnp.floor(v * freq) * 0.382 + phase)
     screen = jnp.where((screen_u > 0) & (v > 0.3) & (v < 0.92), 0.5 + 0.3 * v, 1.0)
-    shade = _choose(pattern, [(catalog.BANDS, bands), (catalog.RIBS, ribs), (catalog.SEAMS, seams),
-                              (catalog.LEAVES, leaves), (catalog.SCREEN, screen)], 1.0)
+    shade = _choose(
+        pattern,
+        [
+            (catalog.BANDS, bands),
+            (catalog.RIBS, ribs),
+            (catalog.SEAMS, seams),
+            (catalog.LEAVES, leaves),
+            (catalog.SCREEN, screen),
+        ],
+        1.0,
+    )
     return shade * rounding
 
 
-def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
-           cam: CameraConfig, world: SceneConfig) -> Frame:
+def render(
+    scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array, cam: CameraConfig, world: SceneConfig
+) -> Frame:
     """Renders one agent's view. pos (2,) metres, yaw radians (0 = +x, CCW), horizon
     degrees (positive = looking down)."""
     cell, wall_h, cam_h = world.cell_m, world.wall_height_m, cam.camera_height_m
@@ -336,8 +363,9 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     # pixel; optimization_barrier is dropped on CPU.)
     rays = jnp.dot(jnp.stack([fwd, right], 1), jnp.stack([jnp.ones_like(xs), xs]))  # (2, W)
     dx, dy = rays[0], rays[1]  # (W,) ray direction per metre of planar depth
-    ys = jnp.dot(jnp.stack([jnp.ones_like(t_), t_]),
-                 jnp.stack([jnp.asarray(ys_np), jnp.ones_like(jnp.asarray(ys_np))]))  # (H,) shear = pitch
+    ys = jnp.dot(
+        jnp.stack([jnp.ones_like(t_), t_]), jnp.stack([jnp.asarray(ys_np), jnp.ones_like(jnp.asarray(ys_np))])
+    )  # (H,) shear = pitch
 
     # --- one ray per column through the grid
     g = scene.kind.shape[0]
@@ -366,8 +394,9 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
 
     # --- per pixel: nearest surface
     s = ys[:, None]  # (H, 1) downward slope
-    z_plane = jnp.where(s > _EPS, cam_h / jnp.maximum(s, _EPS),
-                        jnp.where(s < -_EPS, (cam_h - wall_h) / jnp.minimum(s, -_EPS), 1e3))
+    z_plane = jnp.where(
+        s > _EPS, cam_h / jnp.maximum(s, _EPS), jnp.where(s < -_EPS, (cam_h - wall_h) / jnp.minimum(s, -_EPS), 1e3)
+    )
     z_plane = jnp.broadcast_to(z_plane, (cam.height, cam.width))
     z_wall = jnp.broadcast_to(z_w[None], z_plane.shape)
     h_in = cam_h - s * z_fin[None]
@@ -385,12 +414,21 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     # What the sprites need of their objects, gathered once and computed apart (see
     # `_reduced`): fused into the per-pixel loops, these gathers made them scalar.
     n_obj = scene.obj_kind.shape[0]
-    attrs = jnp.concatenate([jnp.asarray(_LOOK_ROWS)[:, jnp.maximum(scene.obj_kind, 0)], scene.obj_base[None],
-                             jnp.maximum(scene.obj_h, _EPS)[None], scene.obj_phase[None],
-                             (scene.obj_rgb * 255.0).reshape(n_obj, 6).T])  # (P, N)
+    attrs = jnp.concatenate(
+        [
+            jnp.asarray(_LOOK_ROWS)[:, jnp.maximum(scene.obj_kind, 0)],
+            scene.obj_base[None],
+            jnp.maximum(scene.obj_h, _EPS)[None],
+            scene.obj_phase[None],
+            (scene.obj_rgb * 255.0).reshape(n_obj, 6).T,
+        ]
+    )  # (P, N)
     per_sprite = list(_reduced(attrs[:, idx_t]))  # P arrays (K, W)
     profile, (freq, pattern, split, base_t, height_t, phase), zone_rgb = (
-        per_sprite[:8], per_sprite[8:14], per_sprite[14:])
+        per_sprite[:8],
+        per_sprite[8:14],
+        per_sprite[14:],
+    )
     q_edges = _silhouette_edges(profile, jnp.abs(u_t))
     rise = cam_h - base_t  # camera height above the object's base
     s_edges = [(rise - q * (height_t / 7.0)) / z_t for q in q_edges]  # q(s) >= edge <=> s <= this
@@ -403,8 +441,9 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
         for e in edges[1:]:
             odd = odd ^ (s <= e[k][None])
         spr_in.append((s <= spr_top[k][None]) & (s >= spr_bottom[k][None]) & odd)
-    cands = [z_plane, z_wall, z_furn] + [jnp.where(spr_in[k], spr_z[None, :, k], jnp.inf)
-                                         for k in range(cam.sprites_per_column)]
+    cands = [z_plane, z_wall, z_furn] + [
+        jnp.where(spr_in[k], spr_z[None, :, k], jnp.inf) for k in range(cam.sprites_per_column)
+    ]
     # depth test as a running min: elementwise, where an argmin over a stacked axis
     # becomes a slow variadic reduce on CPU
     depth, surf = cands[0], jnp.zeros(z_plane.shape, jnp.int32)
@@ -438,12 +477,23 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     u_wall = jnp.where(w_side == 0, hit_y, hit_x)
     wall_base = jnp.where(is_cab[:, None], cab, wmat[:, :3])  # (W, 3)
     furn_base = jnp.asarray(catalog.FURNITURE_MATERIALS)[scene.fmat[f_row, f_col]]  # (W, 3)
-    wall_cols = _columns(wmat[:, 3], *_wall_columns(u_wall), is_cab, jnp.where(w_side == 0, 1.0, 0.78),
-                         *wall_base.T, *furn_base.T, jnp.where(f_side == 0, 0.8, 0.64))
+    wall_cols = _columns(
+        wmat[:, 3],
+        *_wall_columns(u_wall),
+        is_cab,
+        jnp.where(w_side == 0, 1.0, 0.78),
+        *wall_base.T,
+        *furn_base.T,
+        jnp.where(f_side == 0, 0.8, 0.64),
+    )
     wall_pattern, stripes, tile_u, panel_u, seam_u, cab_col, side, *bases, furn_side = [x[None] for x in wall_cols]
     h_wall = cam_h - s * z_w[None]
-    wall_shade = jnp.where(cab_col > 0, _cabinet_shade(seam_u, h_wall),
-                           _wall_shade(wall_pattern, stripes, tile_u, panel_u, h_wall)) * side
+    wall_shade = (
+        jnp.where(
+            cab_col > 0, _cabinet_shade(seam_u, h_wall), _wall_shade(wall_pattern, stripes, tile_u, panel_u, h_wall)
+        )
+        * side
+    )
     furn_shade = jnp.where(front, furn_side, 1.05)
 
     # Objects: the visible sprite's inputs are chosen per pixel first, so one object
@@ -479,8 +529,11 @@ def render(scene: Scene, pos: jax.Array, yaw: jax.Array, horizon_deg: jax.Array,
     shown = []
     for first in range(0, cam.sprites_per_column, per_word):
         ks = range(first, min(first + per_word, cam.sprites_per_column))
-        field = jnp.where((surf >= 3 + first) & (surf < 3 + ks[-1] + 1),
-                          jnp.left_shift(1, bits * jnp.clip(surf - 3 - first, 0, len(ks) - 1)), 0)
+        field = jnp.where(
+            (surf >= 3 + first) & (surf < 3 + ks[-1] + 1),
+            jnp.left_shift(1, bits * jnp.clip(surf - 3 - first, 0, len(ks) - 1)),
+            0,
+        )
         total = jnp.sum(field, axis=0)  # (W,)
         shown += [(total >> (bits * (k - first))) & ((1 << bits) - 1) for k in ks]
     shown = jnp.stack(shown, -1)  # (W, K) pixels of each column's sprites

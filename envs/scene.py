@@ -5,6 +5,7 @@ Coordinates: world (x, y) in metres with the origin at the grid's corner; cell
 scene, outside any training scan; the result is a fixed-shape pytree so that scenes
 stack into pools.
 """
+
 from __future__ import annotations
 
 import jax
@@ -71,8 +72,7 @@ class SceneDraft:
         self.max_objects = max_objects
         self.scene_id = scene_id
 
-    def add_object(self, kind_id: int, x: float, y: float, base: float,
-                   rng: np.random.Generator | None = None) -> bool:
+    def add_object(self, kind_id: int, x: float, y: float, base: float, rng: np.random.Generator | None = None) -> bool:
         """Adds an instance of `kind_id`; `rng` varies its size, colour and phase."""
         if len(self.objects) >= self.max_objects:
             return False
@@ -84,8 +84,7 @@ class SceneDraft:
             rgb = rgb + rng.uniform(-25, 25, size=(1, 3))  # one tint per instance
             phase = rng.uniform(0, 2 * np.pi)
         rgb = np.clip(rgb, 0, 255) / 255.0
-        self.objects.append((kind_id, x, y, look.half_width_m * scale, look.height_m * scale,
-                             base, rgb, phase))
+        self.objects.append((kind_id, x, y, look.half_width_m * scale, look.height_m * scale, base, rgb, phase))
         return True
 
     def finish(self) -> Scene:
@@ -98,10 +97,22 @@ class SceneDraft:
             kind[i], pos[i], hw[i], h[i], base[i], rgb[i], phase[i] = k, (x, y), w, hh, b, c, p
         # per cell, so that the renderer's one per-pixel lookup is a single gather
         floor_cells = self.floor_mat[np.maximum(self.room, 0)]
-        return Scene(kind=self.kind, room=self.room, fmat=self.fmat, fheight=self.fheight,
-                     wall_mat=self.wall_mat, floor_mat=floor_cells, obj_kind=kind,
-                     obj_pos=pos, obj_hw=hw, obj_h=h, obj_base=base, obj_rgb=rgb,
-                     obj_phase=phase, scene_id=np.int32(self.scene_id))
+        return Scene(
+            kind=self.kind,
+            room=self.room,
+            fmat=self.fmat,
+            fheight=self.fheight,
+            wall_mat=self.wall_mat,
+            floor_mat=floor_cells,
+            obj_kind=kind,
+            obj_pos=pos,
+            obj_hw=hw,
+            obj_h=h,
+            obj_base=base,
+            obj_rgb=rgb,
+            obj_phase=phase,
+            scene_id=np.int32(self.scene_id),
+        )
 
 
 free_subgrid_jit = jax.jit(geodesic.free_subgrid, static_argnums=(1, 2, 3))
@@ -111,8 +122,7 @@ distance_field_jit = jax.jit(geodesic.distance_field)
 def navigable(kind: np.ndarray, task: TaskConfig, cell_m: float) -> np.ndarray:
     """(G, G) kinds -> (G*s, G*s) bool sub-cells where the agent's centre may rest."""
     blocking = np.isin(kind, BLOCKING)
-    return np.asarray(free_subgrid_jit(jnp.asarray(blocking), task.geodesic_subdiv,
-                                    task.agent_radius_m, cell_m))
+    return np.asarray(free_subgrid_jit(jnp.asarray(blocking), task.geodesic_subdiv, task.agent_radius_m, cell_m))
 
 
 def components_ok(kind: np.ndarray, room: np.ndarray, task: TaskConfig, cell_m: float) -> bool:
@@ -144,8 +154,7 @@ def _split_rooms(rng, g: int, cfg: SceneConfig):
             vertical = (c1 - c0) >= (r1 - r0)  # split across the longer side
             lo, hi = (c0, c1) if vertical else (r0, r1)
             span = (r0, r1) if vertical else (c0, c1)
-            choices = [k for k in range(lo + min_c, hi - min_c)
-                       if not _touches_door(k, span, vertical, doors)]
+            choices = [k for k in range(lo + min_c, hi - min_c) if not _touches_door(k, span, vertical, doors)]
             if choices and span[1] - span[0] >= cfg.door_cells + 2:
                 break
         else:
@@ -193,7 +202,7 @@ def _layout(rng, g, cfg: SceneConfig, task: TaskConfig, seed: int):
         return None
     near_door = np.zeros((g, g), bool)
     for r, c in doors:
-        near_door[max(r - 2, 0):r + 3, max(c - 2, 0):c + 3] = True
+        near_door[max(r - 2, 0) : r + 3, max(c - 2, 0) : c + 3] = True
 
     def try_place(cells, kind, height, mat) -> bool:
         rr, cc = cells
@@ -207,7 +216,7 @@ def _layout(rng, g, cfg: SceneConfig, task: TaskConfig, seed: int):
         d.fheight[rr, cc] = 0.0
         return False
 
-    for (r0, c0, r1, c1) in rects:
+    for r0, c0, r1, c1 in rects:
         for _ in range(int(rng.integers(cfg.furniture_per_room[0], cfg.furniture_per_room[1] + 1))):
             mat = int(rng.integers(0, len(catalog.FURNITURE_MATERIALS)))
             for _attempt in range(6):
@@ -238,9 +247,11 @@ def _layout(rng, g, cfg: SceneConfig, task: TaskConfig, seed: int):
 
 def _place_objects(rng, d: SceneDraft, cfg: SceneConfig, task: TaskConfig, near_door):
     n_cat = int(rng.integers(cfg.categories_per_scene[0], cfg.categories_per_scene[1] + 1))
-    kinds = [int(k) for k in rng.choice(catalog.NUM_CATEGORIES, n_cat, replace=False)
-             for _ in range(int(rng.integers(cfg.instances_per_category[0],
-                                             cfg.instances_per_category[1] + 1)))]
+    kinds = [
+        int(k)
+        for k in rng.choice(catalog.NUM_CATEGORIES, n_cat, replace=False)
+        for _ in range(int(rng.integers(cfg.instances_per_category[0], cfg.instances_per_category[1] + 1)))
+    ]
     n_distract = int(rng.integers(cfg.distractors[0], cfg.distractors[1] + 1))
     kinds += [int(k) for k in rng.integers(catalog.NUM_CATEGORIES, len(catalog.ALL_KINDS), n_distract)]
     tables = [tuple(rc) for rc in np.argwhere(d.kind == LOW)]

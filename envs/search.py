@@ -13,6 +13,7 @@ swept) it is the shortest-path follower, which also looks up or down and calls E
 when success holds. The room fields are the episode's (`Episode.rooms`, built when
 `task.expert == "search"`). Pure and jittable, one agent; batch with vmap.
 """
+
 from __future__ import annotations
 
 import math
@@ -67,8 +68,7 @@ def _room_distances(env: NavEnv, nav: NavState) -> jax.Array:
 def empty(nav: NavState) -> SearchState:
     """Nothing seen yet (the shapes of `nav`'s episode)."""
     g, rooms = nav.episode.scene.kind.shape[0], nav.episode.rooms.shape[0]
-    return SearchState(seen=jnp.zeros((g, g), bool), found=jnp.array(False),
-                       dwell=jnp.zeros((rooms,), jnp.int32))
+    return SearchState(seen=jnp.zeros((g, g), bool), found=jnp.array(False), dwell=jnp.zeros((rooms,), jnp.int32))
 
 
 def start(env: NavEnv, nav: NavState) -> SearchState:
@@ -86,8 +86,7 @@ def update(env: NavEnv, nav: NavState, search: SearchState) -> SearchState:
     row = jnp.clip(jnp.floor(sc.obj_pos[:, 1] / env.cfg.scene.cell_m).astype(jnp.int32), 0, g - 1)
     target = (sc.obj_kind == nav.episode.goal_cat) & (sc.obj_kind >= 0)
     at_centre = _room_distances(env, nav) <= env.cfg.scene.cell_m / env.cfg.task.geodesic_subdiv
-    return SearchState(seen=seen, found=search.found | jnp.any(target & seen[row, col]),
-                       dwell=search.dwell + at_centre)
+    return SearchState(seen=seen, found=search.found | jnp.any(target & seen[row, col]), dwell=search.dwell + at_centre)
 
 
 def coverage(sc: Scene, seen: jax.Array, rooms: int) -> tuple[jax.Array, jax.Array]:

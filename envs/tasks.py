@@ -13,6 +13,7 @@ auto-reset can swap in a new episode between them and render only once per step.
 the finished episode's: success, spl, path_length, shortest_path, episode_length,
 distance_to_goal.
 """
+
 from __future__ import annotations
 
 import functools
@@ -84,23 +85,35 @@ class NavEnv(Env):
         zero = jnp.zeros((), jnp.float32)
         metrics = {m: zero for m in METRICS}
         metrics.update(shortest_path=episode.shortest, distance_to_goal=nav.geo)
-        return State(pipeline_state=nav, obs=obs, reward=zero, done=zero, metrics=metrics,
-                     info={"truncation": zero})
+        return State(pipeline_state=nav, obs=obs, reward=zero, done=zero, metrics=metrics, info={"truncation": zero})
 
     def step(self, state: State, action: jax.Array) -> State:
         nav, reward, done, metrics, trunc = self.transition(state.pipeline_state, action)
         obs, nav = self.observe(nav)
-        return state.replace(pipeline_state=nav, obs=obs, reward=reward, done=done,
-                             metrics=metrics, info={**state.info, "truncation": trunc})
+        return state.replace(
+            pipeline_state=nav,
+            obs=obs,
+            reward=reward,
+            done=done,
+            metrics=metrics,
+            info={**state.info, "truncation": trunc},
+        )
 
     # -- the two halves of a step ----------------------------------------------------
     def initial(self, episode: Episode, key: jax.Array) -> NavState:
         t = self.cfg.task
         geo = geodesic.distance_at(episode.geo, episode.start_pos, self._sub)
-        return NavState(episode=episode, pos=episode.start_pos, yaw=episode.start_yaw,
-                        horizon=jnp.float32(t.start_horizon_deg), t=jnp.int32(0),
-                        path_len=jnp.float32(0), geo=geo, target_visible=jnp.array(False),
-                        key=key)
+        return NavState(
+            episode=episode,
+            pos=episode.start_pos,
+            yaw=episode.start_yaw,
+            horizon=jnp.float32(t.start_horizon_deg),
+            t=jnp.int32(0),
+            path_len=jnp.float32(0),
+            geo=geo,
+            target_visible=jnp.array(False),
+            key=key,
+        )
 
     def transition(self, nav: NavState, action: jax.Array):
         """Dynamics, reward and termination; no rendering. Returns
@@ -111,8 +124,7 @@ class NavEnv(Env):
         noise = float(t.actuation_noise)
         dist = t.step_m + noise * t.move_noise_m * jax.random.normal(k_move)
         turn = jnp.deg2rad(t.turn_deg + noise * t.turn_noise_deg * jax.random.normal(k_turn))
-        moved_pos, moved = dynamics.move_ahead(nav.episode.scene.blocking, nav.pos, nav.yaw,
-                                               dist, t, cell)
+        moved_pos, moved = dynamics.move_ahead(nav.episode.scene.blocking, nav.pos, nav.yaw, dist, t, cell)
         is_move = action == MOVE_AHEAD
         pos = jnp.where(is_move, moved_pos, nav.pos)
         moved = jnp.where(is_move, moved, 0.0)
@@ -135,12 +147,16 @@ class NavEnv(Env):
         path_len = nav.path_len + moved
         shortest = nav.episode.shortest
         spl = success * shortest / jnp.maximum(jnp.maximum(path_len, shortest), 1e-6)
-        nav = nav.replace(pos=pos, yaw=yaw, horizon=horizon, t=steps, path_len=path_len,
-                          geo=geo, key=key)
+        nav = nav.replace(pos=pos, yaw=yaw, horizon=horizon, t=steps, path_len=path_len, geo=geo, key=key)
         f32 = lambda x: jnp.asarray(x, jnp.float32)
-        metrics = {"success": f32(success), "spl": f32(spl), "path_length": path_len,
-                   "shortest_path": shortest, "episode_length": f32(steps),
-                   "distance_to_goal": geo}
+        metrics = {
+            "success": f32(success),
+            "spl": f32(spl),
+            "path_length": path_len,
+            "shortest_path": shortest,
+            "episode_length": f32(steps),
+            "distance_to_goal": geo,
+        }
         return nav, f32(reward), f32(done), metrics, f32(timeout & ~end)
 
     def reached(self, nav: NavState) -> jax.Array:

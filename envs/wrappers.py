@@ -12,6 +12,7 @@ without recompiling:
         env = training_env(base, pool, batch_size=None)
         ...
 """
+
 from __future__ import annotations
 
 import jax
@@ -61,8 +62,7 @@ class PoolAutoReset(Wrapper):
         nav = _where(done > 0, fresh, nav)
         obs, nav = self.env.observe(nav)
         info = {**state.info, "truncation": trunc, "reset_key": key}
-        return state.replace(pipeline_state=nav, obs=obs, reward=reward, done=done,
-                             metrics=metrics, info=info)
+        return state.replace(pipeline_state=nav, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
 
 
 class Expert(Wrapper):
@@ -80,8 +80,10 @@ class Expert(Wrapper):
             raise TypeError("Expert wraps a NavEnv or a PoolAutoReset over one")
         self.searching = self.nav_env.cfg.task.expert == "search"
         if self.searching and isinstance(env, PoolAutoReset) and env.pool.rooms is None:
-            raise ValueError("the searching expert needs the episodes' room fields: build the pool "
-                             "under a config with expert='search'")
+            raise ValueError(
+                "the searching expert needs the episodes' room fields: build the pool "
+                "under a config with expert='search'"
+            )
 
     def _label(self, state: State, search: search_lib.SearchState | None) -> State:
         nav = state.pipeline_state
@@ -101,8 +103,9 @@ class Expert(Wrapper):
         search = None
         if self.searching:  # a new episode (after an auto-reset) starts with an empty map
             empty = search_lib.empty(new.pipeline_state)
-            search = search_lib.update(self.nav_env, new.pipeline_state,
-                                       _where(new.done > 0, empty, state.info["search"]))
+            search = search_lib.update(
+                self.nav_env, new.pipeline_state, _where(new.done > 0, empty, state.info["search"])
+            )
         return self._label(new, search)
 
 
@@ -189,9 +192,15 @@ class Corrupt(Wrapper):
         return self._apply(state, k_frame)
 
 
-def training_env(base: NavEnv, pool: Episode, flip: bool = True,
-                 batch_size: int | None = None, corruption: str | None = None,
-                 severity: int = 5, expert: bool = False):
+def training_env(
+    base: NavEnv,
+    pool: Episode,
+    flip: bool = True,
+    batch_size: int | None = None,
+    corruption: str | None = None,
+    severity: int = 5,
+    expert: bool = False,
+):
     """The stack PPO trains (and evaluation runs) on: pool auto-reset, optional expert
     labels, optional corruption, optional flip, batched. For `lower_fov`, build `base`
     with `corruptions.env_overrides("lower_fov")` instead."""

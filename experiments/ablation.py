@@ -10,6 +10,7 @@ then set against SpikingNav by a paired test per metric: the mean difference, it
 bootstrap 95% CI, and a sign-flip randomisation p-value. Writes ablation.csv (the
 paper's table), ablation.png and results.json.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -20,8 +21,12 @@ from spikenav_jax import evaluate, stats
 
 MODELS = ("annnav", "sse_only", "spn_only", "spikingnav")
 REFERENCE = "spikingnav"
-METRICS = {"clean_sr": ("clean", "success"), "clean_spl": ("clean", "spl"),
-           "avg_sr": ("avg", "success"), "avg_spl": ("avg", "spl")}
+METRICS = {
+    "clean_sr": ("clean", "success"),
+    "clean_spl": ("clean", "spl"),
+    "avg_sr": ("avg", "success"),
+    "avg_spl": ("avg", "spl"),
+}
 
 
 def per_episode(runs: dict, condition: str, metric: str) -> np.ndarray:
@@ -34,17 +39,22 @@ def per_episode(runs: dict, condition: str, metric: str) -> np.ndarray:
 def compare(found: dict, reference: str, resamples: int, level: float) -> dict:
     """{model: {metric: paired test of model - reference}} for every other model."""
     ref = found[reference]["runs"]
-    return {model: {name: stats.paired_test(per_episode(saved["runs"], *what), per_episode(ref, *what),
-                                            resamples, level)
-                    for name, what in METRICS.items()}
-            for model, saved in found.items() if model != reference}
+    return {
+        model: {
+            name: stats.paired_test(per_episode(saved["runs"], *what), per_episode(ref, *what), resamples, level)
+            for name, what in METRICS.items()
+        }
+        for model, saved in found.items()
+        if model != reference
+    }
 
 
 def main():
     p = cli.parser("ablation", __doc__.splitlines()[0])
     p.add_argument("--task", choices=("objectnav", "pointnav"), default="objectnav")
-    p.add_argument("--models", nargs="+", default=list(MODELS),
-                   help=f"models to compare (from {MODELS}; must include {REFERENCE})")
+    p.add_argument(
+        "--models", nargs="+", default=list(MODELS), help=f"models to compare (from {MODELS}; must include {REFERENCE})"
+    )
     args = p.parse_args()
     bad = [m for m in args.models if m not in MODELS]
     if bad:
@@ -59,13 +69,23 @@ def main():
     ids = found[REFERENCE]["episode_id"]
     for m, saved in found.items():
         if not np.array_equal(saved["episode_id"], ids):
-            raise cli.UsageError(f"{m}'s run was evaluated on other episodes than {REFERENCE}'s; "
-                                 f"rerun it with the main job's defaults")
+            raise cli.UsageError(
+                f"{m}'s run was evaluated on other episodes than {REFERENCE}'s; rerun it with the main job's defaults"
+            )
     table = {m: evaluate.summarise(saved["runs"], eval_cfg.bootstrap, eval_cfg.ci) for m, saved in found.items()}
     tests = compare(found, REFERENCE, eval_cfg.bootstrap, eval_cfg.ci)
 
-    header = ["model", "clean_sr", "clean_sr_lo", "clean_sr_hi", "clean_spl", "avg_sr", "avg_sr_lo", "avg_sr_hi",
-              "avg_spl"] + [f"{k}_minus_{REFERENCE}{s}" for k in METRICS for s in ("", "_p")]
+    header = [
+        "model",
+        "clean_sr",
+        "clean_sr_lo",
+        "clean_sr_hi",
+        "clean_spl",
+        "avg_sr",
+        "avg_sr_lo",
+        "avg_sr_hi",
+        "avg_spl",
+    ] + [f"{k}_minus_{REFERENCE}{s}" for k in METRICS for s in ("", "_p")]
     rows = []
     for m in models:
         c, a = table[m]["clean"], table[m]["avg"]
@@ -73,18 +93,36 @@ def main():
         rows.append([m, c["sr"], *c["sr_ci"], c["spl"], a["sr"], *a["sr_ci"], a["spl"], *diffs])
     out.mkdir(parents=True, exist_ok=True)
     cli.write_csv(out / "ablation.csv", header, rows)
-    figures.ablation_bars(table, out / "ablation.png", f"ablation on {args.task} ({preset}, seed {args.seed}, "
-                                        f"{len(ids)} episodes)")
-    print(f"{'model':<11} {'clean SR':>8} {'SPL':>6} {'avg SR':>7} {'SPL':>6}   vs {REFERENCE}: "
-          f"d(clean SR) p, d(avg SR) p")
+    figures.ablation_bars(
+        table, out / "ablation.png", f"ablation on {args.task} ({preset}, seed {args.seed}, {len(ids)} episodes)"
+    )
+    print(
+        f"{'model':<11} {'clean SR':>8} {'SPL':>6} {'avg SR':>7} {'SPL':>6}   vs {REFERENCE}: "
+        f"d(clean SR) p, d(avg SR) p"
+    )
     for m in models:
         c, a = table[m]["clean"], table[m]["avg"]
-        vs = "" if m not in tests else (f"{tests[m]['clean_sr']['diff']:+.3f} p={tests[m]['clean_sr']['p']:.3f}, "
-                                        f"{tests[m]['avg_sr']['diff']:+.3f} p={tests[m]['avg_sr']['p']:.3f}")
+        vs = (
+            ""
+            if m not in tests
+            else (
+                f"{tests[m]['clean_sr']['diff']:+.3f} p={tests[m]['clean_sr']['p']:.3f}, "
+                f"{tests[m]['avg_sr']['diff']:+.3f} p={tests[m]['avg_sr']['p']:.3f}"
+            )
+        )
         print(f"{m:<11} {c['sr']:8.3f} {c['spl']:6.3f} {a['sr']:7.3f} {a['spl']:6.3f}   {vs}")
-    results = {"task": args.task, "preset": preset, "seed": args.seed, "models": models, "reference": REFERENCE,
-               "episode_id": ids, "table": table, "paired_tests": tests, "figures": ["ablation.png"],
-               "csv": "ablation.csv"}
+    results = {
+        "task": args.task,
+        "preset": preset,
+        "seed": args.seed,
+        "models": models,
+        "reference": REFERENCE,
+        "episode_id": ids,
+        "table": table,
+        "paired_tests": tests,
+        "figures": ["ablation.png"],
+        "csv": "ablation.csv",
+    }
     cli.finish(args, out, {"task": args.task, "preset": preset, "models": models, "eval": eval_cfg}, results)
 
 

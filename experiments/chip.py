@@ -14,6 +14,7 @@ and so matches the paper by construction; the held-out comparisons are the per-o
 energies (`hw.reference`) and the sensitivity table (`hw.sensitivity`).
 Writes results.json, layers.csv, layers.png.
 """
+
 from __future__ import annotations
 
 import csv
@@ -61,9 +62,13 @@ def variables_for(cfg: config.AgentConfig, preset: str, checkpoint=None, log=pri
     if found is not None:
         pre, _ = pretrain.load(found, cfg, spiking)
         frozen = agents.frozen_from_pretrained(pre)
-        variables = {"params": {**variables["params"], "encoder": {**variables["params"]["encoder"],
-                                                                   **frozen["params"]["encoder"]}},
-                     "batch_stats": frozen["batch_stats"]}
+        variables = {
+            "params": {
+                **variables["params"],
+                "encoder": {**variables["params"]["encoder"], **frozen["params"]["encoder"]},
+            },
+            "batch_stats": frozen["batch_stats"],
+        }
         source = f"pretrained backbone {found.name}"
     if checkpoint is not None:
         last = checkpoints.latest(checkpoint)
@@ -74,10 +79,11 @@ def variables_for(cfg: config.AgentConfig, preset: str, checkpoint=None, log=pri
         except Exception as err:  # orbax raises several types for damaged trees
             raise cli.UsageError(f"--checkpoint {checkpoint}: unreadable ({type(err).__name__})") from None
         try:
-            merged = jax.tree.map(lambda a, b: jnp.asarray(b, a.dtype).reshape(a.shape),
-                                  variables["params"],
-                                  {**trained, "encoder": {**trained["encoder"],
-                                                          "backbone": variables["params"]["encoder"]["backbone"]}})
+            merged = jax.tree.map(
+                lambda a, b: jnp.asarray(b, a.dtype).reshape(a.shape),
+                variables["params"],
+                {**trained, "encoder": {**trained["encoder"], "backbone": variables["params"]["encoder"]["backbone"]}},
+            )
         except (ValueError, TypeError, KeyError):
             raise cli.UsageError(f"--checkpoint {checkpoint}: not a {cfg.model} run of this preset") from None
         variables = {**variables, "params": merged}
@@ -89,8 +95,7 @@ def variables_for(cfg: config.AgentConfig, preset: str, checkpoint=None, log=pri
 def observations(cfg: config.AgentConfig, preset: str, batch: int, repeats: int):
     """repeats x (rgb (batch, H, W, 3) uint8, goal (batch,)): val episodes' first views."""
     size = cfg.backbone.input_size
-    return [evaluate.first_views("objectnav", preset, size, batch, first=r * batch, seed=r)
-            for r in range(repeats)]
+    return [evaluate.first_views("objectnav", preset, size, batch, first=r * batch, seed=r) for r in range(repeats)]
 
 
 @functools.lru_cache(maxsize=1)
@@ -111,13 +116,17 @@ def calibrated_core(log=print) -> tuple[core.CoreConfig, dict]:
     layers, batch = calibration_graph()
     fitted = core.calibrate(list(layers), core.PRESETS["thruster_v2"], batch=batch)
     dense = core.estimate(list(layers), fitted, "dense", batch)
-    log(f"calibration on the paper-preset SSE: efficiency {fitted.efficiency:.4f}, "
+    log(
+        f"calibration on the paper-preset SSE: efficiency {fitted.efficiency:.4f}, "
         f"i_compute {fitted.i_compute_ma:.1f} mA (fitted); energy {dense['energy_j']:.3f} J "
-        f"(paper {core.PAPER['energy_j']} J), implied by construction: cycles / f x V x I of the two fitted quantities")
-    return fitted, {"fitted": {"efficiency": fitted.efficiency, "i_compute_ma": fitted.i_compute_ma},
-                    "paper_preset_dense": {k: dense[k] for k in ("cycles_per_sample", "current_ma", "energy_j")},
-                    "energy": "implied by construction (cycles / f x V x I of the fitted cycles and current), "
-                              "not a test of the model"}
+        f"(paper {core.PAPER['energy_j']} J), implied by construction: cycles / f x V x I of the two fitted quantities"
+    )
+    return fitted, {
+        "fitted": {"efficiency": fitted.efficiency, "i_compute_ma": fitted.i_compute_ma},
+        "paper_preset_dense": {k: dense[k] for k in ("cycles_per_sample", "current_ma", "energy_j")},
+        "energy": "implied by construction (cycles / f x V x I of the fitted cycles and current), "
+        "not a test of the model",
+    }
 
 
 def per_op(fitted: core.CoreConfig, inventories: list[list[graph.Layer]], batch: int) -> dict:
@@ -128,11 +137,13 @@ def per_op(fitted: core.CoreConfig, inventories: list[list[graph.Layer]], batch:
     for mode in core.MODES:
         runs = [core.workload_op_energy(layers, fitted, mode, batch) for layers in inventories]
         workload[mode] = {k: float(np.mean([r[k] for r in runs])) for k in runs[0]}
-    ours = {"dense_mac": (reference.SYNAPTIC_OP, marginal["mac_pj"]),
-            "event_accumulate": (reference.SYNAPTIC_OP, marginal["accumulate_pj"]),
-            "dense_all_in_per_mac": (reference.SYNAPTIC_OP, workload["dense"]["per_synaptic_op_pj"]),
-            "event_all_in_per_spike_op": (reference.SYNAPTIC_OP, workload["event"]["per_spike_synaptic_op_pj"]),
-            "neuron_update": (reference.NEURON_UPDATE, marginal["neuron_update_pj"])}
+    ours = {
+        "dense_mac": (reference.SYNAPTIC_OP, marginal["mac_pj"]),
+        "event_accumulate": (reference.SYNAPTIC_OP, marginal["accumulate_pj"]),
+        "dense_all_in_per_mac": (reference.SYNAPTIC_OP, workload["dense"]["per_synaptic_op_pj"]),
+        "event_all_in_per_spike_op": (reference.SYNAPTIC_OP, workload["event"]["per_spike_synaptic_op_pj"]),
+        "neuron_update": (reference.NEURON_UPDATE, marginal["neuron_update_pj"]),
+    }
     return {"marginal_pj": marginal, "workload_pj": workload, "comparison": reference.compare(ours)}
 
 
@@ -158,25 +169,44 @@ def main():
         inventories.append(layers)
         for mode in core.MODES:
             per_mode[mode].append(core.estimate(layers, fitted, mode, args.batch))
-        print(f"  repeat {r + 1}/{args.repeats}: dense {per_mode['dense'][-1]['cycles_per_sample'] / 1e6:.1f} M, "
-              f"event {per_mode['event'][-1]['cycles_per_sample'] / 1e6:.1f} M cycles per sample", flush=True)
+        print(
+            f"  repeat {r + 1}/{args.repeats}: dense {per_mode['dense'][-1]['cycles_per_sample'] / 1e6:.1f} M, "
+            f"event {per_mode['event'][-1]['cycles_per_sample'] / 1e6:.1f} M cycles per sample",
+            flush=True,
+        )
     table = {}
     for mode, runs in per_mode.items():
         cyc = np.array([r["cycles_per_sample"] for r in runs])
         cur = np.array([r["current_ma"] for r in runs])
         en = np.array([r["energy_j"] for r in runs])
-        table[mode] = {"voltage_v": fitted.voltage_v, "frequency_hz": fitted.frequency_hz,
-                       "cycles_per_sample": float(cyc.mean()), "cycles_std": float(cyc.std()),
-                       "current_ma": float(cur.mean()), "current_std_ma": float(cur.std()),
-                       "energy_j": float(en.mean()), "energy_std_j": float(en.std())}
+        table[mode] = {
+            "voltage_v": fitted.voltage_v,
+            "frequency_hz": fitted.frequency_hz,
+            "cycles_per_sample": float(cyc.mean()),
+            "cycles_std": float(cyc.std()),
+            "current_ma": float(cur.mean()),
+            "current_std_ma": float(cur.std()),
+            "energy_j": float(en.mean()),
+            "energy_std_j": float(en.std()),
+        }
     dense_flops = 2 * sum(l.macs for l in layers if l.kind in ("conv", "matmul")) / args.batch
     valid_flops = 2 * sum(l.valid_macs for l in layers if l.kind in ("conv", "matmul")) / args.batch
     xla = graph.xla_flops(sse_fn(cfg), variables, *inputs[0])
     xla = xla / args.batch if xla else float("nan")
     last = per_mode["dense"][-1]["layers"], per_mode["event"][-1]["layers"]
-    rows = [{"layer": d["name"], "kind": d["kind"], "input_spike_rate": d["input_rate"], "binary_input": d["binary"],
-             "dense_cycles": d["cycles"], "dense_energy_j": d["energy_j"], "event_cycles": e["cycles"],
-             "event_energy_j": e["energy_j"]} for d, e in zip(*last)]
+    rows = [
+        {
+            "layer": d["name"],
+            "kind": d["kind"],
+            "input_spike_rate": d["input_rate"],
+            "binary_input": d["binary"],
+            "dense_cycles": d["cycles"],
+            "dense_energy_j": d["energy_j"],
+            "event_cycles": e["cycles"],
+            "event_energy_j": e["energy_j"],
+        }
+        for d, e in zip(*last)
+    ]
 
     variants = {}
     for model in config.MODELS:
@@ -184,36 +214,45 @@ def main():
         v_vars, _ = variables_for(v_cfg, preset, log=lambda *_: None)
         rgb, goal = inputs[0][0][:8], inputs[0][1][:8]
         v_layers = graph.inventory(step_fn(v_cfg), v_vars, rgb, goal)
-        variants[model] = {**accounting.operations(v_layers, 8),
-                           **accounting.neurobench(v_layers, v_vars, 8)}
+        variants[model] = {**accounting.operations(v_layers, 8), **accounting.neurobench(v_layers, v_vars, 8)}
 
     energy_per_op = per_op(fitted, inventories, args.batch)
     cal_layers, cal_batch = calibration_graph()
-    sens = {"refit": sensitivity.table(fitted, inventories, args.batch,
-                                       calibration=(list(cal_layers), cal_batch, core.PAPER)),
-            "held": sensitivity.table(fitted, inventories, args.batch)}
+    sens = {
+        "refit": sensitivity.table(
+            fitted, inventories, args.batch, calibration=(list(cal_layers), cal_batch, core.PAPER)
+        ),
+        "held": sensitivity.table(fitted, inventories, args.batch),
+    }
 
     print(f"\nThruster-V2, one core: the SSE at the {preset} preset ({source})")
     print(f"  {'':28s} {'paper (measured)':>18s} {'model, dense':>18s} {'model, event':>18s}")
+
     def fmt(mode, key, std):
         scale, unit = _units(table["dense"][key], key)
         return f"{table[mode][key] / scale:.3f} +- {table[mode][std] / scale:.3f} {unit}"
 
-    for label, paper, key, std in (("cycles per sample", "2.133 +- 0.048 G", "cycles_per_sample", "cycles_std"),
-                                   ("dynamic current", "229.5 +- 4.7 mA", "current_ma", "current_std_ma"),
-                                   ("dynamic energy per sample", "3.92 +- 0.14 J", "energy_j", "energy_std_j")):
+    for label, paper, key, std in (
+        ("cycles per sample", "2.133 +- 0.048 G", "cycles_per_sample", "cycles_std"),
+        ("dynamic current", "229.5 +- 4.7 mA", "current_ma", "current_std_ma"),
+        ("dynamic energy per sample", "3.92 +- 0.14 J", "energy_j", "energy_std_j"),
+    ):
         print(f"  {label:28s} {paper:>18s} {fmt('dense', key, std):>18s} {fmt('event', key, std):>18s}")
     print("  (the dense energy is implied by construction: cycles / f x V x I of the two fitted quantities)")
     _print_per_op(energy_per_op)
     _print_sensitivity(sens["refit"])
-    print(f"  dense FLOPs per sample: {dense_flops / 1e9:.4f} G from the inventory (full kernels), "
-          f"{valid_flops / 1e9:.4f} G without padding taps, {xla / 1e9:.4f} G by XLA's cost analysis "
-          "(which skips padding taps and adds element-wise ops)")
+    print(
+        f"  dense FLOPs per sample: {dense_flops / 1e9:.4f} G from the inventory (full kernels), "
+        f"{valid_flops / 1e9:.4f} G without padding taps, {xla / 1e9:.4f} G by XLA's cost analysis "
+        "(which skips padding taps and adds element-wise ops)"
+    )
     print("  accounting per navigation step (dense MACs, effective MACs + ACs, 45 nm energy):")
     for model, v in variants.items():
-        print(f"    {model:<10} {v['dense_macs'] / 1e6:9.2f} M  {v['effective_macs'] / 1e6:9.2f} M + "
-              f"{v['effective_acs'] / 1e6:9.2f} M  {v['energy_45nm_j'] * 1e6:9.2f} uJ  "
-              f"activation sparsity {v['activation_sparsity']:.2f}")
+        print(
+            f"    {model:<10} {v['dense_macs'] / 1e6:9.2f} M  {v['effective_macs'] / 1e6:9.2f} M + "
+            f"{v['effective_acs'] / 1e6:9.2f} M  {v['energy_45nm_j'] * 1e6:9.2f} uJ  "
+            f"activation sparsity {v['activation_sparsity']:.2f}"
+        )
 
     out.mkdir(parents=True, exist_ok=True)
     with open(out / ".layers.csv.tmp", "w", newline="") as f:
@@ -222,21 +261,35 @@ def main():
         writer.writerows(rows)
     (out / ".layers.csv.tmp").replace(out / "layers.csv")
     _bar_chart(rows, out / "layers.png", f"SSE ({preset}) on one Thruster-V2 core")
-    results = {"preset": preset, "weights": source, "batch": args.batch, "repeats": args.repeats,
-               "paper": core.PAPER, "core": dataclasses.asdict(fitted), "calibration": calibration,
-               "chip": table, "layers": rows, "energy_per_op": energy_per_op, "sensitivity": sens,
-               "dense_flops_per_sample": dense_flops, "valid_flops_per_sample": valid_flops,
-               "xla_flops_per_sample": xla, "variants": variants}
+    results = {
+        "preset": preset,
+        "weights": source,
+        "batch": args.batch,
+        "repeats": args.repeats,
+        "paper": core.PAPER,
+        "core": dataclasses.asdict(fitted),
+        "calibration": calibration,
+        "chip": table,
+        "layers": rows,
+        "energy_per_op": energy_per_op,
+        "sensitivity": sens,
+        "dense_flops_per_sample": dense_flops,
+        "valid_flops_per_sample": valid_flops,
+        "xla_flops_per_sample": xla,
+        "variants": variants,
+    }
     cli.finish(args, out, {"agent": cfg, "core": fitted}, results)
 
 
 def _print_per_op(e: dict) -> None:
     m, w = e["marginal_pj"], e["workload_pj"]
     print("  energy per operation, pJ (dynamic, 5 V; marginal from the fitted constants | all-in over this graph):")
-    print(f"    dense MAC {m['mac_pj']:.0f} | {w['dense']['per_synaptic_op_pj']:.0f};  "
-          f"event accumulate {m['accumulate_pj']:.0f} | per spike synaptic op "
-          f"{w['event']['per_spike_synaptic_op_pj']:.0f} (decode {m['decode_per_event_pj']:.0f} per event);  "
-          f"neuron update {m['neuron_update_pj']:.0f} | {w['event']['per_neuron_update_pj']:.0f}")
+    print(
+        f"    dense MAC {m['mac_pj']:.0f} | {w['dense']['per_synaptic_op_pj']:.0f};  "
+        f"event accumulate {m['accumulate_pj']:.0f} | per spike synaptic op "
+        f"{w['event']['per_spike_synaptic_op_pj']:.0f} (decode {m['decode_per_event_pj']:.0f} per event);  "
+        f"neuron update {m['neuron_update_pj']:.0f} | {w['event']['per_neuron_update_pj']:.0f}"
+    )
     print("  beside published figures (ratio = ours / published; definitions in results.json):")
     for row in e["comparison"]:
         ours = ", ".join(f"{k} x{v['ratio']:.3g}" for k, v in row["ours"].items()) or "no counterpart in the model"
@@ -246,19 +299,26 @@ def _print_per_op(e: dict) -> None:
 
 
 def _print_sensitivity(rows: list[dict]) -> None:
-    print("  event-mode prediction per sample under each assumption, one at a time (efficiency and "
-          "i_compute refitted to the paper's measurement each time):")
-    print(f"    {'assumption':<26s} {'nominal':>8s} {'low':>7s} {'high':>7s}  {'cycles low/high':>22s}  "
-          f"{'energy low/high':>22s}  ratio to nominal (cycles; energy)")
+    print(
+        "  event-mode prediction per sample under each assumption, one at a time (efficiency and "
+        "i_compute refitted to the paper's measurement each time):"
+    )
+    print(
+        f"    {'assumption':<26s} {'nominal':>8s} {'low':>7s} {'high':>7s}  {'cycles low/high':>22s}  "
+        f"{'energy low/high':>22s}  ratio to nominal (cycles; energy)"
+    )
     for r in rows:
+
         def side(s, key, scale, unit):
             return "no fit" if r[f"{s}_cycles"] is None else f"{r[f'{s}_{key}'] / scale:.3f}{unit}"
 
         ratio = lambda s, k: "-" if r[f"{s}_{k}_ratio"] is None else f"{r[f'{s}_{k}_ratio']:.3f}"
         cyc = f"{side('low', 'cycles', 1e6, 'M')} / {side('high', 'cycles', 1e6, 'M')}"
         en = f"{side('low', 'energy_j', 1e-3, 'mJ')} / {side('high', 'energy_j', 1e-3, 'mJ')}"
-        print(f"    {r['assumption']:<26s} {r['nominal']:>8g} {r['low']:>7g} {r['high']:>7g}  {cyc:>22s}  {en:>22s}  "
-              f"{ratio('low', 'cycles')}/{ratio('high', 'cycles')}; {ratio('low', 'energy')}/{ratio('high', 'energy')}")
+        print(
+            f"    {r['assumption']:<26s} {r['nominal']:>8g} {r['low']:>7g} {r['high']:>7g}  {cyc:>22s}  {en:>22s}  "
+            f"{ratio('low', 'cycles')}/{ratio('high', 'cycles')}; {ratio('low', 'energy')}/{ratio('high', 'energy')}"
+        )
 
 
 def _units(value: float, key: str) -> tuple[float, str]:

@@ -6,6 +6,7 @@ machine, `paper` where an accelerator is present, said in the first line printed
 and `DIR/results.json`, each written whole or not at all. Bad input exits with status 2
 and one line on stderr naming the parameter and what is allowed.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,9 +39,13 @@ def accelerator_present() -> bool:
 
 def parser(name: str, description: str, out: bool = True) -> Parser:
     p = Parser(prog=f"python -m experiments.{name}", description=description)
-    p.add_argument("--preset", choices=PRESETS, default=None,
-                   help="smoke (tests), cpu (this machine), paper (an accelerator); "
-                        "default: cpu without an accelerator, paper with one")
+    p.add_argument(
+        "--preset",
+        choices=PRESETS,
+        default=None,
+        help="smoke (tests), cpu (this machine), paper (an accelerator); "
+        "default: cpu without an accelerator, paper with one",
+    )
     p.add_argument("--seed", type=int, default=0)
     if out:
         p.add_argument("--out", type=Path, default=None, help=f"output folder (default runs/{name}/...)")
@@ -81,8 +86,10 @@ def resolve_preset(args) -> str:
 
     from spikenav_jax import distributed
 
-    print(f"preset: {chosen} ({how}; backend {jax.default_backend()}, {distributed.describe()}: "
-          f"{jax.devices()[0].device_kind})")
+    print(
+        f"preset: {chosen} ({how}; backend {jax.default_backend()}, {distributed.describe()}: "
+        f"{jax.devices()[0].device_kind})"
+    )
     return chosen
 
 
@@ -93,8 +100,9 @@ def provenance() -> dict:
 
     def git(*args):
         try:
-            return subprocess.run(["git", *args], capture_output=True, text=True, cwd=Path(__file__).parent,
-                                  timeout=5).stdout.strip()
+            return subprocess.run(
+                ["git", *args], capture_output=True, text=True, cwd=Path(__file__).parent, timeout=5
+            ).stdout.strip()
         except (OSError, subprocess.SubprocessError):
             return ""
 
@@ -102,9 +110,14 @@ def provenance() -> dict:
     if commit and git("status", "--porcelain", "--untracked-files=no"):
         commit += "+dirty"
     dev = jax.devices()[0]
-    return {"commit": commit or "unknown", "device": f"{dev.platform}:{dev.device_kind}",
-            "devices": len(jax.devices()), "jax": jax.__version__, "cpus": os.cpu_count(),
-            "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    return {
+        "commit": commit or "unknown",
+        "device": f"{dev.platform}:{dev.device_kind}",
+        "devices": len(jax.devices()),
+        "jax": jax.__version__,
+        "cpus": os.cpu_count(),
+        "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
 
 
 def to_jsonable(obj):

@@ -14,6 +14,7 @@ default) of the preset's world, goals included; the `cpu` preset uses the shippe
 pretrained backbones when they exist, other presets their initial weights (the line
 printed per model says which).
 """
+
 from __future__ import annotations
 
 import functools
@@ -46,8 +47,13 @@ def with_pretrained(cfg, variables, preset: str):
     spiking = cfg.encoder == "sse"
     size = cfg.backbone.input_size
     env_key = envs.resolve("objectnav", preset, width=size, height=size).world_hash() + f"/{size}"
-    key = pretrain.checkpoint_key(config.resolve("spikingnav" if spiking else "annnav", "objectnav", preset),
-                                  spiking, env_key, preset, pretrain.PRESETS[preset])
+    key = pretrain.checkpoint_key(
+        config.resolve("spikingnav" if spiking else "annnav", "objectnav", preset),
+        spiking,
+        env_key,
+        preset,
+        pretrain.PRESETS[preset],
+    )
     path = pretrain.find(key, spiking)
     if path is None:
         return variables, "initial weights"
@@ -64,8 +70,9 @@ def with_pretrained(cfg, variables, preset: str):
 def main():
     p = cli.parser("complexity", __doc__.splitlines()[0])
     p.add_argument("--task", choices=("objectnav", "pointnav"), default="objectnav")
-    p.add_argument("--batch", type=int, default=16,
-                   help="val episodes whose first observations the spike rates are measured on")
+    p.add_argument(
+        "--batch", type=int, default=16, help="val episodes whose first observations the spike rates are measured on"
+    )
     p.add_argument("--models", nargs="+", choices=config.MODELS, default=list(config.MODELS))
     args = p.parse_args()
     preset = cli.resolve_preset(args)
@@ -78,30 +85,43 @@ def main():
         variables, weights = with_pretrained(cfg, variables, preset)
         rgb, goal = observations(cfg, preset, args.batch)
         rows = complexity.inventory(cfg, variables, rgb, goal)
-        row = {"params": agents.count_params(cfg), **complexity.summary(rows),
-               "xla_flops": complexity.xla_flops(cfg, variables, rgb, goal), "weights": weights,
-               "layers": rows}
+        row = {
+            "params": agents.count_params(cfg),
+            **complexity.summary(rows),
+            "xla_flops": complexity.xla_flops(cfg, variables, rgb, goal),
+            "weights": weights,
+            "layers": rows,
+        }
         results[model] = row
-        print(f"{model:10s} params {row['params']['total'] / M:6.2f} M  dense {row['dense_macs'] / G:7.3f} G MACs"
-              f" (x2 = {row['dense_flops'] / G:7.3f} GFLOPs; XLA {row['xla_flops'] / G:7.3f})  effective"
-              f" {row['effective_macs'] / M:8.1f} M MACs + {row['effective_acs'] / M:8.1f} M ACs ="
-              f" {row['effective_ops'] / G:7.3f} G ops  {row['energy_uj']:7.2f} uJ  [{weights}]", flush=True)
+        print(
+            f"{model:10s} params {row['params']['total'] / M:6.2f} M  dense {row['dense_macs'] / G:7.3f} G MACs"
+            f" (x2 = {row['dense_flops'] / G:7.3f} GFLOPs; XLA {row['xla_flops'] / G:7.3f})  effective"
+            f" {row['effective_macs'] / M:8.1f} M MACs + {row['effective_acs'] / M:8.1f} M ACs ="
+            f" {row['effective_ops'] / G:7.3f} G ops  {row['energy_uj']:7.2f} uJ  [{weights}]",
+            flush=True,
+        )
     if {"annnav", "spikingnav"} <= set(results):
-        results["ratio"] = ratios(results["annnav"], results["spikingnav"],
-                                  config.resolve("spikingnav", args.task, preset).time_steps)
+        results["ratio"] = ratios(
+            results["annnav"], results["spikingnav"], config.resolve("spikingnav", args.task, preset).time_steps
+        )
     out = args.out or cli.default_out("complexity", args.task, preset)
     header, rows = scale_table(results, preset, args.seed)
     cli.write_csv(out / "complexity.csv", header, rows)
     print(f"\neffective ops = {accounting.CONVENTION}")
-    print(f"{'model':<11} {'params M':>8} {'dense GMACs':>11} {'eff. Gops':>9} {'paper GFLOPs':>12}"
-          "  PointNav SR/SPL  ObjectNav SR/SPL")
+    print(
+        f"{'model':<11} {'params M':>8} {'dense GMACs':>11} {'eff. Gops':>9} {'paper GFLOPs':>12}"
+        "  PointNav SR/SPL  ObjectNav SR/SPL"
+    )
     at = {name: i for i, name in enumerate(header)}
     for r in rows:
-        nav = lambda k: ("   -- / --  " if r[at[k + "_sr"]] == ""
-                         else f"{r[at[k + '_sr']]:.3f} / {r[at[k + '_spl']]:.3f}")
+        nav = lambda k: (
+            "   -- / --  " if r[at[k + "_sr"]] == "" else f"{r[at[k + '_sr']]:.3f} / {r[at[k + '_spl']]:.3f}"
+        )
         paper = r[at["paper_gflops"]]
-        print(f"{r[0]:<11} {r[1]:8.2f} {r[at['dense_gmacs']]:11.3f} {r[at['effective_gops']]:9.3f} "
-              f"{'' if paper == '' else f'{paper:.2f}':>12}  {nav('pointnav'):>15}  {nav('objectnav'):>15}")
+        print(
+            f"{r[0]:<11} {r[1]:8.2f} {r[at['dense_gmacs']]:11.3f} {r[at['effective_gops']]:9.3f} "
+            f"{'' if paper == '' else f'{paper:.2f}':>12}  {nav('pointnav'):>15}  {nav('objectnav'):>15}"
+        )
     results["table"] = {"header": header, "rows": rows}
     cli.finish(args, out, {"preset": preset, "task": args.task, "batch": args.batch}, results)
 
@@ -109,13 +129,17 @@ def main():
 def ratios(a: dict, s: dict, time_steps: int) -> dict:
     """ANNNav (a) against SpikingNav (s), both counted the same way: effective ops (the
     paper's FLOPs ratio), and dense MACs (no activity weighting)."""
-    r = {"annnav_over_spikingnav_effective_ops": a["effective_ops"] / s["effective_ops"],
-         "annnav_over_spikingnav_dense_macs": a["dense_macs"] / s["dense_macs"],
-         "paper": PAPER["annnav"]["gflops"] / PAPER["spikingnav"]["gflops"]}
-    print(f"ANNNav {a['effective_ops'] / G:.3f} G / SpikingNav {s['effective_ops'] / G:.3f} G effective ops "
-          f"= {r['annnav_over_spikingnav_effective_ops']:.2f} (the paper's {PAPER['annnav']['gflops']} G / "
-          f"{PAPER['spikingnav']['gflops']} G FLOPs = {r['paper']:.2f}); dense MACs ratio "
-          f"{r['annnav_over_spikingnav_dense_macs']:.2f} (T = {time_steps} steps)")
+    r = {
+        "annnav_over_spikingnav_effective_ops": a["effective_ops"] / s["effective_ops"],
+        "annnav_over_spikingnav_dense_macs": a["dense_macs"] / s["dense_macs"],
+        "paper": PAPER["annnav"]["gflops"] / PAPER["spikingnav"]["gflops"],
+    }
+    print(
+        f"ANNNav {a['effective_ops'] / G:.3f} G / SpikingNav {s['effective_ops'] / G:.3f} G effective ops "
+        f"= {r['annnav_over_spikingnav_effective_ops']:.2f} (the paper's {PAPER['annnav']['gflops']} G / "
+        f"{PAPER['spikingnav']['gflops']} G FLOPs = {r['paper']:.2f}); dense MACs ratio "
+        f"{r['annnav_over_spikingnav_dense_macs']:.2f} (T = {time_steps} steps)"
+    )
     return r
 
 
@@ -123,8 +147,20 @@ def scale_table(results: dict, preset: str, seed: int) -> tuple[list[str], list[
     """The paper's model-scale table: params, dense MACs and effective ops a step (G), the
     paper's params and FLOPs, clean SR/SPL of the main job's runs found in runs/ or kept (blank
     where a run or a paper figure is missing), and the effective-ops convention."""
-    header = ["model", "params_m", "dense_gmacs", "effective_gops", "energy_uj", "paper_params_m", "paper_gflops",
-              "pointnav_sr", "pointnav_spl", "objectnav_sr", "objectnav_spl", "convention"]
+    header = [
+        "model",
+        "params_m",
+        "dense_gmacs",
+        "effective_gops",
+        "energy_uj",
+        "paper_params_m",
+        "paper_gflops",
+        "pointnav_sr",
+        "pointnav_spl",
+        "objectnav_sr",
+        "objectnav_spl",
+        "convention",
+    ]
     rows = []
     for model in (m for m in config.MODELS if m in results):
         row = results[model]
@@ -134,8 +170,19 @@ def scale_table(results: dict, preset: str, seed: int) -> tuple[list[str], list[
             clean = json.loads((found / "results.json").read_text())["eval"]["clean"] if found else None
             nav += ["", ""] if clean is None else [clean["sr"], clean["spl"]]
         paper = PAPER.get(model, {})
-        rows.append([model, row["params"]["total"] / M, row["dense_macs"] / G, row["effective_ops"] / G,
-                     row["energy_uj"], paper.get("params_m", ""), paper.get("gflops", ""), *nav, row["convention"]])
+        rows.append(
+            [
+                model,
+                row["params"]["total"] / M,
+                row["dense_macs"] / G,
+                row["effective_ops"] / G,
+                row["energy_uj"],
+                paper.get("params_m", ""),
+                paper.get("gflops", ""),
+                *nav,
+                row["convention"],
+            ]
+        )
     return header, rows
 
 

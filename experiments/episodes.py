@@ -7,6 +7,7 @@ prints the shortest-path-length distribution of each, and how the experts do on 
 shortest-path follower (`envs.oracle`; an episode it cannot win is a world bug) and, on
 ObjectNav, the searching expert (`envs.search`), which knows only what it has seen.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -22,10 +23,17 @@ def summary(pool) -> dict:
     short = np.asarray(pool.shortest)
     q = np.percentile(short, [0, 25, 50, 75, 100])
     hist, edges = np.histogram(short, bins=np.arange(0, np.ceil(short.max()) + 1, 1.0))
-    return {"episodes": int(short.size), "scenes": int(np.unique(np.asarray(pool.scene.scene_id)).size),
-            "mean_m": float(short.mean()), "min_m": float(q[0]), "q25_m": float(q[1]),
-            "median_m": float(q[2]), "q75_m": float(q[3]), "max_m": float(q[4]),
-            "histogram_1m": {f"{a:.0f}-{b:.0f}": int(h) for a, b, h in zip(edges[:-1], edges[1:], hist)}}
+    return {
+        "episodes": int(short.size),
+        "scenes": int(np.unique(np.asarray(pool.scene.scene_id)).size),
+        "mean_m": float(short.mean()),
+        "min_m": float(q[0]),
+        "q25_m": float(q[1]),
+        "median_m": float(q[2]),
+        "q75_m": float(q[3]),
+        "max_m": float(q[4]),
+        "histogram_1m": {f"{a:.0f}-{b:.0f}": int(h) for a, b, h in zip(edges[:-1], edges[1:], hist)},
+    }
 
 
 def main():
@@ -43,17 +51,25 @@ def main():
             s["file"] = path.name
             for name in EXPERTS[task]:
                 searching = name == "search"  # its episodes carry room fields: built again
-                env = envs.make(task, preset, split=split, expert=name) if searching else \
-                    envs.make(task, preset, split=split, pool=pool)
+                env = (
+                    envs.make(task, preset, split=split, expert=name)
+                    if searching
+                    else envs.make(task, preset, split=split, pool=pool)
+                )
                 played = oracle.solve(env)
-                s[name] = {"sr": float(played["success"].mean()), "spl": float(played["spl"].mean()),
-                           "failed": [int(i) for i in (played["success"] < 1).nonzero()[0]]}
+                s[name] = {
+                    "sr": float(played["success"].mean()),
+                    "spl": float(played["spl"].mean()),
+                    "failed": [int(i) for i in (played["success"] < 1).nonzero()[0]],
+                }
             results[f"{task}_{split}"] = s
             experts = "; ".join(f"{n} expert SR {s[n]['sr']:.3f} SPL {s[n]['spl']:.3f}" for n in EXPERTS[task])
-            print(f"{task:9s} {split:4s}: {s['episodes']} episodes in {s['scenes']} scenes; shortest path "
-                  f"median {s['median_m']:.2f} m (IQR {s['q25_m']:.2f}-{s['q75_m']:.2f}, "
-                  f"max {s['max_m']:.2f}); per metre: {list(s['histogram_1m'].values())}; "
-                  f"{experts}  [{path.name}]")
+            print(
+                f"{task:9s} {split:4s}: {s['episodes']} episodes in {s['scenes']} scenes; shortest path "
+                f"median {s['median_m']:.2f} m (IQR {s['q25_m']:.2f}-{s['q75_m']:.2f}, "
+                f"max {s['max_m']:.2f}); per metre: {list(s['histogram_1m'].values())}; "
+                f"{experts}  [{path.name}]"
+            )
     out = args.out or cli.default_out("episodes", preset)
     cli.finish(args, out, {"preset": preset, "tasks": args.tasks}, results)
 

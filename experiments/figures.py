@@ -1,5 +1,6 @@
 """The figures of the runs and the studies: training curve, SR/SPL per corruption, the
 sweep's heatmaps, the retention lines, the ablation bars."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -75,8 +76,15 @@ def sweep_heatmaps(mats: dict, titles: dict, leaks, thresholds, path: Path, titl
         for i in range(len(leaks)):
             for j in range(len(thresholds)):
                 missing = np.isnan(grid[i, j])
-                ax.text(j, i, "n/a" if missing else f"{grid[i, j]:.2f}", ha="center", va="center",
-                        color="k" if missing else "w", fontsize=9)
+                ax.text(
+                    j,
+                    i,
+                    "n/a" if missing else f"{grid[i, j]:.2f}",
+                    ha="center",
+                    va="center",
+                    color="k" if missing else "w",
+                    fontsize=9,
+                )
         ax.set_xticks(range(len(thresholds)), [f"{t:g}" for t in thresholds])
         ax.set_yticks(range(len(leaks)), [f"{v:g}" for v in leaks])
         ax.set_xlabel("threshold")
@@ -98,8 +106,15 @@ def retention_lines(rows: dict, models: dict, path: Path, title: str) -> None:
             ys.append(y)
             lo.append(0.0 if ci_lo is None else y - ci_lo)
             hi.append(0.0 if ci_hi is None else ci_hi - y)
-        ax.errorbar([0, 1], ys, yerr=[lo, hi], marker="o", capsize=4, color=colour,
-                    label=f"{backbone.upper()} ({models[backbone]})")
+        ax.errorbar(
+            [0, 1],
+            ys,
+            yerr=[lo, hi],
+            marker="o",
+            capsize=4,
+            color=colour,
+            label=f"{backbone.upper()} ({models[backbone]})",
+        )
     ax.set_xticks([0, 1], ["Recognition", "Navigation"])
     ax.set_xlim(-0.3, 1.3)
     ax.set_ylabel("retention  P_corrupted / P_clean")
@@ -116,10 +131,21 @@ def ablation_bars(table: dict, path: Path, title: str) -> None:
     for ax, metric in zip(axes, ("sr", "spl")):
         for k, (cond, colour) in enumerate((("clean", "tab:green"), ("avg", "tab:purple"))):
             ys = [table[m][cond][metric] for m in models]
-            err = np.array([[y - table[m][cond][f"{metric}_ci"][0], table[m][cond][f"{metric}_ci"][1] - y]
-                            for m, y in zip(models, ys)]).T
-            ax.bar(np.arange(len(models)) + (k - 0.5) * 0.38, ys, 0.38, yerr=err, capsize=3, color=colour,
-                   label="clean" if cond == "clean" else "corrupted (avg of 7)")
+            err = np.array(
+                [
+                    [y - table[m][cond][f"{metric}_ci"][0], table[m][cond][f"{metric}_ci"][1] - y]
+                    for m, y in zip(models, ys)
+                ]
+            ).T
+            ax.bar(
+                np.arange(len(models)) + (k - 0.5) * 0.38,
+                ys,
+                0.38,
+                yerr=err,
+                capsize=3,
+                color=colour,
+                label="clean" if cond == "clean" else "corrupted (avg of 7)",
+            )
         ax.set_xticks(range(len(models)), models, fontsize=8)
         ax.set_ylabel(metric.upper())
         ax.legend(fontsize=8)

@@ -11,6 +11,7 @@ A folder without meta.json is incomplete and never used. The main job and the st
 find a kept run by (task, model, preset, seed) when runs/ lacks it, and use its weights
 only when its fingerprint equals the one the current code computes for that run.
 """
+
 from __future__ import annotations
 
 import json
@@ -38,8 +39,9 @@ def keep(run_dir: Path, root: Path | None = None) -> Path:
     missing = [f for f in FILES if not (run_dir / f).exists()]
     last = checkpoints.latest(run_dir)
     if missing or last is None:
-        raise cli.UsageError(f"{run_dir} is not a finished run (missing "
-                             f"{', '.join(missing + ([] if last else ['checkpoints']))})")
+        raise cli.UsageError(
+            f"{run_dir} is not a finished run (missing {', '.join(missing + ([] if last else ['checkpoints']))})"
+        )
     results = json.loads((run_dir / "results.json").read_text())
     meta = json.loads((last / "meta.json").read_text())
     state, _ = checkpoints.load(last, None, meta["fingerprint"])
@@ -51,8 +53,10 @@ def keep(run_dir: Path, root: Path | None = None) -> Path:
         shutil.copy2(run_dir / name, tmp / name)
     (tmp / "params.msgpack").write_bytes(serialization.to_bytes(jax.device_get(state["params"])))
     provenance = json.loads((run_dir / "config.json").read_text()).get("provenance", {})
-    cli.write_json(tmp / "meta.json", {"fingerprint": meta["fingerprint"], "update": meta["update"],
-                                       "run": str(run_dir), "provenance": provenance})
+    cli.write_json(
+        tmp / "meta.json",
+        {"fingerprint": meta["fingerprint"], "update": meta["update"], "run": str(run_dir), "provenance": provenance},
+    )
     shutil.rmtree(dest, ignore_errors=True)
     tmp.rename(dest)
     return dest

@@ -2,6 +2,7 @@
 load the backbone, train with PPO (progress, checkpoints, resumable), evaluate clean and
 under the seven corruptions beside a random and a blind agent, write results and figures.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -39,8 +40,17 @@ def env_config(task: str, preset: str, agent_cfg: config.AgentConfig) -> envs.En
     return envs.resolve(task, preset, width=size, height=size, depth=False)
 
 
-def train_agent(task: str, model: str, preset: str, seed: int, run_dir: Path, resume: bool,
-                log=print, ppo_overrides: dict | None = None, **agent_overrides) -> Trained:
+def train_agent(
+    task: str,
+    model: str,
+    preset: str,
+    seed: int,
+    run_dir: Path,
+    resume: bool,
+    log=print,
+    ppo_overrides: dict | None = None,
+    **agent_overrides,
+) -> Trained:
     """Trains (or resumes, or reloads a finished) `model`; checkpoints in run_dir. With
     no checkpoint in run_dir, a kept run of the same fingerprint (`experiments.keep`)
     gives the trained weights without training."""
@@ -50,8 +60,14 @@ def train_agent(task: str, model: str, preset: str, seed: int, run_dir: Path, re
     pool_every = ppo_cfg.pool_chunks
     variables, info = pretrain.obtain(agent_cfg, preset, seed=0, log=log)
     frozen = agents.frozen_from_pretrained(variables) if variables is not None else {}
-    fp = checkpoints.fingerprint(cli.to_jsonable(agent_cfg), env_cfg.to_dict(), ppo.identity(ppo_cfg),
-                                 seed, info["path"] and Path(info["path"]).name, pool_every)
+    fp = checkpoints.fingerprint(
+        cli.to_jsonable(agent_cfg),
+        env_cfg.to_dict(),
+        ppo.identity(ppo_cfg),
+        seed,
+        info["path"] and Path(info["path"]).name,
+        pool_every,
+    )
     kept_dir = keep.find(task, model, preset, seed)
     if resume and kept_dir is not None and checkpoints.latest(run_dir) is None:
         template, _ = agents.split_frozen(agents.init_params(agent_cfg, jax.random.PRNGKey(0)))
@@ -59,21 +75,31 @@ def train_agent(task: str, model: str, preset: str, seed: int, run_dir: Path, re
         if params is not None:
             results = json.loads((kept_dir / "results.json").read_text())
             log(f"{model} on {task}: the trained weights of the kept run {kept_dir}")
-            return Trained(agent_cfg, env_cfg, ppo_cfg, params, frozen, results["curve"],
-                           {"pretrain_s": 0.0, "train_s": 0.0}, fp)
+            return Trained(
+                agent_cfg, env_cfg, ppo_cfg, params, frozen, results["curve"], {"pretrain_s": 0.0, "train_s": 0.0}, fp
+            )
         log(f"{model} on {task}: the kept run {kept_dir} was made by other code or configs; training")
     algo = ppo.PPO(env_cfg, agent_cfg, ppo_cfg)
-    log(f"training {model} on {task}: {ppo_cfg.num_updates} updates of {ppo_cfg.num_envs} agents x "
-        f"{ppo_cfg.rollout} steps ({ppo_cfg.num_updates * ppo_cfg.steps_per_update:,} env steps)")
-    result = training.run(algo, frozen, seed=seed, run_dir=run_dir, resume=resume, fingerprint=fp,
-                          pool_every=pool_every, log=log, milestone_every=ppo_cfg.checkpoint_every)
+    log(
+        f"training {model} on {task}: {ppo_cfg.num_updates} updates of {ppo_cfg.num_envs} agents x "
+        f"{ppo_cfg.rollout} steps ({ppo_cfg.num_updates * ppo_cfg.steps_per_update:,} env steps)"
+    )
+    result = training.run(
+        algo,
+        frozen,
+        seed=seed,
+        run_dir=run_dir,
+        resume=resume,
+        fingerprint=fp,
+        pool_every=pool_every,
+        log=log,
+        milestone_every=ppo_cfg.checkpoint_every,
+    )
     timings = {"pretrain_s": info["pretrain_s"], **result.timings}
-    return Trained(agent_cfg, env_cfg, ppo_cfg, jax.device_get(result.state.params), frozen,
-                   result.curve, timings, fp)
+    return Trained(agent_cfg, env_cfg, ppo_cfg, jax.device_get(result.state.params), frozen, result.curve, timings, fp)
 
 
-def blind_baseline(task: str, preset: str, seed: int, ppo_overrides: dict, eval_cfg, pool, key,
-                   log=print) -> dict:
+def blind_baseline(task: str, preset: str, seed: int, ppo_overrides: dict, eval_cfg, pool, key, log=print) -> dict:
     """The blind agent (goal sensor + GRU), trained with the same PPO budget once per
     (task, preset, budget, seed) in runs/baselines/ (a finished training is reloaded);
     returns its clean per-episode metrics on `pool` (cached per evaluation config)."""
@@ -86,8 +112,7 @@ def blind_baseline(task: str, preset: str, seed: int, ppo_overrides: dict, eval_
     if cached.exists():
         log(f"blind baseline: cached in {run_dir}")
         return {k: np.asarray(v) for k, v in json.loads(cached.read_text()).items()}
-    trained = train_agent(task, "blind", preset, seed, run_dir, resume=True, log=log,
-                          ppo_overrides=ppo_overrides)
+    trained = train_agent(task, "blind", preset, seed, run_dir, resume=True, log=log, ppo_overrides=ppo_overrides)
     policy = evaluate.trained_policy(trained.agent_cfg, trained.params, {}, eval_cfg.greedy)
     runs = evaluate.run_conditions(policy, trained.env_cfg, pool, ("clean",), key, log=log)
     cli.write_json(cached, runs["clean"])
@@ -98,15 +123,27 @@ def add_arguments(p) -> None:
     p.add_argument("--model", choices=config.MODELS, default="spikingnav")
     p.add_argument("--steps", type=int, default=None, help="env steps to train (default: the preset's)")
     p.add_argument("--num-envs", type=int, default=None, help="parallel agents (default: the preset's)")
-    p.add_argument("--recipe", choices=ppo.RECIPES, default=None,
-                   help="dagger: imitation of the expert, then PPO; ppo: the paper's "
-                        "(default: the preset's; dagger at smoke and cpu, ppo at paper)")
-    p.add_argument("--expert", choices=envs.config.EXPERTS, default=None,
-                   help="dagger's teacher: shortest (the shortest-path follower) or search "
-                        "(ObjectNav: knows only what it has seen); default: the preset's")
-    p.add_argument("--ppo", action="append", default=[], metavar="NAME=VALUE",
-                   help="any other PPO option (a field of spikenav_jax.ppo.PPOConfig), e.g. "
-                        "reach_coef=1.0 or lr=3e-4; repeatable")
+    p.add_argument(
+        "--recipe",
+        choices=ppo.RECIPES,
+        default=None,
+        help="dagger: imitation of the expert, then PPO; ppo: the paper's "
+        "(default: the preset's; dagger at smoke and cpu, ppo at paper)",
+    )
+    p.add_argument(
+        "--expert",
+        choices=envs.config.EXPERTS,
+        default=None,
+        help="dagger's teacher: shortest (the shortest-path follower) or search "
+        "(ObjectNav: knows only what it has seen); default: the preset's",
+    )
+    p.add_argument(
+        "--ppo",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="any other PPO option (a field of spikenav_jax.ppo.PPOConfig), e.g. reach_coef=1.0 or lr=3e-4; repeatable",
+    )
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
     p.add_argument("--leak", type=float, default=None, help="the SPN's leak, in (0, 1)")
     p.add_argument("--threshold", type=float, default=None, help="the SPN's threshold, > 0")
@@ -114,8 +151,12 @@ def add_arguments(p) -> None:
     p.add_argument("--split", choices=("val", "test"), default="val", help="evaluation episodes")
     p.add_argument("--no-baselines", action="store_true", help="skip the random and blind agents")
     g = p.add_argument_group("several processes (training data parallel across them; process 0 evaluates)")
-    g.add_argument("--coordinator", metavar="HOST:PORT", default=None,
-                   help="process 0's address, the same for every process; or auto (the cluster's environment)")
+    g.add_argument(
+        "--coordinator",
+        metavar="HOST:PORT",
+        default=None,
+        help="process 0's address, the same for every process; or auto (the cluster's environment)",
+    )
     g.add_argument("--num-processes", type=int, default=None, metavar="N")
     g.add_argument("--process-id", type=int, default=None, metavar="I", help="this process, in [0, N)")
 
@@ -125,9 +166,20 @@ def run_path(task: str, model: str, preset: str, seed: int) -> Path:
     return cli.default_out(task, model, preset, f"seed{seed}")
 
 
-def job(task: str, model: str, preset: str, seed: int, out: Path, *, resume: bool = False,
-        ppo_overrides: dict | None = None, spn: dict | None = None, eval_cfg=None,
-        baselines: bool = True, log=print) -> dict:
+def job(
+    task: str,
+    model: str,
+    preset: str,
+    seed: int,
+    out: Path,
+    *,
+    resume: bool = False,
+    ppo_overrides: dict | None = None,
+    spn: dict | None = None,
+    eval_cfg=None,
+    baselines: bool = True,
+    log=print,
+) -> dict:
     """Train (or resume) `model`, evaluate it clean and under the corruptions (beside the
     random and blind agents unless `baselines` is off), write results.json, episodes.json
     (per-episode metrics of every condition, for paired comparisons) and the figures into
@@ -146,29 +198,34 @@ def job(task: str, model: str, preset: str, seed: int, out: Path, *, resume: boo
     if not distributed.primary():
         log(f"process {jax.process_index()}: training done; process 0 evaluates and writes {out}")
         return {}
-    train_steps_s = trained.curve[-1]["steps"] / max(trained.timings["train_s"], 1e-9) \
-        if trained.timings["train_s"] > 0 else None
+    train_steps_s = (
+        trained.curve[-1]["steps"] / max(trained.timings["train_s"], 1e-9) if trained.timings["train_s"] > 0 else None
+    )
 
     t0 = time.perf_counter()
     pool = evaluate.subset(eval_set(trained.env_cfg, eval_cfg.split), eval_cfg.episodes_per_scene)
     key = jax.random.PRNGKey(10_000 + seed)
-    log(f"evaluating on {int(pool.episode_id.shape[0])} {eval_cfg.split} episodes "
+    log(
+        f"evaluating on {int(pool.episode_id.shape[0])} {eval_cfg.split} episodes "
         f"({'greedy' if eval_cfg.greedy else 'sampled'} actions), clean and under "
-        f"{len(corruptions.ALL)} corruptions at severity {eval_cfg.severity}")
+        f"{len(corruptions.ALL)} corruptions at severity {eval_cfg.severity}"
+    )
     policy = evaluate.trained_policy(trained.agent_cfg, trained.params, trained.frozen, eval_cfg.greedy)
-    runs = evaluate.run_conditions(policy, trained.env_cfg, pool, evaluate.CONDITIONS, key,
-                                   eval_cfg.severity, log=log)
+    runs = evaluate.run_conditions(policy, trained.env_cfg, pool, evaluate.CONDITIONS, key, eval_cfg.severity, log=log)
     table = evaluate.summarise(runs, eval_cfg.bootstrap, eval_cfg.ci)
     timings = dict(trained.timings, eval_s=time.perf_counter() - t0)
 
     found = {}
     if baselines:
         t0 = time.perf_counter()
-        rand = evaluate.run_conditions(evaluate.random_policy(agent_cfg.num_actions), trained.env_cfg,
-                                       pool, ("clean",), key, log=log)["clean"]
+        rand = evaluate.run_conditions(
+            evaluate.random_policy(agent_cfg.num_actions), trained.env_cfg, pool, ("clean",), key, log=log
+        )["clean"]
         blind = blind_baseline(task, preset, seed, over, eval_cfg, pool, key, log=log)
-        found = {name: evaluate.summarise({"clean": m}, eval_cfg.bootstrap, eval_cfg.ci)["clean"]
-                 for name, m in (("random", rand), ("blind", blind))}
+        found = {
+            name: evaluate.summarise({"clean": m}, eval_cfg.bootstrap, eval_cfg.ci)["clean"]
+            for name, m in (("random", rand), ("blind", blind))
+        }
         timings["baselines_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
 
@@ -183,15 +240,32 @@ def job(task: str, model: str, preset: str, seed: int, out: Path, *, resume: boo
     figures.training_curve(trained.curve, out / "training_curve.png", title)
     figures.robustness(table, found, out / "robustness.png", title)
     cli.write_json(out / "episodes.json", {"episode_id": np.asarray(pool.episode_id), "runs": runs})
-    results = {"task": task, "model": model, "preset": preset, "seed": seed,
-               "split": eval_cfg.split, "greedy": eval_cfg.greedy, "corruptions_version": corruptions.VERSION,
-               "leak": agent_cfg.leak,
-               "threshold": agent_cfg.threshold, "eval": table, "baselines": found,
-               "env_steps": trained.curve[-1]["steps"], "train_steps_per_s": train_steps_s,
-               "timings": timings, "curve": trained.curve,
-               "figures": ["training_curve.png", "robustness.png"]}
-    cli.finish(None, out, {"agent": trained.agent_cfg, "env": trained.env_cfg.to_dict(),
-                           "ppo": trained.ppo_cfg, "eval": eval_cfg}, results, log=log, started=started)
+    results = {
+        "task": task,
+        "model": model,
+        "preset": preset,
+        "seed": seed,
+        "split": eval_cfg.split,
+        "greedy": eval_cfg.greedy,
+        "corruptions_version": corruptions.VERSION,
+        "leak": agent_cfg.leak,
+        "threshold": agent_cfg.threshold,
+        "eval": table,
+        "baselines": found,
+        "env_steps": trained.curve[-1]["steps"],
+        "train_steps_per_s": train_steps_s,
+        "timings": timings,
+        "curve": trained.curve,
+        "figures": ["training_curve.png", "robustness.png"],
+    }
+    cli.finish(
+        None,
+        out,
+        {"agent": trained.agent_cfg, "env": trained.env_cfg.to_dict(), "ppo": trained.ppo_cfg, "eval": eval_cfg},
+        results,
+        log=log,
+        started=started,
+    )
     return results
 
 
@@ -217,19 +291,25 @@ def obtain(task: str, model: str, preset: str, seed: int, log=print) -> tuple[di
     if found is not None:
         results = json.loads((found / "results.json").read_text())
         if (results["split"], results["greedy"]) != (want.split, want.greedy):
-            raise cli.UsageError(f"{out} was evaluated on split {results['split']!r} with greedy="
-                                 f"{results['greedy']}; the studies need {want.split!r}, greedy={want.greedy}")
+            raise cli.UsageError(
+                f"{out} was evaluated on split {results['split']!r} with greedy="
+                f"{results['greedy']}; the studies need {want.split!r}, greedy={want.greedy}"
+            )
         env_cfg = env_config(task, preset, config.resolve(model, task, preset))
         ids = np.asarray(evaluate.subset(eval_set(env_cfg, want.split), want.episodes_per_scene).episode_id)
         saved = np.asarray(json.loads((found / "episodes.json").read_text())["episode_id"])
         version = results.get("corruptions_version", 1)  # runs from before the version was stored: 1
         same_episodes = np.array_equal(saved, ids)
         if not same_episodes or version != corruptions.VERSION:
-            why = (f"under corruptions version {version}, the current is {corruptions.VERSION}"
-                   if same_episodes else f"on {len(saved)} episodes, the preset's are {len(ids)}")
+            why = (
+                f"under corruptions version {version}, the current is {corruptions.VERSION}"
+                if same_episodes
+                else f"on {len(saved)} episodes, the preset's are {len(ids)}"
+            )
             log(f"{model} on {task}: {found} was evaluated {why}; evaluating it again")
-            results = job(task, model, preset, seed, out, resume=True,
-                          baselines=bool(results.get("baselines")), log=log)
+            results = job(
+                task, model, preset, seed, out, resume=True, baselines=bool(results.get("baselines")), log=log
+            )
             found = out
         else:
             log(f"{model} on {task}: found {found}")
@@ -261,17 +341,36 @@ def _main(task: str, args) -> None:
         if value is not None and value < 1:
             raise cli.UsageError(f"--{name.replace('_', '-')} must be an integer >= 1, got {value}")
     spn = {k: v for k, v in (("leak", args.leak), ("threshold", args.threshold)) if v is not None}
-    over = {**cli.field_overrides(args.ppo, ppo.PPOConfig, "--ppo"),
-            **{k: v for k, v in (("total_steps", args.steps), ("num_envs", args.num_envs),
-                                 ("recipe", args.recipe), ("expert", args.expert)) if v is not None}}
+    over = {
+        **cli.field_overrides(args.ppo, ppo.PPOConfig, "--ppo"),
+        **{
+            k: v
+            for k, v in (
+                ("total_steps", args.steps),
+                ("num_envs", args.num_envs),
+                ("recipe", args.recipe),
+                ("expert", args.expert),
+            )
+            if v is not None
+        },
+    }
     config.resolve(args.model, task, preset, **spn)  # bad values exit 2 before any work
     ppo.resolve(preset, task, **over)
     eval_cfg = dataclasses.replace(evaluate.PRESETS[preset], split=args.split, greedy=args.greedy)
     out = args.out or run_path(task, args.model, preset, args.seed)
     if checkpoints.latest(out) is not None and not args.resume:
-        raise cli.UsageError(f"--out {out} already holds a run; pass --resume to continue it, "
-                             "or choose another --out")
-    results = job(task, args.model, preset, args.seed, out, resume=args.resume, ppo_overrides=over,
-                  spn=spn, eval_cfg=eval_cfg, baselines=not args.no_baselines)
+        raise cli.UsageError(f"--out {out} already holds a run; pass --resume to continue it, or choose another --out")
+    results = job(
+        task,
+        args.model,
+        preset,
+        args.seed,
+        out,
+        resume=args.resume,
+        ppo_overrides=over,
+        spn=spn,
+        eval_cfg=eval_cfg,
+        baselines=not args.no_baselines,
+    )
     if args.json and results:
         print(json.dumps(cli.to_jsonable(results), separators=(",", ":")))

@@ -6,6 +6,7 @@ Writes DIR/results.json (SR/SPL with 95% CIs per condition and averaged over the
 corruptions, random and blind agents beside, the training curve, throughput, times),
 DIR/training_curve.png, DIR/robustness.png and orbax checkpoints in DIR/checkpoints/.
 """
+
 from experiments import cli, navigation
 
 if __name__ == "__main__":

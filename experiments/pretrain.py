@@ -7,6 +7,7 @@ neuron, camera, data and training configs), where RL finds it; an existing one (
 or shipped in spikenav_jax/data/backbones/) is reused, its accuracy re-measured, unless
 --force.
 """
+
 from __future__ import annotations
 
 import time
@@ -42,9 +43,15 @@ def main():
     else:
         t0 = time.perf_counter()
         every = max(1, pre.steps // 10)
-        log = lambda step, loss: print(f"  step {step + 1}/{pre.steps}  loss {loss:.3f}  "
-                                       f"({(step + 1) / (time.perf_counter() - t0):.1f} steps/s)",
-                                       flush=True) if (step + 1) % every == 0 else None
+        log = lambda step, loss: (
+            print(
+                f"  step {step + 1}/{pre.steps}  loss {loss:.3f}  "
+                f"({(step + 1) / (time.perf_counter() - t0):.1f} steps/s)",
+                flush=True,
+            )
+            if (step + 1) % every == 0
+            else None
+        )
         variables = pretrain.train(cfg, spiking, data["train"], pre, seed=args.seed, progress=log)
         timings["train_s"] = time.perf_counter() - t0
         meta = {"backbone": args.backbone, "preset": preset, "key": key, "steps": pre.steps}
@@ -54,13 +61,24 @@ def main():
     if trained:
         path.mkdir(parents=True, exist_ok=True)
         pretrain.save(path, variables, meta)
-    print(f"{args.backbone} backbone: accuracy train {acc['train']:.3f}, val {acc['val']:.3f}, "
-          f"test {acc['test']:.3f} (always 'none': {chance['test']:.3f}); checkpoint {path}")
-    results = {"backbone": args.backbone, "checkpoint": str(path), "accuracy": acc,
-               "none_fraction": chance, "timings": timings}
+    print(
+        f"{args.backbone} backbone: accuracy train {acc['train']:.3f}, val {acc['val']:.3f}, "
+        f"test {acc['test']:.3f} (always 'none': {chance['test']:.3f}); checkpoint {path}"
+    )
+    results = {
+        "backbone": args.backbone,
+        "checkpoint": str(path),
+        "accuracy": acc,
+        "none_fraction": chance,
+        "timings": timings,
+    }
     shipped = path.resolve().is_relative_to(pretrain.SHIPPED_ROOT.resolve())  # read-only
-    cli.finish(args, None if shipped else path, {"agent": cfg, "env": env_cfg.to_dict(), "pretrain": pre,
-                                                 "recognition": rec.__dict__}, results)
+    cli.finish(
+        args,
+        None if shipped else path,
+        {"agent": cfg, "env": env_cfg.to_dict(), "pretrain": pre, "recognition": rec.__dict__},
+        results,
+    )
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ backbone carries something transferable; `features` far above on its own steps b
 held out means the student memorises the scenes (more rounds: more scenes).
 Writes results.json.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -79,8 +80,9 @@ class Student(nn.Module):
             x = seen.astype(jnp.float32) / 255.0
             for width in (16, 32, 64):
                 x = nn.relu(nn.Conv(width, (3, 3), strides=2)(x))
-            r = jnp.concatenate([nn.relu(nn.Dense(self.hidden)(x.reshape(x.shape[0], -1))),
-                                 GoalEncoder(self.cfg)(goal)], -1)
+            r = jnp.concatenate(
+                [nn.relu(nn.Dense(self.hidden)(x.reshape(x.shape[0], -1))), GoalEncoder(self.cfg)(goal)], -1
+            )
         return nn.Dense(self.cfg.num_actions)(nn.relu(nn.Dense(self.hidden)(r)))
 
 
@@ -95,6 +97,7 @@ def collect(algo: ppo.PPO, round_: int, rollouts: int, key) -> dict:
         def step(state, _):
             obs, label = state.obs, state.info["expert"]
             return env.step(state, label), (obs["rgb"], obs["goal"], label)
+
         return jax.lax.scan(step, state, None, c.rollout)
 
     state = jax.jit(env.reset)(jax.random.split(key, c.num_envs))
@@ -110,20 +113,22 @@ def add_features(algo: ppo.PPO, frozen: dict, data: dict, batch: int = 512) -> d
     """data with "features": the frozen backbone's output of every frame, stored batch
     first (`PPO.features`: SSE spikes as bool)."""
     f = jax.jit(algo.features)
-    feats = [np.asarray(f(frozen, data["rgb"][i:i + batch])) for i in range(0, len(data["expert"]), batch)]
+    feats = [np.asarray(f(frozen, data["rgb"][i : i + batch])) for i in range(0, len(data["expert"]), batch)]
     return {**data, "features": np.concatenate(feats)}
 
 
-def fit(cfg: AgentConfig, reads: str, probe: ProbeConfig, train: dict, held_out: dict, algo: ppo.PPO,
-        seed: int, log=print) -> dict:
+def fit(
+    cfg: AgentConfig, reads: str, probe: ProbeConfig, train: dict, held_out: dict, algo: ppo.PPO, seed: int, log=print
+) -> dict:
     """Fits one student; {"curve": [{"iter", "train", "held_out"}], "train", "held_out",
     "best_held_out"} (agreements with the expert; "train" on at most 4,096 of its steps)."""
     model = Student(cfg, reads, probe.hidden)
     field = {"goal": "goal", "features": "features", "pixels": "rgb"}[reads]
     layout = (lambda x: algo.unstore(x, 0)) if reads == "features" else (lambda x: x)
     apply = lambda p, seen, goal: model.apply(p, layout(seen), goal)
-    params = jax.jit(model.init)(jax.random.PRNGKey(seed), layout(jnp.asarray(train[field][:2])),
-                                 jnp.asarray(train["goal"][:2]))
+    params = jax.jit(model.init)(
+        jax.random.PRNGKey(seed), layout(jnp.asarray(train[field][:2])), jnp.asarray(train["goal"][:2])
+    )
     tx = optax.adam(probe.lr)
 
     @jax.jit
@@ -137,8 +142,11 @@ def fit(cfg: AgentConfig, reads: str, probe: ProbeConfig, train: dict, held_out:
 
     def agreement(params, data, n=None):
         n = len(data["expert"]) if n is None else min(n, len(data["expert"]))
-        hits = [np.asarray(predict(params, data[field][i:i + 1024], data["goal"][i:i + 1024]))
-                == data["expert"][i:i + 1024] for i in range(0, n, 1024)]
+        hits = [
+            np.asarray(predict(params, data[field][i : i + 1024], data["goal"][i : i + 1024]))
+            == data["expert"][i : i + 1024]
+            for i in range(0, n, 1024)
+        ]
         return float(np.concatenate(hits)[:n].mean())
 
     rng = np.random.default_rng(seed)
@@ -149,18 +157,20 @@ def fit(cfg: AgentConfig, reads: str, probe: ProbeConfig, train: dict, held_out:
         if it % every == 0 or it == probe.iters:
             row = {"iter": it, "train": agreement(params, train, 4096), "held_out": agreement(params, held_out)}
             curve.append(row)
-            log(f"  {reads:<8} iter {it:5d}: agreement {row['train']:.3f} on its steps, "
-                f"{row['held_out']:.3f} held out")
+            log(f"  {reads:<8} iter {it:5d}: agreement {row['train']:.3f} on its steps, {row['held_out']:.3f} held out")
         if it == probe.iters:
             break
         i = rng.integers(0, len(train["expert"]), probe.batch)
         params, opt = step(params, opt, train[field][i], train["goal"][i], train["expert"][i])
-    return {"curve": curve, "train": curve[-1]["train"], "held_out": curve[-1]["held_out"],
-            "best_held_out": max(r["held_out"] for r in curve)}
+    return {
+        "curve": curve,
+        "train": curve[-1]["train"],
+        "held_out": curve[-1]["held_out"],
+        "best_held_out": max(r["held_out"] for r in curve),
+    }
 
 
-def run(task: str, model: str, preset: str, probe: ProbeConfig, seed: int = 0, students=STUDENTS,
-        log=print) -> dict:
+def run(task: str, model: str, preset: str, probe: ProbeConfig, seed: int = 0, students=STUDENTS, log=print) -> dict:
     cfg = config.resolve(model, task, preset)
     if cfg.encoder == "none":
         raise cli.UsageError("--model must have a backbone (not blind)")
@@ -175,20 +185,33 @@ def run(task: str, model: str, preset: str, probe: ProbeConfig, seed: int = 0, s
     if "features" in students:
         train, held_out = (add_features(algo, frozen, d) for d in (train, held_out))
     mix = np.bincount(train["expert"], minlength=cfg.num_actions) / len(train["expert"])
-    log(f"{len(train['expert']):,} expert-driven steps on {probe.rounds * env_cfg.pool.scenes} train scenes, "
+    log(
+        f"{len(train['expert']):,} expert-driven steps on {probe.rounds * env_cfg.pool.scenes} train scenes, "
         f"{len(held_out['expert']):,} held out on {env_cfg.pool.scenes} unseen ({time.perf_counter() - t0:.0f} s); "
-        f"labels {np.round(mix, 3).tolist()}")
+        f"labels {np.round(mix, 3).tolist()}"
+    )
     collect_s = time.perf_counter() - t0
     fits = {}
     for reads in students:
         t1 = time.perf_counter()
-        fits[reads] = {**fit(cfg, reads, probe, train, held_out, algo, seed, log=log),
-                       "seconds": time.perf_counter() - t1}
-    return {"task": task, "model": model, "preset": preset, "seed": seed, "probe": dataclasses.asdict(probe),
-            "backbone": info["path"], "steps": {"train": len(train["expert"]), "held_out": len(held_out["expert"])},
-            "scenes": {"train": probe.rounds * env_cfg.pool.scenes, "held_out": env_cfg.pool.scenes},
-            "label_mix": mix.tolist(), "majority": float(mix.max()), "students": fits,
-            "timings": {"collect_s": collect_s, "total_s": time.perf_counter() - t0}}
+        fits[reads] = {
+            **fit(cfg, reads, probe, train, held_out, algo, seed, log=log),
+            "seconds": time.perf_counter() - t1,
+        }
+    return {
+        "task": task,
+        "model": model,
+        "preset": preset,
+        "seed": seed,
+        "probe": dataclasses.asdict(probe),
+        "backbone": info["path"],
+        "steps": {"train": len(train["expert"]), "held_out": len(held_out["expert"])},
+        "scenes": {"train": probe.rounds * env_cfg.pool.scenes, "held_out": env_cfg.pool.scenes},
+        "label_mix": mix.tolist(),
+        "majority": float(mix.max()),
+        "students": fits,
+        "timings": {"collect_s": collect_s, "total_s": time.perf_counter() - t0},
+    }
 
 
 def main():
@@ -209,8 +232,10 @@ def main():
     results = run(args.task, args.model, preset, probe, args.seed, tuple(dict.fromkeys(args.students)))
     print(f"\nagreement with the expert (majority label {results['majority']:.3f}):")
     for reads, row in results["students"].items():
-        print(f"  {reads:<8} {row['held_out']:.3f} held out (best {row['best_held_out']:.3f}), "
-              f"{row['train']:.3f} on its own steps")
+        print(
+            f"  {reads:<8} {row['held_out']:.3f} held out (best {row['best_held_out']:.3f}), "
+            f"{row['train']:.3f} on its own steps"
+        )
     cli.finish(args, out, {"probe": probe, "task": args.task, "model": args.model}, results)
 
 

@@ -10,6 +10,7 @@ that a killed study goes on where it stopped. Writes recipes.csv (recipe, update
 steps, training minutes, SR with its Wilson 95% CI, SPL), recipes.png (SR against steps
 and against minutes) and results.json.
 """
+
 from __future__ import annotations
 
 import json
@@ -58,23 +59,47 @@ def main():
     rows, pool, timings = [], None, {}
     for recipe in dict.fromkeys(args.recipes):
         print(f"{recipe}: training {args.model} on {args.task} into {out / recipe}")
-        trained = navigation.train_agent(args.task, args.model, preset, args.seed, out / recipe, resume=True,
-                                         ppo_overrides={**over, "recipe": recipe})
+        trained = navigation.train_agent(
+            args.task,
+            args.model,
+            preset,
+            args.seed,
+            out / recipe,
+            resume=True,
+            ppo_overrides={**over, "recipe": recipe},
+        )
         if pool is None:
             pool = evaluate.subset(eval_set(trained.env_cfg, eval_cfg.split), eval_cfg.episodes_per_scene)
         rows += [{"recipe": recipe, **r} for r in evaluate_milestones(trained, out / recipe, pool, eval_cfg, key)]
         timings[recipe] = trained.timings
     header = ["recipe", "update", "steps", "train_min", "sr", "sr_lo", "sr_hi", "spl"]
-    cli.write_csv(out / "recipes.csv", header, [[r["recipe"], r["update"], r["steps"], round(r["train_min"], 2),
-                                                 r["sr"], *r["sr_ci"], r["spl"]] for r in rows])
+    cli.write_csv(
+        out / "recipes.csv",
+        header,
+        [
+            [r["recipe"], r["update"], r["steps"], round(r["train_min"], 2), r["sr"], *r["sr_ci"], r["spl"]]
+            for r in rows
+        ],
+    )
     figures.recipe_curves(rows, out / "recipes.png", f"{args.model} {args.task} ({preset}): recipes")
     for r in rows:
-        print(f"  {r['recipe']:<7} {r['steps']:>9,} steps  {r['train_min']:6.1f} min  SR {r['sr']:.3f} "
-              f"[{r['sr_ci'][0]:.3f}, {r['sr_ci'][1]:.3f}]  SPL {r['spl']:.3f}")
-    cli.finish(args, out, {"task": args.task, "model": args.model, "preset": preset, "recipes": args.recipes,
-                           "ppo_overrides": over, "eval": eval_cfg},
-               {"rows": rows, "episodes": int(pool.episode_id.shape[0]), "timings": timings,
-                "figures": ["recipes.png"]})
+        print(
+            f"  {r['recipe']:<7} {r['steps']:>9,} steps  {r['train_min']:6.1f} min  SR {r['sr']:.3f} "
+            f"[{r['sr_ci'][0]:.3f}, {r['sr_ci'][1]:.3f}]  SPL {r['spl']:.3f}"
+        )
+    cli.finish(
+        args,
+        out,
+        {
+            "task": args.task,
+            "model": args.model,
+            "preset": preset,
+            "recipes": args.recipes,
+            "ppo_overrides": over,
+            "eval": eval_cfg,
+        },
+        {"rows": rows, "episodes": int(pool.episode_id.shape[0]), "timings": timings, "figures": ["recipes.png"]},
+    )
 
 
 if __name__ == "__main__":

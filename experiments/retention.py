@@ -12,6 +12,7 @@ table: backbone recognition against navigation), retention.png (R_ret of the two
 Recognition and Navigation, with 95% bootstrap CIs, episodes and views resampled
 jointly across conditions) and results.json.
 """
+
 from __future__ import annotations
 
 import jax
@@ -35,8 +36,13 @@ def recognition_hits(backbone: str, preset: str, seed: int, log=print) -> dict[s
     variables, _ = pretrain.obtain(cfg, preset, seed=0, log=log)
     _, env_cfg, _, rec = pretrain.setup(cfg, spiking, preset)
     data = recognition.build(env_cfg, rec, "test", seed=seed)
-    narrow = envs.resolve("objectnav", preset, width=env_cfg.camera.width, height=env_cfg.camera.height,
-                          **corruptions.env_overrides("lower_fov"))
+    narrow = envs.resolve(
+        "objectnav",
+        preset,
+        width=env_cfg.camera.width,
+        height=env_cfg.camera.height,
+        **corruptions.env_overrides("lower_fov"),
+    )
     fov = recognition.build(narrow, rec, "test", seed=seed)
     hits = {}
     key = jax.random.PRNGKey(30_000 + seed)
@@ -46,9 +52,15 @@ def recognition_hits(backbone: str, preset: str, seed: int, log=print) -> dict[s
         elif cond == "clean":
             rgb, label = data["rgb"], data["label"]
         else:
-            rgb = np.asarray(jax.jit(corruptions.corrupt, static_argnums=(0, 3))(
-                cond, jax.random.fold_in(key, evaluate.condition_index(cond)), jnp.asarray(data["rgb"]),
-                SEVERITY, jnp.asarray(data["scene"])))
+            rgb = np.asarray(
+                jax.jit(corruptions.corrupt, static_argnums=(0, 3))(
+                    cond,
+                    jax.random.fold_in(key, evaluate.condition_index(cond)),
+                    jnp.asarray(data["rgb"]),
+                    SEVERITY,
+                    jnp.asarray(data["scene"]),
+                )
+            )
             label = data["label"]
         hits[cond] = pretrain.predictions(cfg, spiking, variables, rgb) == label
         log(f"  {backbone} recognition {cond:<14} accuracy {hits[cond].mean():.3f}")
@@ -63,10 +75,16 @@ def performance(per_item: dict[str, np.ndarray], resamples: int, level: float) -
     corrupted = np.stack([np.asarray(per_item[c], float) for c in corruptions.ALL], -1)
     p_clean, p_corr = float(clean.mean()), float(corrupted.mean())
     ratio = stats.ratio_ci(corrupted, clean, resamples, level)
-    return {"clean": p_clean, "clean_ci": stats.bootstrap_ci(clean, resamples, level),
-            "corrupted": p_corr, "corrupted_ci": stats.bootstrap_ci(corrupted, resamples, level),
-            "retention": p_corr / p_clean if p_clean > 0 else None,
-            "retention_ci": (ratio.lo, ratio.hi), "retention_ci_dropped": ratio.dropped, "items": len(clean)}
+    return {
+        "clean": p_clean,
+        "clean_ci": stats.bootstrap_ci(clean, resamples, level),
+        "corrupted": p_corr,
+        "corrupted_ci": stats.bootstrap_ci(corrupted, resamples, level),
+        "retention": p_corr / p_clean if p_clean > 0 else None,
+        "retention_ci": (ratio.lo, ratio.hi),
+        "retention_ci_dropped": ratio.dropped,
+        "items": len(clean),
+    }
 
 
 def main():
@@ -80,26 +98,57 @@ def main():
         hits = recognition_hits(backbone, preset, args.seed)
         results, saved = navigation.obtain("objectnav", model, preset, args.seed)
         success = {c: saved["runs"][c]["success"] for c in evaluate.CONDITIONS}
-        rows[backbone] = {"model": model, "run_steps": results["env_steps"],
-                          "recognition": performance(hits, eval_cfg.bootstrap, eval_cfg.ci),
-                          "navigation": performance(success, eval_cfg.bootstrap, eval_cfg.ci)}
+        rows[backbone] = {
+            "model": model,
+            "run_steps": results["env_steps"],
+            "recognition": performance(hits, eval_cfg.bootstrap, eval_cfg.ci),
+            "navigation": performance(success, eval_cfg.bootstrap, eval_cfg.ci),
+        }
     fmt = lambda v: "" if v is None else f"{v:.4f}"
     lines = []
     for backbone, row in rows.items():
         for part, name in (("recognition", "accuracy"), ("navigation", "SR")):
             r = row[part]
-            lines.append([backbone, row["model"], part, name, fmt(r["clean"]), fmt(r["corrupted"]),
-                          fmt(r["retention"]), *(fmt(v) for v in r["retention_ci"]), r["items"]])
+            lines.append(
+                [
+                    backbone,
+                    row["model"],
+                    part,
+                    name,
+                    fmt(r["clean"]),
+                    fmt(r["corrupted"]),
+                    fmt(r["retention"]),
+                    *(fmt(v) for v in r["retention_ci"]),
+                    r["items"],
+                ]
+            )
     out.mkdir(parents=True, exist_ok=True)
-    cli.write_csv(out / "retention.csv", ["backbone", "model", "part", "metric", "clean", "corrupted",
-                                          "retention", "retention_lo", "retention_hi", "items"], lines)
+    cli.write_csv(
+        out / "retention.csv",
+        [
+            "backbone",
+            "model",
+            "part",
+            "metric",
+            "clean",
+            "corrupted",
+            "retention",
+            "retention_lo",
+            "retention_hi",
+            "items",
+        ],
+        lines,
+    )
     figures.retention_lines(rows, MODELS, out / "retention.png", f"retention ratio ({preset}, seed {args.seed})")
     print(f"{'':4} {'':12} {'clean':>7} {'corrupted':>9} {'R_ret':>7}")
     for line in lines:
         print(f"{line[0]:4} {line[2]:12} {line[4]:>7} {line[5]:>9} {line[6]:>7}")
-    cli.finish(args, out, {"preset": preset, "eval": eval_cfg, "severity": SEVERITY},
-               {"preset": preset, "seed": args.seed, "rows": rows, "figures": ["retention.png"],
-                "table": "retention.csv"})
+    cli.finish(
+        args,
+        out,
+        {"preset": preset, "eval": eval_cfg, "severity": SEVERITY},
+        {"preset": preset, "seed": args.seed, "rows": rows, "figures": ["retention.png"], "table": "retention.csv"},
+    )
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ stream; the corrupted view of each state is fed to a second copy of the SPN. Wri
 results.json, robustness.csv (per corruption) and budget.png (budget and margin over
 time in one episode, per corruption).
 """
+
 from __future__ import annotations
 
 import functools
@@ -45,38 +46,73 @@ def main():
 
     table, traces = {}, {}
     for cond in args.corruptions:
-        streams = robustness.sensory_streams(trained.agent_cfg, trained.params, trained.frozen, trained.env_cfg,
-                                             pool, cond, STEPS[preset], jax.random.PRNGKey(20_000 + args.seed))
-        res = {k: np.asarray(v) for k, v in pairs(core["w_r"], core["w_h"], heads, streams["r"], streams["r_hat"],
-                                                  trained.agent_cfg.leak, trained.agent_cfg.threshold).items()}
+        streams = robustness.sensory_streams(
+            trained.agent_cfg,
+            trained.params,
+            trained.frozen,
+            trained.env_cfg,
+            pool,
+            cond,
+            STEPS[preset],
+            jax.random.PRNGKey(20_000 + args.seed),
+        )
+        res = {
+            k: np.asarray(v)
+            for k, v in pairs(
+                core["w_r"],
+                core["w_h"],
+                heads,
+                streams["r"],
+                streams["r_hat"],
+                trained.agent_cfg.leak,
+                trained.agent_cfg.threshold,
+            ).items()
+        }
         alive = np.asarray(streams["alive"])
         cert, pres = res["certified"] & alive, res["preserved"] & alive
-        table[cond] = {"steps": int(alive.sum()), "certified": float(cert.sum() / alive.sum()),
-                       "preserved": float(pres.sum() / alive.sum()),
-                       "certified_but_flipped": int((cert & ~res["preserved"]).sum()),
-                       "budget_median": float(np.median(res["budget"][alive])),
-                       "margin_median": float(np.median(res["margin"][alive])),
-                       "logit_change_median": float(np.median(res["logit_change"][alive])),
-                       "logit_bound_median": float(np.median(res["logit_bound"][alive])),
-                       "bound_violations": int((cert & (res["logit_change"]
-                                                        > res["logit_bound"] * (1 + 1e-5) + 1e-6)).sum())}
+        table[cond] = {
+            "steps": int(alive.sum()),
+            "certified": float(cert.sum() / alive.sum()),
+            "preserved": float(pres.sum() / alive.sum()),
+            "certified_but_flipped": int((cert & ~res["preserved"]).sum()),
+            "budget_median": float(np.median(res["budget"][alive])),
+            "margin_median": float(np.median(res["margin"][alive])),
+            "logit_change_median": float(np.median(res["logit_change"][alive])),
+            "logit_bound_median": float(np.median(res["logit_bound"][alive])),
+            "bound_violations": int((cert & (res["logit_change"] > res["logit_bound"] * (1 + 1e-5) + 1e-6)).sum()),
+        }
         first = alive[:, 0]
         traces[cond] = {k: res[k][first, 0].tolist() for k in ("budget", "margin", "preserved")}
-        print(f"  {cond:<14} certified {table[cond]['certified']:.3f}  preserved {table[cond]['preserved']:.3f}  "
-              f"median B {table[cond]['budget_median']:.3g}  median m {table[cond]['margin_median']:.3g}")
+        print(
+            f"  {cond:<14} certified {table[cond]['certified']:.3f}  preserved {table[cond]['preserved']:.3f}  "
+            f"median B {table[cond]['budget_median']:.3g}  median m {table[cond]['margin_median']:.3g}"
+        )
 
     out.mkdir(parents=True, exist_ok=True)
     fields = list(next(iter(table.values())))
-    cli.write_csv(out / "robustness.csv", ["corruption", *fields],
-                  [[c, *(row[k] for k in fields)] for c, row in table.items()])
+    cli.write_csv(
+        out / "robustness.csv", ["corruption", *fields], [[c, *(row[k] for k in fields)] for c, row in table.items()]
+    )
     _plot(traces, out / "budget.png", f"Proposition 1 along one {args.task} episode ({args.model}, {preset})")
-    norms = {"state_norm": float(robustness.state_norm(core["w_h"], trained.agent_cfg.leak)),
-             "head_norm": float(robustness.head_norm(heads))}
-    print(f"  ||leak I + W_h|| = {norms['state_norm']:.3g} (the budget grows by this factor per step), "
-          f"||W_pi|| = {norms['head_norm']:.3g}")
-    results = {"task": args.task, "model": args.model, "preset": preset, "run": str(run_dir), **norms,
-               "episodes": int(pool.episode_id.shape[0]), "steps_per_episode": STEPS[preset],
-               "per_corruption": table, "trace_episode_0": traces}
+    norms = {
+        "state_norm": float(robustness.state_norm(core["w_h"], trained.agent_cfg.leak)),
+        "head_norm": float(robustness.head_norm(heads)),
+    }
+    print(
+        f"  ||leak I + W_h|| = {norms['state_norm']:.3g} (the budget grows by this factor per step), "
+        f"||W_pi|| = {norms['head_norm']:.3g}"
+    )
+    results = {
+        "task": args.task,
+        "model": args.model,
+        "preset": preset,
+        "run": str(run_dir),
+        **norms,
+        "episodes": int(pool.episode_id.shape[0]),
+        "steps_per_episode": STEPS[preset],
+        "per_corruption": table,
+        "trace_episode_0": traces,
+    }
     cli.finish(args, out, {"agent": trained.agent_cfg, "eval": eval_cfg}, results)
 
 

@@ -3,6 +3,7 @@ severities 1..5 (Lower FOV is a camera setting: one image, no severity).
 
     python -m experiments.show_corruptions            # runs/show_corruptions/.../grid.png
 """
+
 from __future__ import annotations
 
 import jax
@@ -32,10 +33,19 @@ def best_view(cfg, ep, cam):
 def all_severities(clean, seed: int, scene_id) -> dict:
     """{name: (5, H, W, 3)}: the view under each image corruption at severities 1..5,
     in one compiled program (op by op, or one program each, compiling dominated)."""
+
     @jax.jit
     def grid(clean, scene_id):
-        return {name: jnp.stack([corruptions.corrupt(name, jax.random.PRNGKey(seed * 10 + s), clean, s, scene_id)
-                                 for s in corruptions.SEVERITIES]) for name in corruptions.NAMES}
+        return {
+            name: jnp.stack(
+                [
+                    corruptions.corrupt(name, jax.random.PRNGKey(seed * 10 + s), clean, s, scene_id)
+                    for s in corruptions.SEVERITIES
+                ]
+            )
+            for name in corruptions.NAMES
+        }
+
     return grid(clean, scene_id)
 
 
@@ -49,8 +59,9 @@ def main():
     cfg = envs.resolve("objectnav", preset, width=args.size, height=args.size)
     ep = episode_for(cfg, args.seed)
     yaw, clean = best_view(cfg, ep, cfg.camera)
-    narrow = envs.resolve("objectnav", preset, width=args.size, height=args.size,
-                          **corruptions.env_overrides("lower_fov")).camera
+    narrow = envs.resolve(
+        "objectnav", preset, width=args.size, height=args.size, **corruptions.env_overrides("lower_fov")
+    ).camera
     lower = jax.jit(lambda y: render.render(ep.scene, ep.start_pos, y, jnp.float32(30), narrow, cfg.scene).rgb)(yaw)
     images = all_severities(clean, args.seed, ep.scene.scene_id)
     fig, axes = plt.subplots(len(corruptions.ALL), 6, figsize=(12, 2.1 * len(corruptions.ALL)))
@@ -70,8 +81,10 @@ def main():
     for ax in axes.flat:
         ax.set_xticks([])
         ax.set_yticks([])
-    fig.suptitle(f"scene {int(ep.scene.scene_id)}, {args.size}x{args.size}; lower_fov: hfov "
-                 f"{corruptions.LOWER_FOV_DEG} deg (no severity)")
+    fig.suptitle(
+        f"scene {int(ep.scene.scene_id)}, {args.size}x{args.size}; lower_fov: hfov "
+        f"{corruptions.LOWER_FOV_DEG} deg (no severity)"
+    )
     fig.tight_layout()
     out = args.out or cli.default_out("show_corruptions", preset, f"seed{args.seed}")
     out.mkdir(parents=True, exist_ok=True)

@@ -3,6 +3,7 @@ depth) and a GIF of the shortest-path follower walking one episode.
 
     python -m experiments.show_env --task objectnav --seed 3
 """
+
 from __future__ import annotations
 
 import jax
@@ -60,8 +61,15 @@ def draw_map(ax, sc, ep, path, cfg):
             continue
         x, y = np.asarray(sc.obj_pos[n])
         is_target = k == int(ep.goal_cat)
-        ax.plot(x, y, "*" if is_target else "o", ms=11 if is_target else 5,
-                color=np.asarray(sc.obj_rgb[n, 1]), mec="k", mew=0.6)
+        ax.plot(
+            x,
+            y,
+            "*" if is_target else "o",
+            ms=11 if is_target else 5,
+            color=np.asarray(sc.obj_rgb[n, 1]),
+            mec="k",
+            mew=0.6,
+        )
         if k < catalog.NUM_CATEGORIES:
             ax.text(x, y + 0.08, catalog.CATEGORIES[k], fontsize=5, ha="center")
     path = np.asarray(path)
@@ -86,19 +94,23 @@ def sheet(env, ep, states, path):
     field = np.asarray(ep.geo)
     masked = np.ma.masked_invalid(field)
     side = cfg.scene.grid * cfg.scene.cell_m
-    im = axes[1].imshow(masked, origin="lower", extent=(0, side, 0, side),
-                        cmap="viridis",
-                        norm=mcolors.Normalize(0, np.nanmax(np.where(np.isfinite(field), field, np.nan))))
+    im = axes[1].imshow(
+        masked,
+        origin="lower",
+        extent=(0, side, 0, side),
+        cmap="viridis",
+        norm=mcolors.Normalize(0, np.nanmax(np.where(np.isfinite(field), field, np.nan))),
+    )
     fig.colorbar(im, ax=axes[1], fraction=0.046, label="geodesic distance (m)")
     axes[1].set_title(f"geodesic field; shortest path {float(ep.shortest):.2f} m")
     axes[1].set_xticks([])
     axes[1].set_yticks([])
     axes[2].imshow(np.asarray(states[0].obs["rgb"]))
-    axes[2].set_title(f"egocentric RGB {cfg.camera.width}x{cfg.camera.height}, "
-                      f"hfov {cfg.camera.hfov_deg:g} deg")
+    axes[2].set_title(f"egocentric RGB {cfg.camera.width}x{cfg.camera.height}, hfov {cfg.camera.hfov_deg:g} deg")
     if "depth" in states[0].obs:
-        d = axes[3].imshow(np.asarray(states[0].obs["depth"][..., 0]), cmap="magma_r", vmin=0,
-                           vmax=cfg.camera.max_depth_m)
+        d = axes[3].imshow(
+            np.asarray(states[0].obs["depth"][..., 0]), cmap="magma_r", vmin=0, vmax=cfg.camera.max_depth_m
+        )
         fig.colorbar(d, ax=axes[3], fraction=0.046, label="depth (m)")
     axes[3].set_title("depth")
     for ax in axes[2:]:
@@ -136,12 +148,19 @@ def main():
     sheet(env, ep, states, out / "sheet.png")
     gif([s.obs["rgb"] for s in states], out / "walk.gif", scale=max(1, 256 // cfg.camera.width))
     last = states[-1].metrics
-    results = {"scene": int(ep.scene.scene_id), "steps": len(states) - 1,
-               "success": float(last["success"]), "spl": float(last["spl"]),
-               "shortest_path_m": float(ep.shortest), "sheet": str(out / "sheet.png"),
-               "gif": str(out / "walk.gif")}
-    print(f"oracle walk: {results['steps']} steps, success {results['success']:.0f}, "
-          f"SPL {results['spl']:.2f}; wrote {out}/sheet.png and {out}/walk.gif")
+    results = {
+        "scene": int(ep.scene.scene_id),
+        "steps": len(states) - 1,
+        "success": float(last["success"]),
+        "spl": float(last["spl"]),
+        "shortest_path_m": float(ep.shortest),
+        "sheet": str(out / "sheet.png"),
+        "gif": str(out / "walk.gif"),
+    }
+    print(
+        f"oracle walk: {results['steps']} steps, success {results['success']:.0f}, "
+        f"SPL {results['spl']:.2f}; wrote {out}/sheet.png and {out}/walk.gif"
+    )
     cli.finish(args, out, cfg.to_dict(), results)
 
 

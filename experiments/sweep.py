@@ -14,6 +14,7 @@ Writes sweep.csv (one row a point), heatmaps.png (clean SR, corrupted SR, retent
 R = SR_corrupted / SR_clean, and the SPN's spike rate over the last 10% of training),
 results.json (the same matrices, and timings).
 """
+
 from __future__ import annotations
 
 import json
@@ -30,8 +31,12 @@ from spikenav_jax import agents, checkpoints, config, evaluate, ppo, pretrain, t
 
 STEPS = {"smoke": None, "cpu": 100_000, "paper": None}  # env steps a point (None: the PPO preset's)
 METRICS = ("clean_sr", "corrupted_sr", "retention", "spike_rate")
-TITLES = {"clean_sr": "clean SR", "corrupted_sr": "corrupted SR (avg of 7)",
-          "retention": "retention SR_corr / SR_clean", "spike_rate": "SPN spike rate"}
+TITLES = {
+    "clean_sr": "clean SR",
+    "corrupted_sr": "corrupted SR (avg of 7)",
+    "retention": "retention SR_corr / SR_clean",
+    "spike_rate": "SPN spike rate",
+}
 
 
 def point_name(leak: float, threshold: float) -> str:
@@ -40,7 +45,7 @@ def point_name(leak: float, threshold: float) -> str:
 
 def spike_rate(curve: list[dict], tail: float = 0.1) -> float:
     """Mean SPN firing rate over the last `tail` of training's updates."""
-    rows = curve[-max(1, int(len(curve) * tail)):]
+    rows = curve[-max(1, int(len(curve) * tail)) :]
     return float(np.mean([r["spike_rate"] for r in rows]))
 
 
@@ -49,8 +54,9 @@ def retention(clean: float, corrupted: float) -> float | None:
     return corrupted / clean if clean > 0 else None
 
 
-def train_group(task: str, preset: str, seed: int, points: list[tuple[float, float]], out: Path,
-                ppo_overrides: dict, log=print):
+def train_group(
+    task: str, preset: str, seed: int, points: list[tuple[float, float]], out: Path, ppo_overrides: dict, log=print
+):
     """Trains `points` in one vmapped program (checkpointed in out/groups/); returns
     (agent config, env config, frozen backbone, training Result)."""
     agent_cfg = config.resolve("spikingnav", task, preset)
@@ -58,14 +64,26 @@ def train_group(task: str, preset: str, seed: int, points: list[tuple[float, flo
     ppo_cfg = ppo.resolve(preset, task, **ppo_overrides)
     variables, info = pretrain.obtain(agent_cfg, preset, seed=0, log=log)
     frozen = agents.frozen_from_pretrained(variables)
-    fp = checkpoints.fingerprint(cli.to_jsonable(agent_cfg), env_cfg.to_dict(), ppo.identity(ppo_cfg),
-                                 seed, Path(info["path"]).name, points)
+    fp = checkpoints.fingerprint(
+        cli.to_jsonable(agent_cfg), env_cfg.to_dict(), ppo.identity(ppo_cfg), seed, Path(info["path"]).name, points
+    )
     leak, threshold = (np.array([p[i] for p in points], np.float32) for i in (0, 1))
-    log(f"training {len(points)} SpikingNavs side by side: {ppo_cfg.num_updates} updates of "
-        f"{ppo_cfg.num_envs} agents x {ppo_cfg.rollout} steps each")
-    result = training.run(ppo.PPO(env_cfg, agent_cfg, ppo_cfg), frozen, seed=seed,
-                          run_dir=out / "groups" / fp, resume=True, fingerprint=fp,
-                          pool_every=ppo_cfg.pool_chunks, log=log, leak=leak, threshold=threshold)
+    log(
+        f"training {len(points)} SpikingNavs side by side: {ppo_cfg.num_updates} updates of "
+        f"{ppo_cfg.num_envs} agents x {ppo_cfg.rollout} steps each"
+    )
+    result = training.run(
+        ppo.PPO(env_cfg, agent_cfg, ppo_cfg),
+        frozen,
+        seed=seed,
+        run_dir=out / "groups" / fp,
+        resume=True,
+        fingerprint=fp,
+        pool_every=ppo_cfg.pool_chunks,
+        log=log,
+        leak=leak,
+        threshold=threshold,
+    )
     return agent_cfg, env_cfg, frozen, result
 
 
@@ -101,10 +119,15 @@ def main():
     p.add_argument("--leak", type=float, nargs="+", default=[0.25, 0.5, 0.75, 0.9])
     p.add_argument("--threshold", type=float, nargs="+", default=[0.5, 1.0, 1.5])
     p.add_argument("--steps", type=int, default=None, help="env steps a point (default: the preset's)")
-    p.add_argument("--recipe", choices=ppo.RECIPES, default=None,
-                   help="the training recipe of every point (default: the preset's)")
-    p.add_argument("--group", type=int, default=None,
-                   help="grid points trained in one program (default: all; fewer use less memory)")
+    p.add_argument(
+        "--recipe", choices=ppo.RECIPES, default=None, help="the training recipe of every point (default: the preset's)"
+    )
+    p.add_argument(
+        "--group",
+        type=int,
+        default=None,
+        help="grid points trained in one program (default: all; fewer use less memory)",
+    )
     args = p.parse_args()
     preset = cli.resolve_preset(args)
     leaks = _values("leak", args.leak, 0.0, 1.0)
@@ -126,23 +149,25 @@ def main():
 
     agent_probe = config.resolve("spikingnav", args.task, preset)
     # the corruptions' version too: a point evaluated under older corruptions is not mixed in
-    settings = checkpoints.fingerprint(cli.to_jsonable(agent_probe), ppo.identity(budget),
-                                       cli.to_jsonable(eval_cfg), args.seed, corruptions.VERSION)
+    settings = checkpoints.fingerprint(
+        cli.to_jsonable(agent_probe), ppo.identity(budget), cli.to_jsonable(eval_cfg), args.seed, corruptions.VERSION
+    )
     pending = []
     for pt in grid:
         path = out / "points" / f"{point_name(*pt)}.json"
         if not path.exists():
             pending.append(pt)
         elif json.loads(path.read_text()).get("settings") != settings:
-            raise cli.UsageError(f"--out {out} holds a sweep made with other settings ({path.name}); "
-                                 "choose another --out")
+            raise cli.UsageError(
+                f"--out {out} holds a sweep made with other settings ({path.name}); choose another --out"
+            )
     if len(pending) < len(grid):
         print(f"{len(grid) - len(pending)} of {len(grid)} grid points already done in {out}/points")
     timings = {"train_s": 0.0, "eval_s": 0.0}
     key = jax.random.PRNGKey(10_000 + args.seed)  # the main job's evaluation key: same draws
     pool = None
     for g0 in range(0, len(pending), group):
-        points = pending[g0:g0 + group]
+        points = pending[g0 : g0 + group]
         t0 = time.perf_counter()
         agent_cfg, env_cfg, frozen, result = train_group(args.task, preset, args.seed, points, out, over)
         timings["train_s"] += time.perf_counter() - t0
@@ -152,34 +177,91 @@ def main():
         params = jax.device_get(result.state.params)
         for g, (leak, threshold) in enumerate(points):
             curve = result.curve[g]
-            row = {"leak": leak, "threshold": threshold, "diverged_at": result.diverged[g],
-                   "env_steps": curve[-1]["steps"] if curve else 0, "curve": curve, "settings": settings,
-                   **dict.fromkeys(("clean_sr", "corrupted_sr", "clean_spl", "corrupted_spl", "retention",
-                                    "eval"), None), "clean_sr_ci": [None, None], "corrupted_sr_ci": [None, None],
-                   "spike_rate": spike_rate(curve) if curve else None}
+            row = {
+                "leak": leak,
+                "threshold": threshold,
+                "diverged_at": result.diverged[g],
+                "env_steps": curve[-1]["steps"] if curve else 0,
+                "curve": curve,
+                "settings": settings,
+                **dict.fromkeys(("clean_sr", "corrupted_sr", "clean_spl", "corrupted_spl", "retention", "eval"), None),
+                "clean_sr_ci": [None, None],
+                "corrupted_sr_ci": [None, None],
+                "spike_rate": spike_rate(curve) if curve else None,
+            }
             if result.diverged[g] is None:  # a diverged point has no policy to evaluate
                 print(f"evaluating leak {leak:g}, threshold {threshold:g}")
-                table = evaluate_point(agent_cfg, env_cfg, jax.tree.map(lambda x: x[g], params), frozen,
-                                       leak, threshold, eval_cfg, pool, key)
-                row.update(clean_sr=table["clean"]["sr"], clean_sr_ci=table["clean"]["sr_ci"],
-                           corrupted_sr=table["avg"]["sr"], corrupted_sr_ci=table["avg"]["sr_ci"],
-                           clean_spl=table["clean"]["spl"], corrupted_spl=table["avg"]["spl"],
-                           retention=retention(table["clean"]["sr"], table["avg"]["sr"]), eval=table)
+                table = evaluate_point(
+                    agent_cfg,
+                    env_cfg,
+                    jax.tree.map(lambda x: x[g], params),
+                    frozen,
+                    leak,
+                    threshold,
+                    eval_cfg,
+                    pool,
+                    key,
+                )
+                row.update(
+                    clean_sr=table["clean"]["sr"],
+                    clean_sr_ci=table["clean"]["sr_ci"],
+                    corrupted_sr=table["avg"]["sr"],
+                    corrupted_sr_ci=table["avg"]["sr_ci"],
+                    clean_spl=table["clean"]["spl"],
+                    corrupted_spl=table["avg"]["spl"],
+                    retention=retention(table["clean"]["sr"], table["avg"]["sr"]),
+                    eval=table,
+                )
             cli.write_json(out / "points" / f"{point_name(leak, threshold)}.json", row)
         timings["eval_s"] += time.perf_counter() - t0
 
     rows = [json.loads((out / "points" / f"{point_name(*pt)}.json").read_text()) for pt in grid]
     mats = matrices(rows, leaks, thresholds)
-    columns = ["leak", "threshold", "clean_sr", "clean_sr_lo", "clean_sr_hi", "corrupted_sr",
-               "corrupted_sr_lo", "corrupted_sr_hi", "clean_spl", "corrupted_spl", "retention",
-               "spike_rate", "env_steps", "diverged_at"]
+    columns = [
+        "leak",
+        "threshold",
+        "clean_sr",
+        "clean_sr_lo",
+        "clean_sr_hi",
+        "corrupted_sr",
+        "corrupted_sr_lo",
+        "corrupted_sr_hi",
+        "clean_spl",
+        "corrupted_spl",
+        "retention",
+        "spike_rate",
+        "env_steps",
+        "diverged_at",
+    ]
     blank = lambda v: "" if v is None else v
-    cli.write_csv(out / "sweep.csv", columns, [
-        [blank(v) for v in (r["leak"], r["threshold"], r["clean_sr"], *r["clean_sr_ci"], r["corrupted_sr"],
-                            *r["corrupted_sr_ci"], r["clean_spl"], r["corrupted_spl"], r["retention"],
-                            r["spike_rate"], r["env_steps"], r["diverged_at"])] for r in rows])
-    title = (f"SpikingNav {args.task} sweep ({preset}, seed {args.seed}, "
-             f"{budget.num_updates * budget.steps_per_update:,} steps a point; n/a: undefined or diverged)")
+    cli.write_csv(
+        out / "sweep.csv",
+        columns,
+        [
+            [
+                blank(v)
+                for v in (
+                    r["leak"],
+                    r["threshold"],
+                    r["clean_sr"],
+                    *r["clean_sr_ci"],
+                    r["corrupted_sr"],
+                    *r["corrupted_sr_ci"],
+                    r["clean_spl"],
+                    r["corrupted_spl"],
+                    r["retention"],
+                    r["spike_rate"],
+                    r["env_steps"],
+                    r["diverged_at"],
+                )
+            ]
+            for r in rows
+        ],
+    )
+    title = (
+        f"SpikingNav {args.task} sweep ({preset}, seed {args.seed}, "
+        f"{budget.num_updates * budget.steps_per_update:,} steps a point; n/a: undefined or diverged)"
+    )
     figures.sweep_heatmaps(mats, TITLES, leaks, thresholds, out / "heatmaps.png", title)
     timings["total_s"] = time.perf_counter() - t_start
     print(f"{'leak':>6} {'thr':>5}  clean SR  corrupted SR  retention  spike rate")
@@ -188,17 +270,37 @@ def main():
             print(f"{r['leak']:6g} {r['threshold']:5g}  diverged at update {r['diverged_at']}")
             continue
         ret = "n/a" if r["retention"] is None else f"{r['retention']:.2f}"
-        print(f"{r['leak']:6g} {r['threshold']:5g}  {r['clean_sr']:8.3f}  {r['corrupted_sr']:12.3f}  "
-              f"{ret:>9}  {r['spike_rate']:10.3f}")
-    results = {"task": args.task, "preset": preset, "seed": args.seed, "leaks": leaks, "thresholds": thresholds,
-               "points_trained": len(pending), "matrices": mats,
-               "diverged": [[r["leak"], r["threshold"], r["diverged_at"]]
-                            for r in rows if r["diverged_at"] is not None],
-               "timings": timings,
-               "figures": ["heatmaps.png"], "table": "sweep.csv"}
-    cli.finish(args, out, {"task": args.task, "preset": preset, "leaks": leaks, "thresholds": thresholds,
-                           "group": group, "ppo": budget, "eval": eval_cfg},
-               results)
+        print(
+            f"{r['leak']:6g} {r['threshold']:5g}  {r['clean_sr']:8.3f}  {r['corrupted_sr']:12.3f}  "
+            f"{ret:>9}  {r['spike_rate']:10.3f}"
+        )
+    results = {
+        "task": args.task,
+        "preset": preset,
+        "seed": args.seed,
+        "leaks": leaks,
+        "thresholds": thresholds,
+        "points_trained": len(pending),
+        "matrices": mats,
+        "diverged": [[r["leak"], r["threshold"], r["diverged_at"]] for r in rows if r["diverged_at"] is not None],
+        "timings": timings,
+        "figures": ["heatmaps.png"],
+        "table": "sweep.csv",
+    }
+    cli.finish(
+        args,
+        out,
+        {
+            "task": args.task,
+            "preset": preset,
+            "leaks": leaks,
+            "thresholds": thresholds,
+            "group": group,
+            "ppo": budget,
+            "eval": eval_cfg,
+        },
+        results,
+    )
 
 
 if __name__ == "__main__":

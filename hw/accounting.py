@@ -39,6 +39,7 @@ sparsity (fraction of zero weights), activation sparsity (fraction of zero layer
 over all conv/matmul inputs), dense SynOps (every synapse) and membrane updates (neuron
 state updates).
 """
+
 from __future__ import annotations
 
 import jax
@@ -51,9 +52,11 @@ E_AC_PJ = 0.9
 PJ = 1e-12  # joules per picojoule
 FLOPS_PER_MAC = 2  # XLA's convention (a multiply and an add), for the dense cross-check only
 # what "effective ops" counts, for the tables' labels
-CONVENTION = ("MACs + ACs, one op each: a layer on real-valued inputs (all of an ANN; an SNN's stem, "
-              "recurrent core and heads) costs its dense MACs, one on spikes ACs = input spike rate x "
-              "dense MACs (T steps included)")
+CONVENTION = (
+    "MACs + ACs, one op each: a layer on real-valued inputs (all of an ANN; an SNN's stem, "
+    "recurrent core and heads) costs its dense MACs, one on spikes ACs = input spike rate x "
+    "dense MACs (T steps included)"
+)
 
 
 def layer_ops(dense_macs: float, input_rate: float, spike_input: bool) -> tuple[float, float]:
@@ -80,10 +83,16 @@ def operations(layers: list[Layer], batch: int) -> dict:
     dense = sum(l.macs for l in syn) / batch
     macs = sum(m for m, _ in per) / batch
     acs = sum(a for _, a in per) / batch
-    return {"convention": CONVENTION, "dense_macs": dense, "dense_flops": FLOPS_PER_MAC * dense,
-            "effective_macs": macs, "effective_acs": acs, "effective_ops": macs + acs,
-            "membrane_updates": sum(l.macs for l in layers if l.kind == "neuron") / batch,
-            "energy_45nm_j": (E_MAC_PJ * macs + E_AC_PJ * acs) * PJ}
+    return {
+        "convention": CONVENTION,
+        "dense_macs": dense,
+        "dense_flops": FLOPS_PER_MAC * dense,
+        "effective_macs": macs,
+        "effective_acs": acs,
+        "effective_ops": macs + acs,
+        "membrane_updates": sum(l.macs for l in layers if l.kind == "neuron") / batch,
+        "energy_45nm_j": (E_MAC_PJ * macs + E_AC_PJ * acs) * PJ,
+    }
 
 
 def neurobench(layers: list[Layer], variables, batch: int) -> dict:
@@ -99,8 +108,13 @@ def neurobench(layers: list[Layer], variables, batch: int) -> dict:
     inputs = sum(l.inputs for l in syn)
     acs = sum(l.nonzero * l.fan_out for l in syn if l.spike_input) / batch
     macs = sum(l.nonzero * l.fan_out for l in syn if not l.spike_input) / batch
-    return {"footprint_bytes": footprint, "connection_sparsity": zeros / weights if weights else 0.0,
-            "activation_sparsity": 1.0 - sum(l.nonzero for l in syn) / inputs if inputs else 0.0,
-            "dense_synops": sum(l.macs for l in syn) / batch, "neurobench_effective_synops": macs + acs,
-            "neurobench_effective_macs": macs, "neurobench_effective_acs": acs,
-            "membrane_updates": sum(l.macs for l in layers if l.kind == "neuron") / batch}
+    return {
+        "footprint_bytes": footprint,
+        "connection_sparsity": zeros / weights if weights else 0.0,
+        "activation_sparsity": 1.0 - sum(l.nonzero for l in syn) / inputs if inputs else 0.0,
+        "dense_synops": sum(l.macs for l in syn) / batch,
+        "neurobench_effective_synops": macs + acs,
+        "neurobench_effective_macs": macs,
+        "neurobench_effective_acs": acs,
+        "membrane_updates": sum(l.macs for l in layers if l.kind == "neuron") / batch,
+    }

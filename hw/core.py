@@ -36,6 +36,7 @@ layer's energy is V / f x (i_compute x compute cycles + i_memory x memory cycles
 whatever the overlap; one lane-op costs V x i_compute / (f x lanes x efficiency), a MAC
 (dense) and an accumulate (event) alike.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -43,9 +44,18 @@ from dataclasses import dataclass
 
 from hw.graph import Layer
 
-PAPER = {"cycles_per_sample": 2.133e9, "cycles_std": 0.048e9, "current_ma": 229.5, "current_std_ma": 4.7,
-         "energy_j": 3.92, "energy_std_j": 0.14, "voltage_v": 5.0, "frequency_hz": 625e6, "batch": 128,
-         "repeats": 5}
+PAPER = {
+    "cycles_per_sample": 2.133e9,
+    "cycles_std": 0.048e9,
+    "current_ma": 229.5,
+    "current_std_ma": 4.7,
+    "energy_j": 3.92,
+    "energy_std_j": 0.14,
+    "voltage_v": 5.0,
+    "frequency_hz": 625e6,
+    "batch": 128,
+    "repeats": 5,
+}
 
 
 @dataclass(frozen=True)
@@ -103,24 +113,34 @@ def layer_cost(layer: Layer, core: CoreConfig, mode: str, batch: int) -> dict:
 
 def estimate(layers: list[Layer], core: CoreConfig, mode: str, batch: int) -> dict:
     """Per-sample cycles, current, time and energy of the whole graph, and per layer."""
-    rows = [dict(name=l.name, kind=l.kind, input_rate=l.input_rate, binary=l.binary,
-                 **layer_cost(l, core, mode, batch)) for l in layers]
+    rows = [
+        dict(name=l.name, kind=l.kind, input_rate=l.input_rate, binary=l.binary, **layer_cost(l, core, mode, batch))
+        for l in layers
+    ]
     cycles = sum(r["cycles"] for r in rows)
     for r in rows:
         r["current_ma"] = (core.i_compute_ma * r["compute"] + core.i_memory_ma * r["memory"]) / r["cycles"]
         r["energy_j"] = r["cycles"] / core.frequency_hz * core.voltage_v * r["current_ma"] / 1e3
     current = sum(r["current_ma"] * r["cycles"] for r in rows) / cycles
     seconds = cycles / core.frequency_hz
-    return {"mode": mode, "cycles_per_sample": cycles, "seconds_per_sample": seconds, "current_ma": current,
-            "energy_j": seconds * core.voltage_v * current / 1e3, "layers": rows}
+    return {
+        "mode": mode,
+        "cycles_per_sample": cycles,
+        "seconds_per_sample": seconds,
+        "current_ma": current,
+        "energy_j": seconds * core.voltage_v * current / 1e3,
+        "layers": rows,
+    }
 
 
 def calibrate(layers: list[Layer], core: CoreConfig, batch: int, target: dict = PAPER) -> CoreConfig:
     """Fits `efficiency` (cycles) then `i_compute_ma` (current) in dense mode so the
     estimate reproduces the measured cycles and current; nothing else moves."""
     lo, hi = 1e-4, 1.0
-    if estimate(layers, dataclasses.replace(core, efficiency=hi), "dense", batch)["cycles_per_sample"] > \
-            target["cycles_per_sample"]:
+    if (
+        estimate(layers, dataclasses.replace(core, efficiency=hi), "dense", batch)["cycles_per_sample"]
+        > target["cycles_per_sample"]
+    ):
         raise ValueError("the measured cycles are below this core's peak: no efficiency <= 1 fits")
     for _ in range(100):  # cycles fall monotonically as efficiency grows
         mid = (lo * hi) ** 0.5
@@ -147,10 +167,15 @@ def op_energy(core: CoreConfig) -> dict:
     compute_cycle = core.i_compute_ma * to_pj
     memory_cycle = core.i_memory_ma * to_pj
     op = compute_cycle / (core.lanes * core.efficiency)
-    return {"compute_cycle_pj": compute_cycle, "memory_cycle_pj": memory_cycle, "mac_pj": op,
-            "accumulate_pj": op, "decode_per_event_pj": op * core.event_decode_cycles * core.lanes,
-            "neuron_update_pj": op * core.neuron_ops
-            + memory_cycle * 2 * core.bytes_per_value / core.bandwidth_bytes_per_cycle}
+    return {
+        "compute_cycle_pj": compute_cycle,
+        "memory_cycle_pj": memory_cycle,
+        "mac_pj": op,
+        "accumulate_pj": op,
+        "decode_per_event_pj": op * core.event_decode_cycles * core.lanes,
+        "neuron_update_pj": op * core.neuron_ops
+        + memory_cycle * 2 * core.bytes_per_value / core.bandwidth_bytes_per_cycle,
+    }
 
 
 def workload_op_energy(layers: list[Layer], core: CoreConfig, mode: str, batch: int) -> dict:
@@ -170,8 +195,10 @@ def workload_op_energy(layers: list[Layer], core: CoreConfig, mode: str, batch: 
     ratio = lambda e, n: e * 1e12 / n if n else float("nan")
     spikes = [(l, r) for l, r in syn if l.binary]
     neurons = [(l, r) for l, r in zip(layers, rows) if l.kind == "neuron"]
-    return {"per_synaptic_op_pj": ratio(sum(r["energy_j"] for _, r in syn), sum(ops(l) for l, _ in syn) / batch),
-            "per_spike_synaptic_op_pj": ratio(sum(r["energy_j"] for _, r in spikes),
-                                              sum(ops(l) for l, _ in spikes) / batch),
-            "per_neuron_update_pj": ratio(sum(r["energy_j"] for _, r in neurons),
-                                          sum(l.macs for l, _ in neurons) / batch)}
+    return {
+        "per_synaptic_op_pj": ratio(sum(r["energy_j"] for _, r in syn), sum(ops(l) for l, _ in syn) / batch),
+        "per_spike_synaptic_op_pj": ratio(
+            sum(r["energy_j"] for _, r in spikes), sum(ops(l) for l, _ in spikes) / batch
+        ),
+        "per_neuron_update_pj": ratio(sum(r["energy_j"] for _, r in neurons), sum(l.macs for l, _ in neurons) / batch),
+    }

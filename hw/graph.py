@@ -33,6 +33,7 @@ Layers (`Layer.kind`):
 Counts are totals over the call (the whole batch, every repetition); divide by the batch
 for per-sample figures.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -47,12 +48,32 @@ _POOL = {"reduce_window_max", "reduce_window_sum", "reduce_window_min", "reduce_
 SOURCES = ("computed", "argument", "spikes")
 # ops that only move or select values (a spike train stays one), with the operands that
 # carry the data (None: all of them); the rest are indices, shapes or padding values
-_MOVES = {"reshape": (0,), "broadcast_in_dim": (0,), "transpose": (0,), "squeeze": (0,),
-          "expand_dims": (0,), "slice": (0,), "dynamic_slice": (0,), "gather": (0,), "rev": (0,),
-          "pad": (0,), "convert_element_type": (0,), "copy": (0,), "copy_p": (0,),
-          "reduce_max": (0,), "reduce_window_max": (0,), "concatenate": None, "stack": None,
-          "split": (0,), "unstack": (0,), "tile": (0,), "dynamic_update_slice": (0, 1),
-          "optimization_barrier": None, "sharding_constraint": (0,), "device_put": None}
+_MOVES = {
+    "reshape": (0,),
+    "broadcast_in_dim": (0,),
+    "transpose": (0,),
+    "squeeze": (0,),
+    "expand_dims": (0,),
+    "slice": (0,),
+    "dynamic_slice": (0,),
+    "gather": (0,),
+    "rev": (0,),
+    "pad": (0,),
+    "convert_element_type": (0,),
+    "copy": (0,),
+    "copy_p": (0,),
+    "reduce_max": (0,),
+    "reduce_window_max": (0,),
+    "concatenate": None,
+    "stack": None,
+    "split": (0,),
+    "unstack": (0,),
+    "tile": (0,),
+    "dynamic_update_slice": (0, 1),
+    "optimization_barrier": None,
+    "sharding_constraint": (0,),
+    "device_put": None,
+}
 
 
 def _weakest(sources) -> str:
@@ -154,9 +175,13 @@ def _conv_valid_macs(eqn) -> float:
     if any(d != 1 for d in p["lhs_dilation"]):
         return _conv_macs(eqn)
     pairs = 1.0
-    for i, (n_in, k, o) in enumerate(zip([lhs.shape[d] for d in dn.lhs_spec[2:]],
-                                         [rhs.shape[d] for d in dn.rhs_spec[2:]],
-                                         [out.shape[d] for d in dn.out_spec[2:]])):
+    for i, (n_in, k, o) in enumerate(
+        zip(
+            [lhs.shape[d] for d in dn.lhs_spec[2:]],
+            [rhs.shape[d] for d in dn.rhs_spec[2:]],
+            [out.shape[d] for d in dn.out_spec[2:]],
+        )
+    ):
         lo = p["padding"][i][0]
         s, r = p["window_strides"][i], p["rhs_dilation"][i]
         pos = np.arange(o)[:, None] * s - lo + np.arange(k)[None, :] * r
@@ -242,16 +267,30 @@ def _eval(jaxpr, consts, args, sources, rec: _Recorder, prefix: tuple, in_neuron
             if prim.startswith("custom_vjp_call"):  # the surrogate-gradient spike; a custom_jvp
                 out_src = ["spikes"] + list(out_src[1:])  # call (jax.nn.relu) is no spike source
             x = eqn.invars[0].aval
-            rec.record(key, lambda: Layer(_name(scope, eqn, "neuron"), "neuron", x.shape, eqn.outvars[0].aval.shape,
-                                          in_bytes=_nbytes(x), out_bytes=_nbytes(eqn.outvars[0].aval)),
-                       invals, outs[0], np.prod(x.shape))
+            rec.record(
+                key,
+                lambda: Layer(
+                    _name(scope, eqn, "neuron"),
+                    "neuron",
+                    x.shape,
+                    eqn.outvars[0].aval.shape,
+                    in_bytes=_nbytes(x),
+                    out_bytes=_nbytes(eqn.outvars[0].aval),
+                ),
+                invals,
+                outs[0],
+                np.prod(x.shape),
+            )
         elif prim in ("cond", "while") and not rec.values:
-            raise ValueError(f"inventory(values=False): a {prim} at {_name(scope, eqn, prim)} takes "
-                             "its path from values; use values=True")
+            raise ValueError(
+                f"inventory(values=False): a {prim} at {_name(scope, eqn, prim)} takes "
+                "its path from values; use values=True"
+            )
         elif prim == "cond":
             branch = eqn.params["branches"][int(np.asarray(invals[0]))]
-            outs, out_src = _eval(branch.jaxpr, branch.consts, invals[1:], in_src[1:], rec, key, in_neuron_scan,
-                                  _scope(scope, eqn))
+            outs, out_src = _eval(
+                branch.jaxpr, branch.consts, invals[1:], in_src[1:], rec, key, in_neuron_scan, _scope(scope, eqn)
+            )
         elif prim == "while":
             outs, out_src = _while(eqn, invals, in_src, rec, key, in_neuron_scan, _scope(scope, eqn))
         else:
@@ -278,34 +317,67 @@ def _record_leaf(eqn, invals, out, rec, key, in_neuron_scan, scope, source):
         kind = "conv" if prim == "conv_general_dilated" else "matmul"
         macs = _conv_macs(eqn) if kind == "conv" else _dot_macs(eqn)
         valid = _conv_valid_macs(eqn) if kind == "conv" else macs
-        rec.record(key, lambda: Layer(_name(scope, eqn, kind), kind, x.shape, o.shape, w.shape,
-                                      weight_bytes=_nbytes(w), in_bytes=_nbytes(x), out_bytes=_nbytes(o)),
-                   invals, out, macs, valid, source)
+        rec.record(
+            key,
+            lambda: Layer(
+                _name(scope, eqn, kind),
+                kind,
+                x.shape,
+                o.shape,
+                w.shape,
+                weight_bytes=_nbytes(w),
+                in_bytes=_nbytes(x),
+                out_bytes=_nbytes(o),
+            ),
+            invals,
+            out,
+            macs,
+            valid,
+            source,
+        )
     elif prim in _POOL:
         window = float(np.prod(eqn.params["window_dimensions"]))
-        rec.record(key, lambda: Layer(_name(scope, eqn, "pool"), "pool", x.shape, o.shape,
-                                      in_bytes=_nbytes(x), out_bytes=_nbytes(o)),
-                   invals, out, np.prod(o.shape) * window)
-    elif prim in _ELTWISE and not in_neuron_scan and len(o.shape) >= 3 and np.prod(o.shape[:-1]) > 1 and \
-            all(getattr(v.aval, "shape", ()) == o.shape for v in eqn.invars):
-        rec.record(key, lambda: Layer(_name(scope, eqn, prim), "eltwise", x.shape, o.shape,
-                                      in_bytes=2 * _nbytes(x), out_bytes=_nbytes(o)),
-                   invals, out, np.prod(o.shape))
+        rec.record(
+            key,
+            lambda: Layer(
+                _name(scope, eqn, "pool"), "pool", x.shape, o.shape, in_bytes=_nbytes(x), out_bytes=_nbytes(o)
+            ),
+            invals,
+            out,
+            np.prod(o.shape) * window,
+        )
+    elif (
+        prim in _ELTWISE
+        and not in_neuron_scan
+        and len(o.shape) >= 3
+        and np.prod(o.shape[:-1]) > 1
+        and all(getattr(v.aval, "shape", ()) == o.shape for v in eqn.invars)
+    ):
+        rec.record(
+            key,
+            lambda: Layer(
+                _name(scope, eqn, prim), "eltwise", x.shape, o.shape, in_bytes=2 * _nbytes(x), out_bytes=_nbytes(o)
+            ),
+            invals,
+            out,
+            np.prod(o.shape),
+        )
 
 
 def _scan(eqn, invals, sources, rec, key, in_neuron_scan, scope):
     p = eqn.params
     body, body_consts = _closed(p["jaxpr"])
     nc, ncarry = p["num_consts"], p["num_carry"]
-    consts, carry, xs = invals[:nc], invals[nc:nc + ncarry], invals[nc + ncarry:]
-    c_src, carry_src, xs_src = sources[:nc], sources[nc:nc + ncarry], sources[nc + ncarry:]
+    consts, carry, xs = invals[:nc], invals[nc : nc + ncarry], invals[nc + ncarry :]
+    c_src, carry_src, xs_src = sources[:nc], sources[nc : nc + ncarry], sources[nc + ncarry :]
     ys_src = ["computed"] * (len(eqn.outvars) - ncarry) if p["length"] == 0 else None
     neuron = in_neuron_scan or _contains_neuron(body)
 
     def step(args):
         nonlocal carry_src, ys_src
-        out, out_src = _eval(body, body_consts, args, list(c_src) + list(carry_src) + list(xs_src), rec, key,
-                             neuron, scope)
+        out, out_src = _eval(
+            body, body_consts, args, list(c_src) + list(carry_src) + list(xs_src), rec, key, neuron, scope
+        )
         carry_src = [_weakest(pair) for pair in zip(carry_src, out_src[:ncarry])]
         ys_src = out_src[ncarry:] if ys_src is None else [_weakest(pair) for pair in zip(ys_src, out_src[ncarry:])]
         return out
@@ -331,12 +403,25 @@ def _while(eqn, invals, sources, rec, key, in_neuron_scan, scope):
     cj, cc = _closed(p["cond_jaxpr"])
     bj, bc = _closed(p["body_jaxpr"])
     cn, bn = p["cond_nconsts"], p["body_nconsts"]
-    c_consts, b_consts, carry = invals[:cn], invals[cn:cn + bn], invals[cn + bn:]
-    c_src, b_src, carry_src = sources[:cn], sources[cn:cn + bn], list(sources[cn + bn:])
-    while bool(np.asarray(_eval(cj, cc, list(c_consts) + list(carry), list(c_src) + carry_src, rec,
-                                key + ("cond",), in_neuron_scan, scope)[0][0])):
-        carry, out_src = _eval(bj, bc, list(b_consts) + list(carry), list(b_src) + carry_src, rec, key,
-                               in_neuron_scan, scope)
+    c_consts, b_consts, carry = invals[:cn], invals[cn : cn + bn], invals[cn + bn :]
+    c_src, b_src, carry_src = sources[:cn], sources[cn : cn + bn], list(sources[cn + bn :])
+    while bool(
+        np.asarray(
+            _eval(
+                cj,
+                cc,
+                list(c_consts) + list(carry),
+                list(c_src) + carry_src,
+                rec,
+                key + ("cond",),
+                in_neuron_scan,
+                scope,
+            )[0][0]
+        )
+    ):
+        carry, out_src = _eval(
+            bj, bc, list(b_consts) + list(carry), list(b_src) + carry_src, rec, key, in_neuron_scan, scope
+        )
         carry_src = [_weakest(pair) for pair in zip(carry_src, out_src)]
     return carry, carry_src
 

@@ -14,6 +14,7 @@ cycles and energy per sample of a graph are recomputed beside the nominal. Two w
 
 A prediction is the mean over the given inventories (the chip command's repeats).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -49,13 +50,20 @@ ASSUMPTIONS: tuple[Assumption, ...] = (
 def predict(core: hw_core.CoreConfig, inventories: list[list[Layer]], batch: int, mode: str = "event") -> dict:
     """Mean cycles and energy per sample over the inventories (each a list of layers)."""
     runs = [hw_core.estimate(layers, core, mode, batch) for layers in inventories]
-    return {"cycles_per_sample": sum(r["cycles_per_sample"] for r in runs) / len(runs),
-            "energy_j": sum(r["energy_j"] for r in runs) / len(runs)}
+    return {
+        "cycles_per_sample": sum(r["cycles_per_sample"] for r in runs) / len(runs),
+        "energy_j": sum(r["energy_j"] for r in runs) / len(runs),
+    }
 
 
-def table(core: hw_core.CoreConfig, inventories: list[list[Layer]], batch: int,
-          assumptions: tuple[Assumption, ...] = ASSUMPTIONS, calibration: tuple | None = None,
-          mode: str = "event") -> list[dict]:
+def table(
+    core: hw_core.CoreConfig,
+    inventories: list[list[Layer]],
+    batch: int,
+    assumptions: tuple[Assumption, ...] = ASSUMPTIONS,
+    calibration: tuple | None = None,
+    mode: str = "event",
+) -> list[dict]:
     """One row per assumption: its nominal, low and high values and the prediction at each.
 
     core: the nominal (fitted) core. calibration: (layers, batch, target) of the fit, to
@@ -68,9 +76,16 @@ def table(core: hw_core.CoreConfig, inventories: list[list[Layer]], batch: int,
     rows = []
     for a in assumptions:
         cast = type(getattr(core, a.field))
-        row = {"assumption": a.field, "why": a.why, "nominal": getattr(core, a.field), "low": cast(a.low),
-               "high": cast(a.high), "refit": calibration is not None,
-               "nominal_cycles": nominal["cycles_per_sample"], "nominal_energy_j": nominal["energy_j"]}
+        row = {
+            "assumption": a.field,
+            "why": a.why,
+            "nominal": getattr(core, a.field),
+            "low": cast(a.low),
+            "high": cast(a.high),
+            "refit": calibration is not None,
+            "nominal_cycles": nominal["cycles_per_sample"],
+            "nominal_energy_j": nominal["energy_j"],
+        }
         for side in ("low", "high"):
             varied = dataclasses.replace(core, **{a.field: row[side]})
             row.update({f"{side}_{k}": None for k in ("cycles", "energy_j", "cycles_ratio", "energy_ratio", "fit")})

@@ -20,6 +20,7 @@
 step). The SPN's leak and threshold default to the config's but may be passed as
 (traced) arrays, so training can be vmapped over them.
 """
+
 from __future__ import annotations
 
 import flax.linen as nn
@@ -101,6 +102,7 @@ class Agent(nn.Module):
 
     def unroll_fused(self, carry, r, reset, leak=None, threshold=None):
         """`unroll` from the fused input r (L, B, D_in)."""
+
         def body(mdl, carry, xs):
             r_t, reset_t = xs
             return mdl._core_step(carry, r_t, reset_t, leak, threshold)
@@ -153,9 +155,14 @@ def count_params(cfg: AgentConfig) -> dict:
     shapes = jax.eval_shape(lambda k: init_params(cfg, k), jax.random.PRNGKey(0))["params"]
     size = lambda t: sum(int(jnp.prod(jnp.array(x.shape))) for x in jax.tree.leaves(t))
     enc = shapes["encoder"]
-    parts = {"backbone": size(enc["backbone"]), "compressor": size(enc["compress_0"]) + size(enc["compress_1"]),
-             "goal": size(enc["goal"]), "fusion": size(enc["fusion_0"]) + size(enc["fusion_1"]),
-             "core": size(shapes["core"]), "heads": size(shapes["heads"])}
+    parts = {
+        "backbone": size(enc["backbone"]),
+        "compressor": size(enc["compress_0"]) + size(enc["compress_1"]),
+        "goal": size(enc["goal"]),
+        "fusion": size(enc["fusion_0"]) + size(enc["fusion_1"]),
+        "core": size(shapes["core"]),
+        "heads": size(shapes["heads"]),
+    }
     parts["total"] = sum(parts.values())
     return parts
 
@@ -172,13 +179,17 @@ def split_frozen(variables: dict) -> tuple[dict, dict]:
     params["encoder"] = encoder
     frozen = {}
     if backbone is not None:
-        frozen = {"params": {"encoder": {"backbone": backbone}},
-                  "batch_stats": {"encoder": {"backbone": variables["batch_stats"]["encoder"]["backbone"]}}}
+        frozen = {
+            "params": {"encoder": {"backbone": backbone}},
+            "batch_stats": {"encoder": {"backbone": variables["batch_stats"]["encoder"]["backbone"]}},
+        }
     return params, frozen
 
 
 def frozen_from_pretrained(pretrained: dict) -> dict:
     """A pretrained classifier's variables (`pretrain.Classifier`) -> the agent's frozen
     backbone variables (the classifier head is dropped)."""
-    return {"params": {"encoder": {"backbone": pretrained["params"]["backbone"]}},
-            "batch_stats": {"encoder": {"backbone": pretrained["batch_stats"]["backbone"]}}}
+    return {
+        "params": {"encoder": {"backbone": pretrained["params"]["backbone"]}},
+        "batch_stats": {"encoder": {"backbone": pretrained["batch_stats"]["backbone"]}},
+    }

@@ -9,6 +9,7 @@ sees the image once and drives all T steps; a final LIF layer emits the output s
 (T, B, 7, 7, C). Convolutions run on the merged (T * B) batch; LIF neurons scan over T.
 BatchNorm uses running averages unless `train` (always, when the backbone is frozen).
 """
+
 from __future__ import annotations
 
 import flax.linen as nn
@@ -22,8 +23,15 @@ _BN = dict(momentum=0.9, epsilon=1e-5)
 
 
 def _conv(width, k, stride, name):
-    return nn.Conv(width, (k, k), (stride, stride), padding=[(k // 2, k // 2)] * 2, use_bias=False,
-                   kernel_init=nn.initializers.kaiming_normal(), name=name)
+    return nn.Conv(
+        width,
+        (k, k),
+        (stride, stride),
+        padding=[(k // 2, k // 2)] * 2,
+        use_bias=False,
+        kernel_init=nn.initializers.kaiming_normal(),
+        name=name,
+    )
 
 
 class Stem(nn.Module):
@@ -126,8 +134,15 @@ class SpikingResNet(nn.Module):
         x = jnp.broadcast_to(x, (self.time_steps,) + x.shape)  # direct encoding
         for i, (w, n, s) in enumerate(zip(self.cfg.widths, self.cfg.blocks, self.cfg.strides)):
             for j in range(n):
-                x = MSBlock(w, s if j == 0 else 1, self.leak, self.threshold, self.surrogate,
-                            self.alpha, name=f"layer{i + 1}_{j}")(x, train)
+                x = MSBlock(
+                    w,
+                    s if j == 0 else 1,
+                    self.leak,
+                    self.threshold,
+                    self.surrogate,
+                    self.alpha,
+                    name=f"layer{i + 1}_{j}",
+                )(x, train)
         return neurons.lif_run(x, self.leak, self.threshold, self.surrogate, self.alpha)
 
 

@@ -12,6 +12,7 @@ differs from the run's is refused with a clear error, as is one orbax cannot rea
 In a group of processes (`distributed`) every process takes part in a save (the state's
 split fields are gathered) and process 0 alone writes; every process reads a load.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -53,8 +54,7 @@ def checkpointer() -> ocp.StandardCheckpointer:
     at barriers for processes that do not write (or read at other times)."""
     if not distributed.active():
         return ocp.StandardCheckpointer()
-    alone = ocp.options.MultiprocessingOptions(primary_host=jax.process_index(),
-                                               active_processes={jax.process_index()})
+    alone = ocp.options.MultiprocessingOptions(primary_host=jax.process_index(), active_processes={jax.process_index()})
     return ocp.StandardCheckpointer(multiprocessing_options=alone)
 
 
@@ -98,8 +98,10 @@ def load(path: Path, target, fingerprint_: str):
     except ValueError:
         raise CheckpointError(f"checkpoint {path}: meta.json is unreadable") from None
     if meta.get("fingerprint") != fingerprint_:
-        raise CheckpointError(f"checkpoint {path}: made by another configuration "
-                              f"({meta.get('fingerprint')} != {fingerprint_}); use another --out")
+        raise CheckpointError(
+            f"checkpoint {path}: made by another configuration "
+            f"({meta.get('fingerprint')} != {fingerprint_}); use another --out"
+        )
     try:
         state = restore(path / "state", target)
     except Exception as err:  # orbax raises several types for damaged or mismatched trees

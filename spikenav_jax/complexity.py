@@ -9,6 +9,7 @@ spiking backbone's blocks run T times (their dense MACs include T), its stem onc
 chip command's accounting (`hw.accounting.operations`) is the same computation, so the
 two agree on every network.
 """
+
 from __future__ import annotations
 
 import jax
@@ -64,14 +65,27 @@ def inventory(cfg: AgentConfig, variables, rgb, goal, values: bool = True) -> li
     values=False walks shapes only (variables, rgb, goal may be jax.ShapeDtypeStructs):
     exact for layers with real-valued inputs, NaN rates and ACs for spiking ones."""
     batch = rgb.shape[0]
-    layers = [l for l in graph.inventory(step_fn(cfg), variables, rgb, goal, values=values)
-              if l.kind in ("conv", "matmul")]
+    layers = [
+        l for l in graph.inventory(step_fn(cfg), variables, rgb, goal, values=values) if l.kind in ("conv", "matmul")
+    ]
     rows = []
     for name, l in zip(_names(layers, variables), layers):
         macs, acs = accounting.layer_ops(l.macs, l.input_rate, l.spike_input)
-        rows.append({"layer": name, "kind": l.kind, "in_shape": list(l.in_shape), "out_shape": list(l.out_shape),
-                     "count": l.count, "dense_macs": l.macs / batch, "nonzero": l.input_rate, "binary": l.binary,
-                     "spike_input": l.spike_input, "effective_macs": macs / batch, "effective_acs": acs / batch})
+        rows.append(
+            {
+                "layer": name,
+                "kind": l.kind,
+                "in_shape": list(l.in_shape),
+                "out_shape": list(l.out_shape),
+                "count": l.count,
+                "dense_macs": l.macs / batch,
+                "nonzero": l.input_rate,
+                "binary": l.binary,
+                "spike_input": l.spike_input,
+                "effective_macs": macs / batch,
+                "effective_acs": acs / batch,
+            }
+        )
     return rows
 
 
@@ -85,10 +99,16 @@ def summary(rows: list[dict]) -> dict:
     acs = sum(r["effective_acs"] for r in rows)
     spiking = [r for r in rows if r["spike_input"]]
     spiking_dense = sum(r["dense_macs"] for r in spiking)
-    return {"convention": accounting.CONVENTION, "dense_macs": dense, "dense_flops": accounting.FLOPS_PER_MAC * dense,
-            "effective_macs": macs, "effective_acs": acs, "effective_ops": macs + acs,
-            "mean_input_spike_rate": acs / spiking_dense if spiking_dense else None,
-            "energy_uj": (accounting.E_MAC_PJ * macs + accounting.E_AC_PJ * acs) * UJ_PER_PJ}
+    return {
+        "convention": accounting.CONVENTION,
+        "dense_macs": dense,
+        "dense_flops": accounting.FLOPS_PER_MAC * dense,
+        "effective_macs": macs,
+        "effective_acs": acs,
+        "effective_ops": macs + acs,
+        "mean_input_spike_rate": acs / spiking_dense if spiking_dense else None,
+        "energy_uj": (accounting.E_MAC_PJ * macs + accounting.E_AC_PJ * acs) * UJ_PER_PJ,
+    }
 
 
 def xla_flops(cfg: AgentConfig, variables, rgb, goal) -> float:

@@ -1,4 +1,5 @@
 """Frozen agent configurations with the `smoke`, `cpu` and `paper` presets."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -10,8 +11,14 @@ from spikenav_jax.neurons import DEFAULT_ALPHA, SURROGATES
 MODELS = ("spikingnav", "annnav", "sse_only", "spn_only", "lif_gru")
 BASELINES = ("blind",)  # evaluated beside every trained model, not a model of the paper's
 # which encoder and which recurrent core each variant composes ("none": goal sensor only)
-VARIANTS = {"annnav": ("ann", "gru"), "sse_only": ("sse", "gru"), "spn_only": ("ann", "spn"),
-            "spikingnav": ("sse", "spn"), "lif_gru": ("sse", "lif_gru"), "blind": ("none", "gru")}
+VARIANTS = {
+    "annnav": ("ann", "gru"),
+    "sse_only": ("sse", "gru"),
+    "spn_only": ("ann", "spn"),
+    "spikingnav": ("sse", "spn"),
+    "lif_gru": ("sse", "lif_gru"),
+    "blind": ("none", "gru"),
+}
 
 
 class AgentConfigError(ConfigError):
@@ -75,12 +82,24 @@ class AgentConfig:
 
 
 _PRESETS = {
-    "smoke": dict(backbone=BackboneConfig(stem="small", stem_width=8, widths=(8, 16), blocks=(1, 1),
-                                          strides=(1, 2), input_size=28),
-                  time_steps=2, hidden=32, compress=(16, 8), goal_dim=8, fusion=(16, 8)),
-    "cpu": dict(backbone=BackboneConfig(stem="small", stem_width=16, widths=(16, 32, 64),
-                                        blocks=(1, 1, 1), strides=(1, 2, 2), input_size=56),
-                hidden=256, compress=(64, 32), fusion=(64, 32)),
+    "smoke": dict(
+        backbone=BackboneConfig(
+            stem="small", stem_width=8, widths=(8, 16), blocks=(1, 1), strides=(1, 2), input_size=28
+        ),
+        time_steps=2,
+        hidden=32,
+        compress=(16, 8),
+        goal_dim=8,
+        fusion=(16, 8),
+    ),
+    "cpu": dict(
+        backbone=BackboneConfig(
+            stem="small", stem_width=16, widths=(16, 32, 64), blocks=(1, 1, 1), strides=(1, 2, 2), input_size=56
+        ),
+        hidden=256,
+        compress=(64, 32),
+        fusion=(64, 32),
+    ),
     "paper": dict(),
 }
 
@@ -99,18 +118,23 @@ def check(cfg: AgentConfig) -> AgentConfig:
         (cfg.time_steps >= 1, "time_steps", ">= 1"),
         (cfg.hidden >= 1, "hidden", ">= 1"),
         (cfg.backbone.stem in ("imagenet", "small"), "stem", "imagenet or small"),
-        (len(cfg.backbone.widths) == len(cfg.backbone.blocks) == len(cfg.backbone.strides),
-         "widths/blocks/strides", "of equal length"),
+        (
+            len(cfg.backbone.widths) == len(cfg.backbone.blocks) == len(cfg.backbone.strides),
+            "widths/blocks/strides",
+            "of equal length",
+        ),
     ]
     for ok, name, allowed in rules:
         if not ok:
-            raise AgentConfigError(f"{name} must be {allowed}, got {getattr(cfg, name, None)!r}"
-                                   if hasattr(cfg, name) else f"{name} must be {allowed}")
+            raise AgentConfigError(
+                f"{name} must be {allowed}, got {getattr(cfg, name, None)!r}"
+                if hasattr(cfg, name)
+                else f"{name} must be {allowed}"
+            )
     return cfg
 
 
-def resolve(model: str = "spikingnav", task: str = "objectnav", preset: str = "cpu",
-            **overrides) -> AgentConfig:
+def resolve(model: str = "spikingnav", task: str = "objectnav", preset: str = "cpu", **overrides) -> AgentConfig:
     if preset not in _PRESETS:
         raise AgentConfigError(f"preset must be one of {tuple(_PRESETS)}, got {preset!r}")
     base = AgentConfig(model=model, task=task, **_PRESETS[preset])

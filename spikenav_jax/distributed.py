@@ -15,6 +15,7 @@ JAX keeps the process group global to the interpreter (`jax.distributed`); this 
 records whether this process joined one and has left it, since after `leave` only the
 local devices may be used.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -30,8 +31,9 @@ from envs.config import ConfigError
 _group = {"joined": False, "left": False}
 
 
-def initialize(coordinator: str, num_processes: int | None = None, process_id: int | None = None,
-               timeout_s: int = 300) -> None:
+def initialize(
+    coordinator: str, num_processes: int | None = None, process_id: int | None = None, timeout_s: int = 300
+) -> None:
     """Joins the process group: `coordinator` is process 0's "host:port" (every process
     names the same one), or "auto" for JAX's detection of the cluster's environment
     (SLURM, Open MPI, ...), which then also gives the count and the id. Must run before
@@ -50,8 +52,9 @@ def initialize(coordinator: str, num_processes: int | None = None, process_id: i
     if coordinator == "auto":
         jax.distributed.initialize(initialization_timeout=timeout_s)
     else:
-        jax.distributed.initialize(coordinator, num_processes=num_processes, process_id=process_id,
-                                   initialization_timeout=timeout_s)
+        jax.distributed.initialize(
+            coordinator, num_processes=num_processes, process_id=process_id, initialization_timeout=timeout_s
+        )
     _group["joined"] = True
 
 
@@ -75,10 +78,12 @@ def to_host(tree):
     """A pytree of (possibly global) arrays as host numpy: an array this process holds whole
     (or replicated) is copied, one split across processes is gathered (a collective: every
     process of the group must call it at the same point)."""
+
     def fetch(x):
         if not isinstance(x, jax.Array) or x.is_fully_addressable or x.is_fully_replicated:
             return np.asarray(x)
         return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+
     return jax.tree.map(fetch, tree)
 
 
@@ -94,8 +99,10 @@ def describe() -> str:
     """One line: this process's place in the group and its devices."""
     if not active():
         return f"{len(jax.devices())} device(s)"
-    return (f"process {jax.process_index()} of {jax.process_count()}, {len(jax.local_devices())} local "
-            f"of {len(jax.devices())} device(s)")
+    return (
+        f"process {jax.process_index()} of {jax.process_count()}, {len(jax.local_devices())} local "
+        f"of {len(jax.devices())} device(s)"
+    )
 
 
 @contextlib.contextmanager
@@ -110,7 +117,10 @@ def failures_end_the_run():
         if not active():
             raise
         first = (str(err).strip().splitlines() or [type(err).__name__])[0][:300]
-        print(f"error: process {jax.process_index()} of {jax.process_count()}: {first} (a peer process "
-              "failed or the group broke; resume with --resume from the last checkpoint)",
-              file=sys.stderr, flush=True)
+        print(
+            f"error: process {jax.process_index()} of {jax.process_count()}: {first} (a peer process "
+            "failed or the group broke; resume with --resume from the last checkpoint)",
+            file=sys.stderr,
+            flush=True,
+        )
         os._exit(2 if isinstance(err, ConfigError) else 1)

@@ -11,6 +11,7 @@ program, so the six image corruptions and the clean run share one compile (Lower
 a camera setting: one more). Episodes, keys and per-frame corruption draws are the same
 for every model, so comparisons are paired.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -43,9 +44,11 @@ class EvalConfig:
     ci: float = 0.95
 
 
-PRESETS = {"smoke": EvalConfig(episodes_per_scene=2, bootstrap=200),
-           "cpu": EvalConfig(episodes_per_scene=14),  # 210: CIs about +-0.07 at SR 0.5, +-0.025 at 0.03
-           "paper": EvalConfig()}
+PRESETS = {
+    "smoke": EvalConfig(episodes_per_scene=2, bootstrap=200),
+    "cpu": EvalConfig(episodes_per_scene=14),  # 210: CIs about +-0.07 at SR 0.5, +-0.025 at 0.03
+    "paper": EvalConfig(),
+}
 
 
 class Policy(NamedTuple):
@@ -68,27 +71,36 @@ def _agent_fns(cfg: AgentConfig, greedy: bool):
 
     def act(args, carry, obs, first, key):
         feats = agent.apply(args["frozen"], obs["rgb"], method=agent.features)
-        carry, (logits, _) = agent.apply({"params": args["params"]}, carry, feats, obs["goal"], first,
-                                         args["leak"], args["threshold"], method=agent.step)
+        carry, (logits, _) = agent.apply(
+            {"params": args["params"]},
+            carry,
+            feats,
+            obs["goal"],
+            first,
+            args["leak"],
+            args["threshold"],
+            method=agent.step,
+        )
         action = jnp.argmax(logits, -1) if greedy else jax.random.categorical(key, logits)
         return carry, action
 
     return (lambda b: agents.initial_carry(cfg, b)), act
 
 
-def trained_policy(cfg: AgentConfig, params: dict, frozen: dict, greedy: bool = False,
-                   leak=None, threshold=None) -> Policy:
+def trained_policy(
+    cfg: AgentConfig, params: dict, frozen: dict, greedy: bool = False, leak=None, threshold=None
+) -> Policy:
     """A trained agent; leak/threshold default to the config's (ignored by non-SPN cores)."""
     init, act = _agent_fns(cfg, greedy)
     f32 = lambda x, default: jnp.asarray(default if x is None else x, jnp.float32)
-    args = {"params": params, "frozen": frozen, "leak": f32(leak, cfg.leak),
-            "threshold": f32(threshold, cfg.threshold)}
+    args = {"params": params, "frozen": frozen, "leak": f32(leak, cfg.leak), "threshold": f32(threshold, cfg.threshold)}
     return Policy(init, act, cfg.model, args)
 
 
 @functools.lru_cache(maxsize=8)
 def random_policy(num_actions: int) -> Policy:
     """Uniform over the task's actions (End included)."""
+
     def act(args, carry, obs, first, key):
         return carry, jax.random.randint(key, first.shape, 0, num_actions)
 
@@ -119,7 +131,8 @@ def image_corrupter(severity: int = 5):
     corruptions.NAMES[i - 1], chosen by lax.switch: one compiled program for all."""
     branches = [lambda k, rgb, ids: rgb] + [
         (lambda name: lambda k, rgb, ids: corruptions.corrupt(name, k, rgb, severity, ids))(n)
-        for n in corruptions.NAMES]
+        for n in corruptions.NAMES
+    ]
     return lambda key, rgb, ids, index: jax.lax.switch(index, branches, key, rgb, ids)
 
 
@@ -140,7 +153,9 @@ def _seer(severity: int):
     """fn(state, key, index) -> the observation with its RGB corrupted (index 0: clean)."""
     image = image_corrupter(severity)
     return lambda state, key, index: {
-        **state.obs, "rgb": image(key, state.obs["rgb"], state.pipeline_state.episode.scene.scene_id, index)}
+        **state.obs,
+        "rgb": image(key, state.obs["rgb"], state.pipeline_state.episode.scene.scene_id, index),
+    }
 
 
 def _stepper(act, env: NavEnv, severity: int):
@@ -180,8 +195,7 @@ def _runner(init, act, cfg: EnvConfig, severity: int):
             result = jax.tree.map(lambda r, m: jnp.where(newly, m, r), result, state.metrics)
             return t + 1, state, carry, jnp.zeros_like(first), ended | newly, result, key
 
-        start = (jnp.int32(0), state, init(n), jnp.ones((n,), bool), jnp.zeros((n,), bool),
-                 zero, k_loop)
+        start = (jnp.int32(0), state, init(n), jnp.ones((n,), bool), jnp.zeros((n,), bool), zero, k_loop)
         return jax.lax.while_loop(cond, body, start)[5]
 
     return run
@@ -212,15 +226,16 @@ def trace(policy: Policy, cfg: EnvConfig, episode: Episode, condition: str, key,
     clean and seen (corrupted) RGB (N, H, W, 3) uint8, action (N,), and the final metrics."""
     ecfg = condition_env(cfg, condition)
     pool = jax.tree.map(lambda x: x[None], episode)
-    out = _tracer(policy.init, policy.act, ecfg, severity)(pool, key, jnp.int32(condition_index(condition)),
-                                                           policy.args)
+    out = _tracer(policy.init, policy.act, ecfg, severity)(
+        pool, key, jnp.int32(condition_index(condition)), policy.args
+    )
     out = jax.tree.map(lambda x: np.asarray(x)[:, 0] if np.ndim(x) > 1 else np.asarray(x), out)
     done = out.pop("done")
     n = int(np.argmax(done)) + 1 if done.any() else len(done)
     metrics = {k: float(v[n - 1]) for k, v in out.pop("metrics").items()}
     steps = {k: out[k][:n] for k in ("clean", "seen", "action")}
     for k in ("pos", "yaw"):  # the poses before each step, then the one after the last
-        steps[k] = np.concatenate([out[k][:n], out[f"{k}_after"][n - 1:n]])
+        steps[k] = np.concatenate([out[k][:n], out[f"{k}_after"][n - 1 : n]])
     return {**steps, "metrics": metrics}
 
 
@@ -237,19 +252,29 @@ def _tracer(init, act, cfg: EnvConfig, severity: int):
         def body(c, key):
             state, carry, first = c
             after, carry, obs, action = step(args, state, carry, first, *jax.random.split(key), index)
-            rec = {"pos": state.pipeline_state.pos, "yaw": state.pipeline_state.yaw, "clean": state.obs["rgb"],
-                   "seen": obs["rgb"], "action": action, "done": after.done > 0, "metrics": after.metrics,
-                   "pos_after": after.pipeline_state.pos, "yaw_after": after.pipeline_state.yaw}
+            rec = {
+                "pos": state.pipeline_state.pos,
+                "yaw": state.pipeline_state.yaw,
+                "clean": state.obs["rgb"],
+                "seen": obs["rgb"],
+                "action": action,
+                "done": after.done > 0,
+                "metrics": after.metrics,
+                "pos_after": after.pipeline_state.pos,
+                "yaw_after": after.pipeline_state.yaw,
+            }
             return (after, carry, jnp.zeros_like(first)), rec
 
-        return jax.lax.scan(body, (state, init(1), jnp.ones((1,), bool)),
-                            jax.random.split(k_loop, cfg.task.max_steps))[1]
+        return jax.lax.scan(body, (state, init(1), jnp.ones((1,), bool)), jax.random.split(k_loop, cfg.task.max_steps))[
+            1
+        ]
 
     return run
 
 
-def run_conditions(policy: Policy, cfg: EnvConfig, pool: Episode, conditions, key,
-                   severity: int = 5, log=None) -> dict[str, dict]:
+def run_conditions(
+    policy: Policy, cfg: EnvConfig, pool: Episode, conditions, key, severity: int = 5, log=None
+) -> dict[str, dict]:
     """{condition: per-episode metrics (numpy, (E,))}; the same key for every condition
     and every model, so per-episode draws are paired."""
     out = {}
@@ -258,8 +283,10 @@ def run_conditions(policy: Policy, cfg: EnvConfig, pool: Episode, conditions, ke
         result = run(pool, key, jnp.int32(condition_index(cond)), policy.args)
         out[cond] = {k: np.asarray(v) for k, v in result.items()}
         if log is not None:
-            log(f"  {policy.name:<10} {cond:<14} SR {out[cond]['success'].mean():.3f}  "
-                f"SPL {out[cond]['spl'].mean():.3f}")
+            log(
+                f"  {policy.name:<10} {cond:<14} SR {out[cond]['success'].mean():.3f}  "
+                f"SPL {out[cond]['spl'].mean():.3f}"
+            )
     return out
 
 
@@ -275,11 +302,13 @@ def summarise(runs: dict[str, dict], resamples: int = 2000, level: float = 0.95)
     table = {}
     for cond, m in runs.items():
         n = len(m["success"])
-        table[cond] = {"episodes": int(n),
-                       "sr": float(np.mean(m["success"])),
-                       "sr_ci": stats.proportion_ci(stats.count_successes(m["success"]), n, level),
-                       "spl": float(np.mean(m["spl"])),
-                       "spl_ci": stats.bootstrap_ci(m["spl"], resamples, level)}
+        table[cond] = {
+            "episodes": int(n),
+            "sr": float(np.mean(m["success"])),
+            "sr_ci": stats.proportion_ci(stats.count_successes(m["success"]), n, level),
+            "spl": float(np.mean(m["spl"])),
+            "spl_ci": stats.bootstrap_ci(m["spl"], resamples, level),
+        }
     if all(c in runs for c in corruptions.ALL):
         table["avg"] = {"episodes": table[corruptions.ALL[0]]["episodes"]}
         for name, key in (("sr", "success"), ("spl", "spl")):

@@ -13,6 +13,7 @@ x = v - threshold and the sharpness `alpha`, dH/dx is replaced by:
 - "sigmoid" (alpha = 4): alpha * sig(alpha x) * (1 - sig(alpha x)).
 - "rectangular" (alpha = 1): 1 / alpha where |x| < alpha / 2, else 0.
 """
+
 from __future__ import annotations
 
 import functools
@@ -54,8 +55,9 @@ def _spike_bwd(kind, alpha, x, g):
 spike.defvjp(_spike_fwd, _spike_bwd)
 
 
-def lif_step(u_prev: jax.Array, current: jax.Array, leak, threshold, kind: str = "atan",
-             alpha: float = 2.0, floor=None) -> tuple[jax.Array, jax.Array, jax.Array]:
+def lif_step(
+    u_prev: jax.Array, current: jax.Array, leak, threshold, kind: str = "atan", alpha: float = 2.0, floor=None
+) -> tuple[jax.Array, jax.Array, jax.Array]:
     """One LIF update. Returns (v, s, u): pre-reset potential, spikes, post-reset state.
 
     `floor` (None: none, the equations as written) is a lower bound on the post-reset
@@ -68,8 +70,9 @@ def lif_step(u_prev: jax.Array, current: jax.Array, leak, threshold, kind: str =
     return v, s, kept * (1 - s)
 
 
-def lif_run(currents: jax.Array, leak, threshold, kind: str = "atan", alpha: float = 2.0,
-            u0: jax.Array | None = None) -> jax.Array:
+def lif_run(
+    currents: jax.Array, leak, threshold, kind: str = "atan", alpha: float = 2.0, u0: jax.Array | None = None
+) -> jax.Array:
     """Runs LIF neurons over the leading (time) axis of `currents` (T, ...); returns the
     spikes (T, ...), starting from rest (or `u0`)."""
     u0 = jnp.zeros_like(currents[0]) if u0 is None else u0

@@ -30,6 +30,7 @@ Two recipes (`PPOConfig.recipe`), the same update either way:
   (constant while imitating alone, then decaying linearly to 0 at the end of the run, so
   the final policy is an RL policy given a good start). The critic learns throughout.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -138,10 +139,19 @@ class PPOConfig:
 # recipe but keeps a PPO phase, so that the tests run every part.
 DAGGER_CPU = dict(recipe="dagger", lr=1e-3, forcing_frac=0.25, imitation_frac=1.0, imitation_epochs=12)
 PRESETS = {
-    "smoke": PPOConfig(num_envs=4, rollout=8, epochs=2, minibatches=2, total_steps=4 * 8 * 4,
-                       chunk=2, checkpoint_every=1, **{**DAGGER_CPU, "imitation_frac": 0.5, "imitation_epochs": 2}),
-    "cpu": PPOConfig(num_envs=32, rollout=64, minibatches=4, total_steps=500_000, chunk=8,
-                     checkpoint_every=4, **DAGGER_CPU),
+    "smoke": PPOConfig(
+        num_envs=4,
+        rollout=8,
+        epochs=2,
+        minibatches=2,
+        total_steps=4 * 8 * 4,
+        chunk=2,
+        checkpoint_every=1,
+        **{**DAGGER_CPU, "imitation_frac": 0.5, "imitation_epochs": 2},
+    ),
+    "cpu": PPOConfig(
+        num_envs=32, rollout=64, minibatches=4, total_steps=500_000, chunk=8, checkpoint_every=4, **DAGGER_CPU
+    ),
     "paper": PPOConfig(),
 }
 TOTAL_STEPS = {("paper", "objectnav"): 300_000_000, ("paper", "pointnav"): 75_000_000}
@@ -172,8 +182,11 @@ def recipe_schedule(cfg: PPOConfig, update: jax.Array) -> dict:
     forcing = jnp.clip(1 - u / max(forcing_end, 1e-9), 0, 1) if forcing_end > 0 else jnp.float32(0)
     rl = u >= imitation_end
     decay = jnp.clip(1 - (u - imitation_end) / max(n - imitation_end, 1e-9), 0, 1)
-    return {"forcing": forcing, "ppo": rl.astype(jnp.float32),
-            "imitation": cfg.imitation_coef * jnp.where(rl, decay, 1.0)}
+    return {
+        "forcing": forcing,
+        "ppo": rl.astype(jnp.float32),
+        "imitation": cfg.imitation_coef * jnp.where(rl, decay, 1.0),
+    }
 
 
 def resolve(preset: str, task: str, **overrides) -> PPOConfig:
@@ -187,24 +200,36 @@ def resolve(preset: str, task: str, **overrides) -> PPOConfig:
     if bad:
         raise ConfigError(f"unknown PPO option {bad[0]!r}; allowed: {sorted(names)}")
     cfg = dataclasses.replace(base, **overrides)
-    rules = [(cfg.num_envs >= 1, "num_envs", "an integer >= 1"),
-             (cfg.rollout >= 1, "rollout", "an integer >= 1"),
-             (cfg.minibatches >= 1 and cfg.num_envs % cfg.minibatches == 0, "minibatches",
-              f"a divisor of num_envs ({cfg.num_envs})"),
-             (cfg.epochs >= 1 and cfg.imitation_epochs >= 1, "epochs/imitation_epochs", "an integer >= 1"),
-             (cfg.total_steps >= 1, "total_steps (--steps)", "an integer >= 1"),
-             (0 < cfg.gamma <= 1 and 0 <= cfg.gae_lambda <= 1, "gamma/gae_lambda", "in (0, 1]"),
-             (cfg.clip > 0, "clip", "> 0"), (cfg.lr > 0, "lr", "> 0"),
-             (cfg.chunk >= 1 and cfg.checkpoint_every >= 1, "chunk/checkpoint_every", ">= 1"),
-             (cfg.recipe in RECIPES, "recipe", f"one of {RECIPES}"),
-             (0 <= cfg.forcing_frac <= cfg.imitation_frac <= 1, "forcing_frac/imitation_frac",
-              "0 <= forcing_frac <= imitation_frac <= 1"),
-             (cfg.imitation_coef >= 0, "imitation_coef", ">= 0"),
-             (cfg.replay >= 0, "replay", "an integer >= 0"),
-             (cfg.reach_coef >= 0, "reach_coef", ">= 0"),
-             (cfg.pool_every >= 0, "pool_every", "an integer >= 0 (0: checkpoint_every)"),
-             (cfg.expert in EXPERTS and (cfg.expert == "shortest" or task == "objectnav"), "expert",
-              f"one of {EXPERTS} ('search' for ObjectNav only)")]
+    rules = [
+        (cfg.num_envs >= 1, "num_envs", "an integer >= 1"),
+        (cfg.rollout >= 1, "rollout", "an integer >= 1"),
+        (
+            cfg.minibatches >= 1 and cfg.num_envs % cfg.minibatches == 0,
+            "minibatches",
+            f"a divisor of num_envs ({cfg.num_envs})",
+        ),
+        (cfg.epochs >= 1 and cfg.imitation_epochs >= 1, "epochs/imitation_epochs", "an integer >= 1"),
+        (cfg.total_steps >= 1, "total_steps (--steps)", "an integer >= 1"),
+        (0 < cfg.gamma <= 1 and 0 <= cfg.gae_lambda <= 1, "gamma/gae_lambda", "in (0, 1]"),
+        (cfg.clip > 0, "clip", "> 0"),
+        (cfg.lr > 0, "lr", "> 0"),
+        (cfg.chunk >= 1 and cfg.checkpoint_every >= 1, "chunk/checkpoint_every", ">= 1"),
+        (cfg.recipe in RECIPES, "recipe", f"one of {RECIPES}"),
+        (
+            0 <= cfg.forcing_frac <= cfg.imitation_frac <= 1,
+            "forcing_frac/imitation_frac",
+            "0 <= forcing_frac <= imitation_frac <= 1",
+        ),
+        (cfg.imitation_coef >= 0, "imitation_coef", ">= 0"),
+        (cfg.replay >= 0, "replay", "an integer >= 0"),
+        (cfg.reach_coef >= 0, "reach_coef", ">= 0"),
+        (cfg.pool_every >= 0, "pool_every", "an integer >= 0 (0: checkpoint_every)"),
+        (
+            cfg.expert in EXPERTS and (cfg.expert == "shortest" or task == "objectnav"),
+            "expert",
+            f"one of {EXPERTS} ('search' for ObjectNav only)",
+        ),
+    ]
     for ok, name, allowed in rules:
         if not ok:
             raise ConfigError(f"{name} must be {allowed}")
@@ -292,6 +317,7 @@ def gae(reward, value, done, last_value, gamma: float, lam: float):
 
     done[t] cuts the bootstrap from value[t + 1] (or last_value at t = L - 1).
     Returns (advantages, value targets), each (L, B)."""
+
     def body(carry, xs):
         adv, next_value = carry
         r, v, d = xs
@@ -300,8 +326,7 @@ def gae(reward, value, done, last_value, gamma: float, lam: float):
         adv = delta + gamma * lam * keep * adv
         return (adv, v), adv
 
-    _, adv = jax.lax.scan(body, (jnp.zeros_like(last_value), last_value), (reward, value, done),
-                          reverse=True)
+    _, adv = jax.lax.scan(body, (jnp.zeros_like(last_value), last_value), (reward, value, done), reverse=True)
     return adv, adv + value
 
 
@@ -312,8 +337,7 @@ class PPO:
         cam = env_cfg.camera
         size = agent_cfg.backbone.input_size
         if agent_cfg.encoder != "none" and (cam.width, cam.height) != (size, size):
-            raise ConfigError(f"camera {cam.width}x{cam.height} must match the backbone's "
-                              f"input {size}x{size}")
+            raise ConfigError(f"camera {cam.width}x{cam.height} must match the backbone's input {size}x{size}")
         if env_cfg.task.task != agent_cfg.task:
             raise ConfigError(f"env task {env_cfg.task.task!r} != agent task {agent_cfg.task!r}")
         if cfg.recipe == "dagger":  # the env labels states with the teacher's actions
@@ -323,21 +347,21 @@ class PPO:
         self.imitating = cfg.recipe != "ppo"
         self.base = NavEnv(env_cfg, pool=None)
         lr = optax.linear_schedule(cfg.lr, 0.0, cfg.gradient_steps) if cfg.anneal_lr else cfg.lr
-        self.tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
-                              optax.adam(lr, eps=cfg.adam_eps))
+        self.tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(lr, eps=cfg.adam_eps))
         self.chunk = jax.jit(self._chunk, static_argnums=(3, 4))
         # G agents (a sweep's grid points) trained side by side: every leaf of the state
         # gains a leading G axis; the pool and the backbone are shared.
         self.grid_chunk = jax.jit(
-            lambda state, pool, frozen, n, epochs=None: jax.vmap(
-                lambda s: self._chunk(s, pool, frozen, n, epochs))(state),
-            static_argnums=(3, 4))
+            lambda state, pool, frozen, n, epochs=None: jax.vmap(lambda s: self._chunk(s, pool, frozen, n, epochs))(
+                state
+            ),
+            static_argnums=(3, 4),
+        )
         self.grid_init = jax.vmap(self.init, in_axes=(None, None, None, 0, 0))
 
     # -- pieces ---------------------------------------------------------------------------
     def env(self, pool):
-        return wrappers.training_env(self.base, pool, flip=self.cfg.flip, batch_size=None,
-                                     expert=self.imitating)
+        return wrappers.training_env(self.base, pool, flip=self.cfg.flip, batch_size=None, expert=self.imitating)
 
     @property
     def _spiking_feats(self) -> bool:
@@ -359,8 +383,16 @@ class PPO:
         {"spike_rate", "membrane_max"}: the SPN's firing rate and largest |u| per agent
         (B,), zeros for other cores)."""
         (carry, (logits, value)), inter = self.agent.apply(
-            {"params": params}, carry, self.unstore(feats, 0), goal, first, leak, threshold,
-            method=self.agent.step, mutable=["intermediates"])
+            {"params": params},
+            carry,
+            self.unstore(feats, 0),
+            goal,
+            first,
+            leak,
+            threshold,
+            method=self.agent.step,
+            mutable=["intermediates"],
+        )
         sown = inter.get("intermediates", {}).get("core", {})
         stats = {k: sown[k][0] if k in sown else jnp.zeros_like(value) for k in CORE_STATS}
         return carry, logits, value, stats
@@ -377,11 +409,19 @@ class PPO:
         env_state = self.env(pool).reset(jax.random.split(k_env, c.num_envs))
         f32 = lambda x, default: jnp.asarray(default if x is None else x, jnp.float32)
         carry = agents.initial_carry(a, c.num_envs)
-        return TrainState(params=params, opt_state=self.tx.init(params), env_state=env_state,
-                          carry=carry, first=jnp.ones((c.num_envs,), bool),
-                          ep_return=jnp.zeros((c.num_envs,)), key=k_run, update=jnp.int32(0),
-                          leak=f32(leak, a.leak), threshold=f32(threshold, a.threshold),
-                          replay=self._empty_replay(frozen, env_state.obs, carry))
+        return TrainState(
+            params=params,
+            opt_state=self.tx.init(params),
+            env_state=env_state,
+            carry=carry,
+            first=jnp.ones((c.num_envs,), bool),
+            ep_return=jnp.zeros((c.num_envs,)),
+            key=k_run,
+            update=jnp.int32(0),
+            leak=f32(leak, a.leak),
+            threshold=f32(threshold, a.threshold),
+            replay=self._empty_replay(frozen, env_state.obs, carry),
+        )
 
     def _empty_replay(self, frozen, obs, carry) -> Replay | None:
         k, length = self.cfg.replay, self.cfg.rollout
@@ -389,11 +429,14 @@ class PPO:
             return None
         feats = jax.eval_shape(lambda rgb: self.features(frozen, rgb), obs["rgb"])
         ring = lambda x: jnp.zeros((k, length) + x.shape, x.dtype)
-        return Replay(feats=ring(feats) if feats.size else None, goal=ring(obs["goal"]),
-                      first=ring(jnp.zeros(carry_batch(carry), bool)),
-                      expert=ring(jnp.zeros(carry_batch(carry), jnp.int32)),
-                      carry0=jax.tree.map(lambda x: jnp.zeros((k,) + x.shape, x.dtype), carry),
-                      filled=jnp.zeros((k,), bool))
+        return Replay(
+            feats=ring(feats) if feats.size else None,
+            goal=ring(obs["goal"]),
+            first=ring(jnp.zeros(carry_batch(carry), bool)),
+            expert=ring(jnp.zeros(carry_batch(carry), jnp.int32)),
+            carry0=jax.tree.map(lambda x: jnp.zeros((k,) + x.shape, x.dtype), carry),
+            filled=jnp.zeros((k,), bool),
+        )
 
     def rollout(self, state: TrainState, pool, frozen):
         """`rollout` steps of every agent. Returns (state after, trajectory (L, B, ...),
@@ -405,8 +448,9 @@ class PPO:
             env_state, rec, first, ep_return, key = carry
             obs = env_state.obs
             feats = self.features(frozen, obs["rgb"])
-            rec, logits, value, stats = self.policy(state.params, rec, feats, obs["goal"], first,
-                                                   state.leak, state.threshold)
+            rec, logits, value, stats = self.policy(
+                state.params, rec, feats, obs["goal"], first, state.leak, state.threshold
+            )
             if self.imitating:
                 key, k_act, k_force = jax.random.split(key, 3)
                 expert = env_state.info["expert"]
@@ -424,30 +468,41 @@ class PPO:
             done = env_state.done > 0
             ep_return = ep_return + env_state.reward
             m = env_state.metrics
-            tr = Transition(feats=feats, goal=obs["goal"], first=first, action=action, logp=logp,
-                            value=value, reward=env_state.reward, done=done,
-                            success=m["success"] * done, spl=m["spl"] * done,
-                            ep_return=ep_return * done, expert=expert, agrees=agrees,
-                            reached=reached, **stats)
+            tr = Transition(
+                feats=feats,
+                goal=obs["goal"],
+                first=first,
+                action=action,
+                logp=logp,
+                value=value,
+                reward=env_state.reward,
+                done=done,
+                success=m["success"] * done,
+                spl=m["spl"] * done,
+                ep_return=ep_return * done,
+                expert=expert,
+                agrees=agrees,
+                reached=reached,
+                **stats,
+            )
             return (env_state, rec, done, jnp.where(done, 0.0, ep_return), key), tr
 
         start = (state.env_state, state.carry, state.first, state.ep_return, state.key)
-        (env_state, rec, first, ep_return, key), traj = jax.lax.scan(step, start, None,
-                                                                     self.cfg.rollout)
+        (env_state, rec, first, ep_return, key), traj = jax.lax.scan(step, start, None, self.cfg.rollout)
         obs = env_state.obs
-        _, _, last_value, _ = self.policy(state.params, rec, self.features(frozen, obs["rgb"]),
-                                          obs["goal"], first, state.leak, state.threshold)
-        after = state.replace(env_state=env_state, carry=rec, first=first, ep_return=ep_return,
-                              key=key)
+        _, _, last_value, _ = self.policy(
+            state.params, rec, self.features(frozen, obs["rgb"]), obs["goal"], first, state.leak, state.threshold
+        )
+        after = state.replace(env_state=env_state, carry=rec, first=first, ep_return=ep_return, key=key)
         return after, traj, state.carry, last_value
 
     def _unroll(self, params, carry0, seq, leak, threshold):
         """The agent over stored (L, b) sequences from carry0: (logits, values, the fused
         input r (L, b, D_in))."""
-        r = self.agent.apply({"params": params}, self.unstore(seq.feats, 1), seq.goal,
-                             method=self.agent.fused)
-        _, (logits, values) = self.agent.apply({"params": params}, carry0, r, seq.first, leak, threshold,
-                                               method=self.agent.unroll_fused)
+        r = self.agent.apply({"params": params}, self.unstore(seq.feats, 1), seq.goal, method=self.agent.fused)
+        _, (logits, values) = self.agent.apply(
+            {"params": params}, carry0, r, seq.first, leak, threshold, method=self.agent.unroll_fused
+        )
         return logits, values, r
 
     def loss(self, params, carry0, traj: Transition, adv, target, leak, threshold, weights=None):
@@ -463,9 +518,13 @@ class PPO:
         v_clipped = traj.value + jnp.clip(value - traj.value, -c.clip, c.clip)
         v_loss = 0.5 * jnp.maximum((value - target) ** 2, (v_clipped - target) ** 2).mean()
         entropy = -(jnp.exp(logp_all) * logp_all).sum(-1).mean()
-        aux = {"policy_loss": pg, "value_loss": v_loss, "entropy": entropy,
-               "approx_kl": ((ratio - 1) - jnp.log(ratio)).mean(),
-               "clip_frac": (jnp.abs(ratio - 1) > c.clip).mean()}
+        aux = {
+            "policy_loss": pg,
+            "value_loss": v_loss,
+            "entropy": entropy,
+            "approx_kl": ((ratio - 1) - jnp.log(ratio)).mean(),
+            "clip_frac": (jnp.abs(ratio - 1) > c.clip).mean(),
+        }
         extra = 0.0
         if c.reach_coef > 0:
             logit = self.agent.apply({"params": params}, r, method=self.agent.reach)
@@ -476,8 +535,12 @@ class PPO:
             return pg + c.value_coef * v_loss - c.entropy_coef * entropy + extra, aux
         imitation = cross_entropy(logp_all, traj.expert)
         aux.update(imitation_loss=imitation, agreement=(logits.argmax(-1) == traj.expert).mean())
-        total = (weights["ppo"] * (pg - c.entropy_coef * entropy) + c.value_coef * v_loss
-                 + weights["imitation"] * imitation + extra)
+        total = (
+            weights["ppo"] * (pg - c.entropy_coef * entropy)
+            + c.value_coef * v_loss
+            + weights["imitation"] * imitation
+            + extra
+        )
         return total, aux
 
     def update(self, state: TrainState, pool, frozen, epochs: int | None = None):
@@ -494,9 +557,16 @@ class PPO:
         def minibatch(carry, idx):
             params, opt_state = carry
             pick = lambda x: jnp.take(x, idx, axis=1)  # agents are axis 1 of (L, B, ...)
-            (total, aux), grads = grad_fn(params, jax.tree.map(lambda x: x[idx], carry0),
-                                          jax.tree.map(pick, traj), pick(adv), pick(target),
-                                          state.leak, state.threshold, weights)
+            (total, aux), grads = grad_fn(
+                params,
+                jax.tree.map(lambda x: x[idx], carry0),
+                jax.tree.map(pick, traj),
+                pick(adv),
+                pick(target),
+                state.leak,
+                state.threshold,
+                weights,
+            )
             updates, opt_state = self.tx.update(grads, opt_state, params)
             aux = {**aux, "loss": total, "grad_norm": optax.tree.norm(grads)}
             return (optax.apply_updates(params, updates), opt_state), aux
@@ -506,31 +576,45 @@ class PPO:
             return jax.lax.scan(minibatch, carry, perm)
 
         key, k_perm = jax.random.split(state.key)
-        (params, opt_state), aux = jax.lax.scan(epoch, (state.params, state.opt_state),
-                                                jax.random.split(k_perm, epochs))
+        (params, opt_state), aux = jax.lax.scan(
+            epoch, (state.params, state.opt_state), jax.random.split(k_perm, epochs)
+        )
         replay = state.replay
         if replay is not None:  # one pass over the stored rollouts while imitating alone, then store this one
             k_replay = jax.random.fold_in(k_perm, 1)  # off, replay leaves the key stream as it was
             params, opt_state = jax.lax.cond(
-                weights["ppo"] == 0, lambda po: self._replay_pass(*po, replay, weights, state, k_replay),
-                lambda po: po, (params, opt_state))
+                weights["ppo"] == 0,
+                lambda po: self._replay_pass(*po, replay, weights, state, k_replay),
+                lambda po: po,
+                (params, opt_state),
+            )
             slot = state.update % c.replay
             put = lambda ring, x: ring.at[slot].set(x)
-            replay = Replay(feats=None if replay.feats is None else put(replay.feats, traj.feats),
-                            goal=put(replay.goal, traj.goal),
-                            first=put(replay.first, traj.first), expert=put(replay.expert, traj.expert),
-                            carry0=jax.tree.map(put, replay.carry0, carry0), filled=replay.filled.at[slot].set(True))
-        state = state.replace(params=params, opt_state=opt_state, key=key, update=state.update + 1,
-                              replay=replay)
+            replay = Replay(
+                feats=None if replay.feats is None else put(replay.feats, traj.feats),
+                goal=put(replay.goal, traj.goal),
+                first=put(replay.first, traj.first),
+                expert=put(replay.expert, traj.expert),
+                carry0=jax.tree.map(put, replay.carry0, carry0),
+                filled=replay.filled.at[slot].set(True),
+            )
+        state = state.replace(params=params, opt_state=opt_state, key=key, update=state.update + 1, replay=replay)
         episodes = traj.done.sum()
         logs = {k: v.mean() for k, v in aux.items()}
-        logs.update(reward=traj.reward.mean(), episodes=episodes, success_sum=traj.success.sum(),
-                    spl_sum=traj.spl.sum(), return_sum=traj.ep_return.sum(),
-                    spike_rate=traj.spike_rate.mean(), membrane_max=traj.membrane_max.max(),
-                    reached_rate=traj.reached.mean())
+        logs.update(
+            reward=traj.reward.mean(),
+            episodes=episodes,
+            success_sum=traj.success.sum(),
+            spl_sum=traj.spl.sum(),
+            return_sum=traj.ep_return.sum(),
+            spike_rate=traj.spike_rate.mean(),
+            membrane_max=traj.membrane_max.max(),
+            reached_rate=traj.reached.mean(),
+        )
         if self.imitating:
-            logs.update(forcing=weights["forcing"], imitation_weight=weights["imitation"],
-                        rollout_agreement=traj.agrees.mean())
+            logs.update(
+                forcing=weights["forcing"], imitation_weight=weights["imitation"], rollout_agreement=traj.agrees.mean()
+            )
         return state, logs
 
     def _replay_pass(self, params, opt_state, replay: Replay, weights, state: TrainState, key):
@@ -545,14 +629,17 @@ class PPO:
         def minibatch(po, xs):
             slot, idx = xs
             feats = replay.feats if replay.feats is not None else jnp.zeros(replay.first.shape + (0,))
-            seq = jax.tree.map(lambda x: jnp.take(x[slot], idx, axis=1),
-                               Replay(feats, replay.goal, replay.first, replay.expert, None, None))
+            seq = jax.tree.map(
+                lambda x: jnp.take(x[slot], idx, axis=1),
+                Replay(feats, replay.goal, replay.first, replay.expert, None, None),
+            )
             carry0 = jax.tree.map(lambda x: x[slot][idx], replay.carry0)
 
             def learn(po):
                 p, o = po
                 updates, o = self.tx.update(jax.grad(ce)(p, carry0, seq), o, p)
                 return optax.apply_updates(p, updates), o
+
             return jax.lax.cond(replay.filled[slot], learn, lambda po: po, po), None
 
         slots = jnp.repeat(jnp.arange(c.replay), c.minibatches)

@@ -6,6 +6,7 @@ linear classifier over the 12 categories + none. Adam, cross-entropy, BatchNorm 
 training mode; the checkpoint (orbax) holds the backbone's params and batch stats and
 is found again by the hash of everything that determines it (`checkpoint_dir`).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -38,8 +39,11 @@ class PretrainConfig:
     weight_decay: float = 1e-4
 
 
-PRESETS = {"smoke": PretrainConfig(steps=8, batch=16), "cpu": PretrainConfig(),
-           "paper": PretrainConfig(steps=20000, batch=128)}
+PRESETS = {
+    "smoke": PretrainConfig(steps=8, batch=16),
+    "cpu": PretrainConfig(),
+    "paper": PretrainConfig(steps=20000, batch=128),
+}
 
 
 class Classifier(nn.Module):
@@ -50,8 +54,9 @@ class Classifier(nn.Module):
     def __call__(self, rgb, train: bool = False):
         c = self.cfg
         if self.spiking:
-            feats = backbones.SpikingResNet(c.backbone, c.time_steps, c.backbone_leak, c.backbone_threshold,
-                                            c.surrogate, c.alpha, name="backbone")(backbones.normalise(rgb), train)
+            feats = backbones.SpikingResNet(
+                c.backbone, c.time_steps, c.backbone_leak, c.backbone_threshold, c.surrogate, c.alpha, name="backbone"
+            )(backbones.normalise(rgb), train)
             pooled = feats.mean(axis=(0, 2, 3))  # firing rate per channel
         else:
             feats = backbones.ResNet(c.backbone, name="backbone")(backbones.normalise(rgb), train)
@@ -60,11 +65,21 @@ class Classifier(nn.Module):
 
 
 def checkpoint_key(cfg: AgentConfig, spiking: bool, env_key: str, rec: str, pre: PretrainConfig) -> str:
-    what = {"backbone": dataclasses.asdict(cfg.backbone), "spiking": spiking, "env": env_key, "rec": rec,
-            "pretrain": dataclasses.asdict(pre)}
+    what = {
+        "backbone": dataclasses.asdict(cfg.backbone),
+        "spiking": spiking,
+        "env": env_key,
+        "rec": rec,
+        "pretrain": dataclasses.asdict(pre),
+    }
     if spiking:
-        what.update(T=cfg.time_steps, leak=cfg.backbone_leak, threshold=cfg.backbone_threshold,
-                    surrogate=cfg.surrogate, alpha=cfg.alpha)
+        what.update(
+            T=cfg.time_steps,
+            leak=cfg.backbone_leak,
+            threshold=cfg.backbone_threshold,
+            surrogate=cfg.surrogate,
+            alpha=cfg.alpha,
+        )
     return hashlib.sha1(json.dumps(what, sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -81,8 +96,7 @@ def find(key: str, spiking: bool, root: Path = DEFAULT_ROOT) -> Path | None:
     return None
 
 
-def train(cfg: AgentConfig, spiking: bool, data: dict, pre: PretrainConfig, seed: int = 0,
-          progress=None) -> dict:
+def train(cfg: AgentConfig, spiking: bool, data: dict, pre: PretrainConfig, seed: int = 0, progress=None) -> dict:
     """Trains the classifier; returns its variables (params, batch_stats)."""
     model = Classifier(cfg, spiking)
     rgb, label = data["rgb"], data["label"]
@@ -95,8 +109,7 @@ def train(cfg: AgentConfig, spiking: bool, data: dict, pre: PretrainConfig, seed
         params, stats, opt_state = state
 
         def loss_fn(p):
-            logits, new = model.apply({"params": p, "batch_stats": stats}, x, train=True,
-                                      mutable=["batch_stats"])
+            logits, new = model.apply({"params": p, "batch_stats": stats}, x, train=True, mutable=["batch_stats"])
             return optax.softmax_cross_entropy_with_integer_labels(logits, y).mean(), new["batch_stats"]
 
         (loss, stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
@@ -122,8 +135,9 @@ def _predictor(cfg: AgentConfig, spiking: bool):
 def predictions(cfg: AgentConfig, spiking: bool, variables: dict, rgb: np.ndarray, batch: int = 128) -> np.ndarray:
     """Predicted labels (V,) int of uint8 views (V, H, W, 3), in batches of `batch`."""
     predict = _predictor(cfg, spiking)
-    return np.concatenate([np.asarray(predict(variables, jnp.asarray(rgb[i:i + batch])))
-                           for i in range(0, len(rgb), batch)])
+    return np.concatenate(
+        [np.asarray(predict(variables, jnp.asarray(rgb[i : i + batch]))) for i in range(0, len(rgb), batch)]
+    )
 
 
 def accuracy(cfg: AgentConfig, spiking: bool, variables: dict, data: dict, batch: int = 128) -> float:
@@ -184,8 +198,7 @@ def obtain(cfg: AgentConfig, preset: str, seed: int = 0, log=print) -> tuple[dic
     if found is not None:
         variables, _ = load(found, cfg, spiking)
         return variables, {"path": str(found), "pretrain_s": 0.0}
-    log(f"no pretrained {'snn' if spiking else 'ann'} backbone for this config: pretraining "
-        f"({pre.steps} steps)")
+    log(f"no pretrained {'snn' if spiking else 'ann'} backbone for this config: pretraining ({pre.steps} steps)")
     t0 = time.perf_counter()
     data = {s: recognition.build(env_cfg, rec, s, seed=seed) for s in ("train", "test")}
     variables = train(cfg, spiking, data["train"], pre, seed=seed)
@@ -193,8 +206,17 @@ def obtain(cfg: AgentConfig, preset: str, seed: int = 0, log=print) -> tuple[dic
     path = checkpoint_dir(key, spiking)
     if distributed.primary():  # in a group every process pretrains the same backbone; one writes it
         path.mkdir(parents=True, exist_ok=True)
-        save(path, variables, {"backbone": "snn" if spiking else "ann", "preset": preset, "key": key,
-                               "steps": pre.steps, "accuracy": acc})
+        save(
+            path,
+            variables,
+            {
+                "backbone": "snn" if spiking else "ann",
+                "preset": preset,
+                "key": key,
+                "steps": pre.steps,
+                "accuracy": acc,
+            },
+        )
     seconds = time.perf_counter() - t0
     log(f"pretrained in {seconds:.0f} s: accuracy {acc}; checkpoint {path}")
     return variables, {"path": str(path), "pretrain_s": seconds}

@@ -13,6 +13,7 @@ its induced infinity norm is the largest column sum of |M|), d_t = W_r (r^_t - r
 margin, whether the bound certifies preservation up to that step, whether the spikes
 were in fact preserved, and the logit change beside its bound.
 """
+
 from __future__ import annotations
 
 import functools
@@ -34,8 +35,9 @@ def head_norm(w_pi: jax.Array) -> jax.Array:
     return jnp.abs(w_pi).sum(0).max()
 
 
-def paired_run(w_r, w_h, w_pi, r_clean, r_pert, leak, threshold, u0=None, u0_pert=None,
-               floor: float | None = None) -> dict:
+def paired_run(
+    w_r, w_h, w_pi, r_clean, r_pert, leak, threshold, u0=None, u0_pert=None, floor: float | None = None
+) -> dict:
     """r_clean, r_pert (L, D_in) -> per-step (L,) arrays: budget, margin, certified,
     preserved, logit_change, logit_bound (all in the SPN's units). `floor`: the SPN's
     membrane floor (`AgentConfig.membrane_floor`); being 1-Lipschitz it leaves the
@@ -53,17 +55,23 @@ def paired_run(w_r, w_h, w_pi, r_clean, r_pert, leak, threshold, u0=None, u0_per
         budget = norm_m * budget + jnp.abs((r_hat - r) @ w_r).max()
         margin = jnp.abs(v - threshold).min()
         certified = certified & (budget < margin)
-        out = {"budget": budget, "margin": margin, "certified": certified,
-               "preserved": jnp.all(s == s_hat),
-               "logit_change": jnp.abs((u_hat - u) @ w_pi).max(), "logit_bound": norm_pi * budget}
+        out = {
+            "budget": budget,
+            "margin": margin,
+            "certified": certified,
+            "preserved": jnp.all(s == s_hat),
+            "logit_change": jnp.abs((u_hat - u) @ w_pi).max(),
+            "logit_bound": norm_pi * budget,
+        }
         return (u, u_hat, budget, certified), out
 
     start = (u0, u0_pert, jnp.abs(u0_pert - u0).max(), jnp.array(True))
     return jax.lax.scan(step, start, (r_clean, r_pert))[1]
 
 
-def sensory_streams(agent_cfg, params: dict, frozen: dict, env_cfg, pool, condition: str, steps: int, key,
-                    severity: int = 5) -> dict:
+def sensory_streams(
+    agent_cfg, params: dict, frozen: dict, env_cfg, pool, condition: str, steps: int, key, severity: int = 5
+) -> dict:
     """Paired sensory streams over the same physical states: the agent (clean SPN) acts on
     the clean view; the corrupted view of the same state is encoded too. Returns
     {"r": (S, E, D_in), "r_hat": (S, E, D_in), "alive": (S, E) bool} for the E episodes
@@ -87,8 +95,12 @@ def _stream_runner(agent_cfg, env_cfg, lower_fov: bool, steps: int, severity: in
 
     @jax.jit
     def run(params, frozen, pool, key, index):
-        encode = lambda rgb, goal: agent.apply({"params": params}, agent.apply(frozen, rgb, method=agent.features),
-                                               goal, method=lambda m, f, g: m.encoder.fuse(f, g))
+        encode = lambda rgb, goal: agent.apply(
+            {"params": params},
+            agent.apply(frozen, rgb, method=agent.features),
+            goal,
+            method=lambda m, f, g: m.encoder.fuse(f, g),
+        )
         n = pool.episode_id.shape[0]
         k_reset, k_loop = jax.random.split(key)
         state = jax.vmap(env.reset_to)(pool, jax.random.split(k_reset, n))
@@ -102,8 +114,9 @@ def _stream_runner(agent_cfg, env_cfg, lower_fov: bool, steps: int, severity: in
             else:
                 rgb_hat = image(k_img, obs["rgb"], state.pipeline_state.episode.scene.scene_id, index)
             r, r_hat = encode(obs["rgb"], obs["goal"]), encode(rgb_hat, obs["goal"])
-            carry, (logits, _) = agent.apply({"params": params}, carry, r, jnp.zeros((n,), bool), None, None,
-                                             method=agent._core_step)
+            carry, (logits, _) = agent.apply(
+                {"params": params}, carry, r, jnp.zeros((n,), bool), None, None, method=agent._core_step
+            )
             state = jax.vmap(env.step)(state, jax.random.categorical(k_act, logits))
             return (state, carry, ended | (state.done > 0)), {"r": r, "r_hat": r_hat, "alive": ~ended}
 

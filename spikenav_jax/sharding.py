@@ -11,6 +11,7 @@ reassociation. In a group of processes (`distributed`) the mesh spans every proc
 devices and each process supplies its own shards. The replay ring of the imitation
 recipe (`ppo.Replay`) is replicated, not split.
 """
+
 from __future__ import annotations
 
 import jax
@@ -38,12 +39,16 @@ def place(state, mesh_: Mesh):
     num_envs = state.first.shape[0]
     if num_envs % n:
         from envs.config import ConfigError
+
         raise ConfigError(f"num_envs ({num_envs}) must be a multiple of the device count ({n})")
     split, whole = NamedSharding(mesh_, P("data")), NamedSharding(mesh_, P())
     per_agent = lambda tree: jax.tree.map(lambda x: _put(x, split), tree)
     return jax.tree.map(lambda x: _put(x, whole), state).replace(
-        env_state=per_agent(state.env_state), carry=per_agent(state.carry),
-        first=per_agent(state.first), ep_return=per_agent(state.ep_return))
+        env_state=per_agent(state.env_state),
+        carry=per_agent(state.carry),
+        first=per_agent(state.first),
+        ep_return=per_agent(state.ep_return),
+    )
 
 
 def replicate(tree, mesh_: Mesh):
@@ -60,6 +65,7 @@ def place_grid(state, mesh_: Mesh):
     points = state.update.shape[0]
     if points % n:
         from envs.config import ConfigError
+
         raise ConfigError(f"the grid's {points} points must be a multiple of the device count ({n})")
     split = NamedSharding(mesh_, P("data"))
     return jax.tree.map(lambda x: _put(x, split), state)

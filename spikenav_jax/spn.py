@@ -15,6 +15,7 @@ threshold; None: the equations as written) bounds it below, so h_t lies in
 [-floor * threshold, threshold). The bound is 1-Lipschitz and spikes are judged on v_t,
 so Proposition 1's budget (`robustness.py`) holds unchanged.
 """
+
 from __future__ import annotations
 
 import flax.linen as nn
@@ -24,9 +25,17 @@ import jax.numpy as jnp
 from spikenav_jax import neurons
 
 
-def spn_cell(w_r: jax.Array, w_h: jax.Array, r_t: jax.Array, u_prev: jax.Array, leak, threshold,
-             kind: str = "atan", alpha: float = 2.0,
-             floor: float | None = None) -> tuple[jax.Array, jax.Array, jax.Array]:
+def spn_cell(
+    w_r: jax.Array,
+    w_h: jax.Array,
+    r_t: jax.Array,
+    u_prev: jax.Array,
+    leak,
+    threshold,
+    kind: str = "atan",
+    alpha: float = 2.0,
+    floor: float | None = None,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
     """One SPN step. w_r (D_in, N), w_h (N, N), r_t (..., D_in), u_prev (..., N); `floor`
     in units of the threshold (None: unbounded below).
 
@@ -49,8 +58,7 @@ class SPN(nn.Module):
     def __call__(self, u_prev: jax.Array, r_t: jax.Array, leak, threshold):
         w_r = self.param("w_r", nn.initializers.lecun_normal(), (r_t.shape[-1], self.hidden))
         w_h = self.param("w_h", nn.initializers.orthogonal(scale=0.5), (self.hidden, self.hidden))
-        v, s, u = spn_cell(w_r, w_h, r_t, u_prev, leak, threshold, self.surrogate, self.alpha,
-                           self.floor)
+        v, s, u = spn_cell(w_r, w_h, r_t, u_prev, leak, threshold, self.surrogate, self.alpha, self.floor)
         self.sow("intermediates", "spike_rate", s.mean(-1))  # (...,): read by PPO's logs
         # the largest |u|: what ran away before the floor (and still can without one)
         self.sow("intermediates", "membrane_max", jnp.abs(u).max(-1))

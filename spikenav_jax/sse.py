@@ -13,6 +13,7 @@ the very end by averaging the last conv's output over T (a rate readout), so r i
 real-valued like the ANN's. The ANN encoder uses ReLUs (compressor conv-ReLU-conv-ReLU,
 fusion conv-ReLU-conv), exactly RobustNav's.
 """
+
 from __future__ import annotations
 
 import flax.linen as nn
@@ -66,8 +67,9 @@ class Encoder(nn.Module):
         if self.blind:
             return
         if self.spiking:
-            self.backbone = backbones.SpikingResNet(c.backbone, c.time_steps, c.backbone_leak,
-                                                    c.backbone_threshold, c.surrogate, c.alpha)
+            self.backbone = backbones.SpikingResNet(
+                c.backbone, c.time_steps, c.backbone_leak, c.backbone_threshold, c.surrogate, c.alpha
+            )
         else:
             self.backbone = backbones.ResNet(c.backbone)
         # 1x1 convolutions as per-position Dense layers: the same map, and XLA's CPU dot is

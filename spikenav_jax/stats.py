@@ -12,6 +12,7 @@ values and is (0, 0) whenever none is drawn). Means of continuous scores, ratios
 means and paired differences keep the percentile bootstrap, episodes (rows) resampled
 jointly so that conditions measured on the same episodes stay paired.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -31,8 +32,7 @@ def count_successes(flags: np.ndarray) -> int:
     is not a count of independent trials and is refused (ValueError)."""
     f = np.asarray(flags)
     if f.ndim != 1 or not np.isin(f, (0, 1)).all():
-        raise ValueError(f"expected (E,) 0/1 success flags, got shape {f.shape} with values "
-                         f"{np.unique(f)[:5]}")
+        raise ValueError(f"expected (E,) 0/1 success flags, got shape {f.shape} with values {np.unique(f)[:5]}")
     return int(np.count_nonzero(f))
 
 
@@ -101,8 +101,9 @@ class RatioCI(NamedTuple):
     dropped: float
 
 
-def ratio_ci(numerator: np.ndarray, denominator: np.ndarray, resamples: int, level: float = 0.95,
-             seed: int = 0) -> RatioCI:
+def ratio_ci(
+    numerator: np.ndarray, denominator: np.ndarray, resamples: int, level: float = 0.95, seed: int = 0
+) -> RatioCI:
     """Percentile bootstrap CI of mean(numerator) / mean(denominator), the episodes (rows)
     resampled jointly; either may be (E,) or (E, K) (then its mean over the K columns).
 
@@ -135,5 +136,9 @@ def paired_test(a: np.ndarray, b: np.ndarray, resamples: int, level: float = 0.9
     flips = np.random.default_rng(seed).choice([-1.0, 1.0], (resamples, len(d)))
     null = (flips * d).mean(1)
     p = (1 + np.sum(np.abs(null) >= abs(observed) - TIE_TOLERANCE)) / (resamples + 1)
-    return {"diff": float(observed), "diff_ci": bootstrap_ci(d, resamples, level, seed),
-            "p": float(p), "episodes": int(len(d))}
+    return {
+        "diff": float(observed),
+        "diff_ci": bootstrap_ci(d, resamples, level, seed),
+        "p": float(p),
+        "episodes": int(len(d)),
+    }

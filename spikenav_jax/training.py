@@ -9,6 +9,7 @@ training pool of each chunk (refreshed every `pool_every` chunks with fresh trai
 scenes) and every key follow from the update index alone, so a run resumed from a
 checkpoint ends bitwise equal to an uninterrupted one on the same machine.
 """
+
 from __future__ import annotations
 
 import functools
@@ -57,8 +58,18 @@ def schedule(num_updates: int, chunk: int, breaks: tuple[int, ...] = ()) -> list
     return [(u, min(chunk, end - u)) for start, end in zip(edges, edges[1:]) for u in range(start, end, chunk)]
 
 
-PPO_LOGS = ("reward", "loss", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "grad_norm",
-            "spike_rate", "membrane_max")
+PPO_LOGS = (
+    "reward",
+    "loss",
+    "policy_loss",
+    "value_loss",
+    "entropy",
+    "approx_kl",
+    "clip_frac",
+    "grad_norm",
+    "spike_rate",
+    "membrane_max",
+)
 IMITATION_LOGS = ("imitation_loss", "agreement", "rollout_agreement", "forcing", "imitation_weight")  # dagger's
 REACH_LOGS = ("reach_loss", "reach_accuracy", "reached_rate")  # the auxiliary head's (reached_rate: always)
 
@@ -70,10 +81,17 @@ def curve_rows(logs: dict, first_update: int, steps_per_update: int) -> list[dic
     for i in range(len(logs["loss"])):
         eps = float(logs["episodes"][i])
         ratio = lambda name: float(logs[name][i]) / eps if eps > 0 else None
-        rows.append({"update": first_update + i + 1, "steps": (first_update + i + 1) * steps_per_update,
-                     "episodes": int(eps), "success": ratio("success_sum"), "spl": ratio("spl_sum"),
-                     "return": ratio("return_sum"),
-                     **{k: float(logs[k][i]) for k in PPO_LOGS + IMITATION_LOGS + REACH_LOGS if k in logs}})
+        rows.append(
+            {
+                "update": first_update + i + 1,
+                "steps": (first_update + i + 1) * steps_per_update,
+                "episodes": int(eps),
+                "success": ratio("success_sum"),
+                "spl": ratio("spl_sum"),
+                "return": ratio("return_sum"),
+                **{k: float(logs[k][i]) for k in PPO_LOGS + IMITATION_LOGS + REACH_LOGS if k in logs},
+            }
+        )
     return rows
 
 
@@ -111,16 +129,30 @@ def summary_line(rows: list[dict], window: int = 10) -> str:
     line = f"reward/step {reward:+.4f}  SR {sr:.3f}  SPL {spl:.3f} ({eps} episodes)"
     mean = lambda k: np.mean([r[k] for r in last])
     if "agreement" in last[-1]:  # the imitation recipe: agreement with the expert (in the rollout, in the fit), p
-        line += (f"  agreement {mean('rollout_agreement'):.3f} (fit {mean('agreement'):.3f})"
-                 f"  forcing {last[-1]['forcing']:.2f}")
+        line += (
+            f"  agreement {mean('rollout_agreement'):.3f} (fit {mean('agreement'):.3f})"
+            f"  forcing {last[-1]['forcing']:.2f}"
+        )
     if "reach_accuracy" in last[-1]:  # the auxiliary head's balanced accuracy (in the fit)
         line += f"  reach {mean('reach_accuracy'):.3f}"
     return line
 
 
-def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, resume: bool = False,
-        fingerprint: str = "", pool_every: int = 0, log=print, leak=None, threshold=None,
-        stop_after: int | None = None, devices=None, milestone_every: int = 0) -> Result:
+def run(
+    algo: PPO,
+    frozen: dict,
+    seed: int = 0,
+    run_dir: Path | None = None,
+    resume: bool = False,
+    fingerprint: str = "",
+    pool_every: int = 0,
+    log=print,
+    leak=None,
+    threshold=None,
+    stop_after: int | None = None,
+    devices=None,
+    milestone_every: int = 0,
+) -> Result:
     """Trains to `algo.cfg.num_updates` updates. With `run_dir`, checkpoints every
     `checkpoint_every` chunks and at the end; `resume` continues from the newest
     complete checkpoint there. `stop_after` (tests) stops after that many chunks,
@@ -145,9 +177,15 @@ def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, res
         points = leak.shape[0]
     init = jax.jit(algo.grid_init if grid else algo.init)
     chunk = algo.grid_chunk if grid else algo.chunk
-    rows_of = (lambda logs, first: [curve_rows(jax.tree.map(lambda x: x[g], logs), first, c.steps_per_update)
-                                    for g in range(points)]) if grid else \
-        (lambda logs, first: curve_rows(logs, first, c.steps_per_update))
+    rows_of = (
+        (
+            lambda logs, first: [
+                curve_rows(jax.tree.map(lambda x: x[g], logs), first, c.steps_per_update) for g in range(points)
+            ]
+        )
+        if grid
+        else (lambda logs, first: curve_rows(logs, first, c.steps_per_update))
+    )
     pool0 = pool_for(algo.env_cfg, 0, pool_every)
     state = None
     curve: list[dict] = []
@@ -185,19 +223,23 @@ def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, res
             for g in np.nonzero(~_finite_points(new_state, logs))[0]:
                 if diverged[g] is None:
                     diverged[g] = first + 1
-                    log(f"grid point {g} (leak {float(leak[g]):g}, threshold {float(threshold[g]):g}) diverged "
-                        f"at update {first + 1}-{first + length}: kept at its last finite state; the others go on")
+                    log(
+                        f"grid point {g} (leak {float(leak[g]):g}, threshold {float(threshold[g]):g}) diverged "
+                        f"at update {first + 1}-{first + length}: kept at its last finite state; the others go on"
+                    )
             stopped = np.array([d is not None for d in diverged])
         if (grid and stopped.all()) or (not grid and not _finite(new_state, logs)):
-            raise TrainingDiverged(f"training diverged at update {first + 1}-{first + length}: NaN or Inf "
-                                   f"in the loss, the gradient norm or the parameters; the last good checkpoint is kept"
-                                   + (f" in {run_dir}/checkpoints" if run_dir else ""))
+            raise TrainingDiverged(
+                f"training diverged at update {first + 1}-{first + length}: NaN or Inf "
+                f"in the loss, the gradient norm or the parameters; the last good checkpoint is kept"
+                + (f" in {run_dir}/checkpoints" if run_dir else "")
+            )
         state = _keep(state, new_state, stopped) if grid and stopped.any() else new_state
         rows = rows_of(logs, first)
         if grid:  # a diverged point's curve ends where it diverged
             rows = [[] if stopped[g] else r for g, r in enumerate(rows)]
         wall = round(time.perf_counter() - t_start, 2)
-        for r in (sum(rows, []) if grid else rows):
+        for r in sum(rows, []) if grid else rows:
             r["wall_s"] = wall
         if grid:
             curve = [old + new for old, new in zip(curve, rows)]
@@ -208,18 +250,31 @@ def run(algo: PPO, frozen: dict, seed: int = 0, run_dir: Path | None = None, res
         done = first + length
         bar = "#" * int(20 * done / c.num_updates)
         speed = length * c.steps_per_update * (points if grid else 1) / dt
-        log(f"[{bar:<20}] update {done}/{c.num_updates}  steps {done * c.steps_per_update:,}"
+        log(
+            f"[{bar:<20}] update {done}/{c.num_updates}  steps {done * c.steps_per_update:,}"
             f"{f' x {points} points' if grid else ''}  {speed:,.0f} steps/s  "
-            f"{summary_line(sum(curve, []) if grid else curve)}")
+            f"{summary_line(sum(curve, []) if grid else curve)}"
+        )
         last = index == len(plan) - 1
         if run_dir is not None and milestone_every and not grid and ((index + 1) % milestone_every == 0 or last):
-            checkpoints.save_milestone(run_dir, state.params, {"update": done, "steps": done * c.steps_per_update,
-                                                               "wall_s": wall, "train_s": timings["train_s"]})
+            checkpoints.save_milestone(
+                run_dir,
+                state.params,
+                {"update": done, "steps": done * c.steps_per_update, "wall_s": wall, "train_s": timings["train_s"]},
+            )
         if run_dir is not None and ((index + 1) % c.checkpoint_every == 0 or last):
-            checkpoints.save(run_dir, state, {"fingerprint": fingerprint, "update": done, "curve": curve,
-                                              "train_s": timings["train_s"], "diverged": diverged})
+            checkpoints.save(
+                run_dir,
+                state,
+                {
+                    "fingerprint": fingerprint,
+                    "update": done,
+                    "curve": curve,
+                    "train_s": timings["train_s"],
+                    "diverged": diverged,
+                },
+            )
         if stop_after is not None and index + 1 >= stop_after:
             break
     timings["wall_s"] = time.perf_counter() - t_start
     return Result(state=state, curve=curve, timings=timings, resumed_from=resumed, diverged=diverged)
-

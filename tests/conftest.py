@@ -1,4 +1,5 @@
 """Shared, session-scoped fixtures: smoke configs and their compiled step functions."""
+
 from __future__ import annotations
 
 import os
@@ -59,6 +60,7 @@ def refused(main, argv, tmp_path, monkeypatch, capsys):
     import sys
 
     from experiments import cli
+
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(sys, "argv", ["cmd", *argv])
     with pytest.raises(SystemExit) as exit_:

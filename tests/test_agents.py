@@ -1,4 +1,5 @@
 """Neurons, the SPN and the five variants, against numpy and closed forms."""
+
 import math
 
 import jax
@@ -32,8 +33,15 @@ def test_spn_cell_matches_numpy(batch, floor):
     want = np_spn(w_r, w_h, rs, 0.7, 0.8, floor)
     u = jnp.zeros(batch + (5,))
     for r, (v_w, s_w, u_w) in zip(rs, want):
-        v, s, u = spn_cell(jnp.asarray(w_r, jnp.float32), jnp.asarray(w_h, jnp.float32),
-                           jnp.asarray(r, jnp.float32), u, 0.7, 0.8, floor=floor)
+        v, s, u = spn_cell(
+            jnp.asarray(w_r, jnp.float32),
+            jnp.asarray(w_h, jnp.float32),
+            jnp.asarray(r, jnp.float32),
+            u,
+            0.7,
+            0.8,
+            floor=floor,
+        )
         np.testing.assert_allclose(np.asarray(v), v_w, rtol=1e-4, atol=1e-5)
         np.testing.assert_array_equal(np.asarray(s), s_w)
         np.testing.assert_allclose(np.asarray(u), u_w, rtol=1e-4, atol=1e-5)
@@ -48,8 +56,9 @@ def test_an_adversarial_core_stays_bounded_over_a_long_episode():
     membrane overflows within the episode; with it every state of a 500-step episode lies
     in [-floor theta, theta)."""
     n, threshold, floor = 8, 0.8, 1.0
-    w_h = 1.2 * jnp.asarray(np.linalg.qr(np.random.default_rng(0).normal(size=(n, n)))[0] * 0.3
-                            + np.eye(n) * 0.7, jnp.float32)
+    w_h = 1.2 * jnp.asarray(
+        np.linalg.qr(np.random.default_rng(0).normal(size=(n, n)))[0] * 0.3 + np.eye(n) * 0.7, jnp.float32
+    )
     w_r = -jnp.ones((3, n))
     rs = jnp.ones((500, 3)) * 0.4
 
@@ -57,6 +66,7 @@ def test_an_adversarial_core_stays_bounded_over_a_long_episode():
         def step(u, r):
             _, s, u = spn_cell(w_r, w_h, r, u, 0.5, threshold, floor=fl)
             return u, u
+
         return np.asarray(jax.lax.scan(step, jnp.zeros(n), rs)[1])
 
     free, bounded = run(None), run(floor)
@@ -135,8 +145,7 @@ def test_gradients_through_the_spn_are_bptt_with_the_surrogate(kind, alpha, floo
     for t in reversed(range(len(rs))):
         kept = np.maximum(vs[t], low)
         ds = a[t] - du * kept  # the spikes' own weight, and u = max(v, floor) (1 - s) through s
-        dv = (ds * surrogate_closed_form(kind, alpha, vs[t] - threshold)
-              + du * (1 - ss[t]) * (vs[t] > low))
+        dv = ds * surrogate_closed_form(kind, alpha, vs[t] - threshold) + du * (1 - ss[t]) * (vs[t] > low)
         want_r += rs[t].astype(float).T @ dv
         want_h += us[t].T @ dv
         du = leak * dv + dv @ w_h64.T  # v_t = leak u_{t-1} + r_t w_r + u_{t-1} w_h
@@ -186,8 +195,9 @@ def test_output_shapes_of_every_variant(built, model, task):
     else:
         assert feats.shape == (2, 7, 7, cfg.backbone.out_channels)
     goal = jnp.array([3, 7]) if task == "objectnav" else jnp.array([[1.0, 0.3], [2.0, -1.0]])
-    carry, (logits, value) = agent.apply(params, agents.initial_carry(cfg, 2), feats, goal,
-                                         jnp.zeros(2, bool), method=agent.step)
+    carry, (logits, value) = agent.apply(
+        params, agents.initial_carry(cfg, 2), feats, goal, jnp.zeros(2, bool), method=agent.step
+    )
     assert logits.shape == (2, cfg.num_actions) and value.shape == (2,)
     assert all(c.shape == (2, cfg.hidden) for c in jax.tree.leaves(carry))
 
@@ -214,8 +224,7 @@ def test_unroll_equals_stepping(built):
     seq = jnp.stack([feats, feats[:, ::-1], feats])  # (L=3, T, B, ...)
     goals = jnp.array([[1, 2]] * 3)
     resets = jnp.array([[True, True], [False, True], [False, False]])
-    carry, (logits, values) = agent.apply(params, agents.initial_carry(cfg, 2), seq, goals, resets,
-                                          method=agent.unroll)
+    carry, (logits, values) = agent.apply(params, agents.initial_carry(cfg, 2), seq, goals, resets, method=agent.unroll)
     c = agents.initial_carry(cfg, 2)
     for t in range(3):
         c, (lg, v) = agent.apply(params, c, seq[t], goals[t], resets[t], method=agent.step)

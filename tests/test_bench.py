@@ -1,5 +1,6 @@
 """The planning benchmark's report at smoke: its fields, and its figures against a direct
 compile and against its own arithmetic (speeds are never asserted)."""
+
 import argparse
 
 import pytest
@@ -21,8 +22,9 @@ def test_the_plan_reports_memory_fit_and_hours_for_each_recipe(report):
     for row in report["updates"].values():
         small, large = (row["compiles"][n] for n in ("2", "4"))
         assert 0 < small["total_mb"] < large["total_mb"]  # more agents, more memory
-        assert small["total_mb"] == pytest.approx(small["argument_mb"] + small["output_mb"] - small["alias_mb"]
-                                                  + small["temp_mb"])
+        assert small["total_mb"] == pytest.approx(
+            small["argument_mb"] + small["output_mb"] - small["alias_mb"] + small["temp_mb"]
+        )
         # the line through the two compiles
         assert row["fixed_mb"] + 2 * row["per_agent_mb"] == pytest.approx(small["total_mb"])
         assert row["fixed_mb"] + 4 * row["per_agent_mb"] == pytest.approx(large["total_mb"])
@@ -33,7 +35,8 @@ def test_the_plan_reports_memory_fit_and_hours_for_each_recipe(report):
         assert hours["fp32"] > hours["tf32"] > hours["bf16"] > 0  # faster peaks, fewer hours
         # hours = steps x FLOP a step / peak
         assert hours["fp32"] == pytest.approx(
-            row["total_steps"] * row["flop_per_env_step"] / (plan.H100_PEAK_TFLOPS["fp32"] * 1e12) / 3600, rel=1e-6)
+            row["total_steps"] * row["flop_per_env_step"] / (plan.H100_PEAK_TFLOPS["fp32"] * 1e12) / 3600, rel=1e-6
+        )
     assert [r["batch"] for r in report["env"]] == [8] and report["env"][0]["total_mb"] > 0
 
 
@@ -44,8 +47,9 @@ def test_the_plans_memory_is_a_direct_compiles(report):
     p_cfg = ppo.resolve("smoke", "pointnav", recipe="ppo", num_envs=2, minibatches=2)
     compiled, _ = plan.compile_update(e_cfg, a_cfg, p_cfg)
     mem = compiled.memory_analysis()
-    want = (mem.argument_size_in_bytes + mem.output_size_in_bytes - mem.alias_size_in_bytes
-            + mem.temp_size_in_bytes) / 2**20
+    want = (
+        mem.argument_size_in_bytes + mem.output_size_in_bytes - mem.alias_size_in_bytes + mem.temp_size_in_bytes
+    ) / 2**20
     assert report["updates"]["ppo"]["compiles"]["2"]["total_mb"] == pytest.approx(want)
 
 
@@ -53,6 +57,7 @@ def test_the_device_check_reports_each_part():
     """The device check at smoke on this CPU: every env setting and batch, both encoders,
     an update per recipe whose speed is its own steps over its own time."""
     from experiments.bench import device
+
     args = argparse.Namespace(task="pointnav", batches=[4, 8], steps=2, seconds=0.05)
     out = device.run(args, "smoke")
     assert [(r["setting"], r["batch"]) for r in out["env"]] == [(s, b) for s in ("rgbd_64", "rgb_224") for b in (4, 8)]

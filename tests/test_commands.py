@@ -1,4 +1,5 @@
 """The commands: they run at the smoke preset, write what they say, refuse bad input."""
+
 import json
 import subprocess
 import sys
@@ -9,20 +10,31 @@ from tests.conftest import refused, with_xla_flag
 
 
 def run(*args, cwd, env=None):
-    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, cwd=cwd,
-                          timeout=600, env=env)
+    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, cwd=cwd, timeout=600, env=env)
 
 
 @pytest.fixture(scope="module")
 def root():
     from pathlib import Path
+
     return Path(__file__).resolve().parents[1]
 
 
 def test_show_env_writes_its_pictures(root, tmp_path):
     out = tmp_path / "show"
-    r = run("experiments.show_env", "--preset", "smoke", "--task", "pointnav", "--seed", "1",
-            "--out", str(out), "--json", cwd=root)
+    r = run(
+        "experiments.show_env",
+        "--preset",
+        "smoke",
+        "--task",
+        "pointnav",
+        "--seed",
+        "1",
+        "--out",
+        str(out),
+        "--json",
+        cwd=root,
+    )
     assert r.returncode == 0, r.stderr
     assert r.stdout.splitlines()[0].startswith("preset: smoke")
     results = json.loads(r.stdout.strip().splitlines()[-1])
@@ -33,18 +45,20 @@ def test_show_env_writes_its_pictures(root, tmp_path):
 
 
 def test_show_corruptions_writes_the_grid(root, tmp_path):
-    r = run("experiments.show_corruptions", "--preset", "smoke", "--size", "32", "--out",
-            str(tmp_path), cwd=root)
+    r = run("experiments.show_corruptions", "--preset", "smoke", "--size", "32", "--out", str(tmp_path), cwd=root)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "grid.png").exists()
 
 
-@pytest.mark.parametrize("args, words", [
-    (("experiments.show_env", "--preset", "laptop"), "--preset: invalid choice"),
-    (("experiments.show_env", "--preset", "smoke", "--steps", "0"), "--steps must be >= 1"),
-    (("experiments.show_corruptions", "--preset", "smoke", "--size", "4"), "--size must be >= 16"),
-    (("experiments.bench", "env", "--batches", "0"), "--batches and --steps must be >= 1"),
-])
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (("experiments.show_env", "--preset", "laptop"), "--preset: invalid choice"),
+        (("experiments.show_env", "--preset", "smoke", "--steps", "0"), "--steps must be >= 1"),
+        (("experiments.show_corruptions", "--preset", "smoke", "--size", "4"), "--size must be >= 16"),
+        (("experiments.bench", "env", "--batches", "0"), "--batches and --steps must be >= 1"),
+    ],
+)
 def test_bad_input_exits_2_with_one_line(root, tmp_path, args, words):
     r = run(*args, "--out", str(tmp_path / "x"), cwd=root) if "bench" not in args[0] else run(*args, cwd=root)
     assert r.returncode == 2
@@ -54,34 +68,55 @@ def test_bad_input_exits_2_with_one_line(root, tmp_path, args, words):
 
 
 def test_bench_refuses_a_batch_the_devices_cannot_split_before_timing_any(root):
-    r = run("experiments.bench", "env", "--preset", "smoke", "--batches", "2", "3", cwd=root,
-            env=with_xla_flag("--xla_force_host_platform_device_count=2"))
+    r = run(
+        "experiments.bench",
+        "env",
+        "--preset",
+        "smoke",
+        "--batches",
+        "2",
+        "3",
+        cwd=root,
+        env=with_xla_flag("--xla_force_host_platform_device_count=2"),
+    )
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert lines == ["error: --batches: 3 is not divisible by 2 devices"], r.stderr
     assert "steps/s" not in r.stdout  # refused before batch 2 was timed
 
 
-@pytest.mark.parametrize("args, words", [
-    (("--steps", "0"), "--steps must be an integer >= 1"),
-    (("--num-envs", "3"), "minibatches must be a divisor of num_envs (3)"),
-    (("--leak", "1.5"), "leak must be in (0, 1)"),
-    (("--threshold", "0"), "threshold must be > 0"),
-    (("--model", "transformer"), "--model: invalid choice"),
-    (("--ppo", "lr"), "--ppo takes NAME=VALUE with NAME one of"),
-    (("--ppo", "gamma_=0.9"), "--ppo takes NAME=VALUE with NAME one of"),
-    (("--ppo", "reach_coef=lots"), "--ppo reach_coef must be a float, got 'lots'"),
-    (("--ppo", "flip=maybe"), "--ppo flip must be a bool"),
-    (("--ppo", "reach_coef=-1"), "reach_coef must be >= 0"),
-    (("--num-processes", "2"), "--num-processes and --process-id go with --coordinator"),
-    (("--coordinator", "localhost", "--num-processes", "2", "--process-id", "0"), "--coordinator must be HOST:PORT"),
-    (("--coordinator", "localhost:1", "--num-processes", "2"), "needs --num-processes N and --process-id I"),
-    (("--coordinator", "localhost:1", "--num-processes", "2", "--process-id", "2"), "--process-id must be in [0,"),
-])
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (("--steps", "0"), "--steps must be an integer >= 1"),
+        (("--num-envs", "3"), "minibatches must be a divisor of num_envs (3)"),
+        (("--leak", "1.5"), "leak must be in (0, 1)"),
+        (("--threshold", "0"), "threshold must be > 0"),
+        (("--model", "transformer"), "--model: invalid choice"),
+        (("--ppo", "lr"), "--ppo takes NAME=VALUE with NAME one of"),
+        (("--ppo", "gamma_=0.9"), "--ppo takes NAME=VALUE with NAME one of"),
+        (("--ppo", "reach_coef=lots"), "--ppo reach_coef must be a float, got 'lots'"),
+        (("--ppo", "flip=maybe"), "--ppo flip must be a bool"),
+        (("--ppo", "reach_coef=-1"), "reach_coef must be >= 0"),
+        (("--num-processes", "2"), "--num-processes and --process-id go with --coordinator"),
+        (
+            ("--coordinator", "localhost", "--num-processes", "2", "--process-id", "0"),
+            "--coordinator must be HOST:PORT",
+        ),
+        (("--coordinator", "localhost:1", "--num-processes", "2"), "needs --num-processes N and --process-id I"),
+        (("--coordinator", "localhost:1", "--num-processes", "2", "--process-id", "2"), "--process-id must be in [0,"),
+    ],
+)
 def test_navigation_bad_input_exits_2_with_one_line(tmp_path, monkeypatch, capsys, args, words):
     from experiments import navigation
-    code, lines = refused(lambda: navigation.main("objectnav", ""), ["--preset", "smoke", *args, "--out", "x"],
-                          tmp_path, monkeypatch, capsys)
+
+    code, lines = refused(
+        lambda: navigation.main("objectnav", ""),
+        ["--preset", "smoke", *args, "--out", "x"],
+        tmp_path,
+        monkeypatch,
+        capsys,
+    )
     assert code == 2 and len(lines) == 1 and words in lines[0], lines
     assert not (tmp_path / "x").exists() and not (tmp_path / "runs").exists()
 
@@ -90,6 +125,7 @@ def test_the_results_document_is_what_the_kept_runs_give(root):
     """docs/results.md's generated part equals `experiments.report` on the committed
     results/ (regenerate it after keeping a run)."""
     from experiments import keep, report
+
     doc = (root / report.DOCUMENT).read_text()
     assert report.BEGIN in doc
     assert report.splice(doc, report.generate(root / keep.ROOT)) == doc

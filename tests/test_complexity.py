@@ -1,5 +1,6 @@
 """The effective-operations convention against hand counts, and its two entry points
 (the complexity command's inventory, the chip command's accounting) against each other."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -115,7 +116,7 @@ def test_dense_macs_by_hand(smoke):
     assert by_name(rows_s, "encoder/backbone/layer1_0/conv1")["dense_macs"] == cfg_s.time_steps * ann_b
     # the SPN's two products
     assert by_name(rows_s, "core/w_r")["dense_macs"] == cfg_s.d_in * cfg_s.hidden
-    assert by_name(rows_s, "core/w_h")["dense_macs"] == cfg_s.hidden ** 2
+    assert by_name(rows_s, "core/w_h")["dense_macs"] == cfg_s.hidden**2
 
 
 def test_only_the_spiking_encoder_counts_accumulates(smoke):

@@ -1,4 +1,5 @@
 """Each corruption against an independent numpy/scipy implementation of its formula."""
+
 import colorsys
 
 import jax
@@ -29,8 +30,9 @@ def test_speckle_variance_law():
     flat = jnp.full((64, 64, 3), 64, jnp.uint8)  # x = 0.25: clipping negligible
     x = 64 / 255
     for s in (1, 2, 3, 4):
-        out = np.concatenate([f01(C.corrupt("speckle_noise", jax.random.PRNGKey(k), flat, s)).ravel()
-                              for k in range(4)])
+        out = np.concatenate(
+            [f01(C.corrupt("speckle_noise", jax.random.PRNGKey(k), flat, s)).ravel() for k in range(4)]
+        )
         c = C.SPECKLE_C[s - 1]
         assert out.mean() == pytest.approx(x - 0.5 / 255, abs=0.004)  # uint8 truncation
         assert out.std() == pytest.approx(x * c, rel=0.04)
@@ -49,7 +51,7 @@ def test_noise_generator_is_uniform_independent_and_keyed():
     assert abs(z.mean()) < bound and abs(z.var() - 1) < 0.01
     assert np.mean(np.abs(z) > 2) == pytest.approx(0.0455, abs=0.002)  # normal tails
     assert abs(np.corrcoef(z[:-1], z[1:])[0, 1]) < bound  # neighbours (pixels) independent
-    assert abs(np.corrcoef(z[: n // 2], z[n // 2:])[0, 1]) < bound  # a word's two halves
+    assert abs(np.corrcoef(z[: n // 2], z[n // 2 :])[0, 1]) < bound  # a word's two halves
     assert abs(np.corrcoef(z, other)[0, 1]) < bound  # two frames' keys
     np.testing.assert_array_equal(z, np.asarray(C.fast_normal(jax.random.PRNGKey(3), (n,))))
 
@@ -68,12 +70,14 @@ def binned(kernel, sy, sx, sub=64):
     """The kernel on observation pixels, by cutting each camera pixel into sub x sub
     sub-pixels and dropping each into the observation pixel that holds its centre (the
     footprint overlap, to 1/sub of a pixel)."""
+
     def binning(n, scale):
         t = (np.arange(n * sub) + 0.5) / sub - n / 2  # sub-pixel centres, camera px from the middle
         o = np.round(t * scale).astype(int)
         m = np.zeros((2 * np.abs(o).max() + 1, n))
         np.add.at(m, (o + np.abs(o).max(), np.repeat(np.arange(n), sub)), 1.0 / sub)
         return m
+
     return binning(kernel.shape[0], sy) @ kernel @ binning(kernel.shape[1], sx).T  # mass kept
 
 
@@ -96,17 +100,19 @@ def opencv_disk(radius, alias):
     disk = np.array([[float(x * x + y * y <= radius * radius) for x in lin] for y in lin])
     disk /= disk.sum()
     x = np.arange(ksize) - (ksize - 1) / 2
-    w = np.exp(-x**2 / (2 * alias**2))
+    w = np.exp(-(x**2) / (2 * alias**2))
     w /= w.sum()
     n, r = len(lin), ksize // 2
 
     def reflect101(i):
         return -i if i < 0 else (2 * (n - 1) - i if i > n - 1 else i)
 
-    rows = np.array([[sum(w[t] * disk[y, reflect101(c + t - r)] for t in range(ksize))
-                      for c in range(n)] for y in range(n)])
-    return np.array([[sum(w[t] * rows[reflect101(y + t - r), c] for t in range(ksize))
-                      for c in range(n)] for y in range(n)])
+    rows = np.array(
+        [[sum(w[t] * disk[y, reflect101(c + t - r)] for t in range(ksize)) for c in range(n)] for y in range(n)]
+    )
+    return np.array(
+        [[sum(w[t] * rows[reflect101(y + t - r), c] for t in range(ksize)) for c in range(n)] for y in range(n)]
+    )
 
 
 def test_defocus_kernel_is_the_originals_unnormalised_disk():
@@ -170,8 +176,7 @@ def test_large_kernels_by_row_fft_match_scipy(symmetry, mode, scipy_mode, rows):
     if symmetry == "both":
         k = k + k[:, ::-1]
     k /= k.sum()
-    want = np.stack([ndimage.correlate(x[..., c].astype(np.float64), k, mode=scipy_mode)
-                     for c in range(3)], -1)
+    want = np.stack([ndimage.correlate(x[..., c].astype(np.float64), k, mode=scipy_mode) for c in range(3)], -1)
     got = np.asarray(C._conv2d_rows_fft(jnp.asarray(x), k, mode))
     np.testing.assert_allclose(got, want, atol=2e-6)
 
@@ -179,8 +184,7 @@ def test_large_kernels_by_row_fft_match_scipy(symmetry, mode, scipy_mode, rows):
 @pytest.mark.parametrize("mode", ["reflect", "edge"])
 def test_pad_indices_fill_as_numpy_pads(mode):
     for size, r in ((10, 3), (5, 4), (224, 7)):
-        np.testing.assert_array_equal(C._pad_index(size, r, size + 2 * r, mode),
-                                      np.pad(np.arange(size), r, mode=mode))
+        np.testing.assert_array_equal(C._pad_index(size, r, size + 2 * r, mode), np.pad(np.arange(size), r, mode=mode))
 
 
 @pytest.mark.parametrize("mode", ["reflect", "edge"])
@@ -239,8 +243,9 @@ def test_mud_spatter_matches_numpy_for_a_given_layer(image):
     layer = np.asarray(C.liquid_layer(jax.random.PRNGKey(3), H, W, *C.SPATTER[4][:3]))
     _, _, _, thr, s2, _ = C.SPATTER[4]
     layer_t = np.where(layer < thr, 0, layer)
-    m = ndimage.gaussian_filter((layer_t > thr).astype(float), (s2 * H / 300, s2 * W / 400),
-                                mode="nearest", truncate=4.0)
+    m = ndimage.gaussian_filter(
+        (layer_t > thr).astype(float), (s2 * H / 300, s2 * W / 400), mode="nearest", truncate=4.0
+    )
     m = np.where(m < 0.8, 0, m)[..., None]
     want = f01(image) * (1 - m) + m * np.array(C.MUD_RGB)
     got = np.asarray(C.spatter_from_layer(jnp.asarray(f01(image), jnp.float32), jnp.asarray(layer), 5))
@@ -255,8 +260,9 @@ def test_spatter_layer_keeps_the_camera_statistics():
         g = np.exp(-0.5 * (np.arange(-int(4 * sigma + 0.5), int(4 * sigma + 0.5) + 1) / sigma) ** 2)
         g /= g.sum()
         want_std = scale * np.sum(g**2)
-        fields = np.stack([np.asarray(C.liquid_layer(jax.random.PRNGKey(k), 80, 80, loc, scale, sigma))
-                           for k in range(30)])
+        fields = np.stack(
+            [np.asarray(C.liquid_layer(jax.random.PRNGKey(k), 80, 80, loc, scale, sigma)) for k in range(30)]
+        )
         assert fields.mean() == pytest.approx(loc, abs=0.01)
         assert fields.std() == pytest.approx(want_std, rel=0.1)
 
@@ -288,8 +294,13 @@ def test_higher_severity_moves_further_from_clean(name, image):
         # severity 4 and 1.011 at 5) divided out; at 40x40 the blur of 4 and 5 differs
         # less than that brightening does
         mass = C._defocus_taps(H, W, s).sum() if name == "defocus_blur" else 1.0
-        return np.mean([np.abs(f01(C.corrupt(name, jax.random.PRNGKey(k), image, s, 3)) / mass - f01(image)).mean()
-                        for k in range(3)])
+        return np.mean(
+            [
+                np.abs(f01(C.corrupt(name, jax.random.PRNGKey(k), image, s, 3)) / mass - f01(image)).mean()
+                for k in range(3)
+            ]
+        )
+
     d = [dist(s) for s in C.SEVERITIES]
     if name == "spatter":  # two branches: water (1-3) and mud (4-5)
         assert d[0] <= d[1] <= d[2] and d[3] <= d[4] and d[4] > d[0]
@@ -307,8 +318,9 @@ def test_fixed_key_fixed_result_and_uint8(name, image):
     assert C.corrupt(name, jax.random.PRNGKey(5), batch, 3).shape == batch.shape
 
 
-@pytest.mark.parametrize("name, fft", [("speckle_noise", False), ("defocus_blur", False), ("defocus_blur", True),
-                                       ("spatter", False)])
+@pytest.mark.parametrize(
+    "name, fft", [("speckle_noise", False), ("defocus_blur", False), ("defocus_blur", True), ("spatter", False)]
+)
 def test_chunked_batches_equal_the_whole_batch(name, fft, image, monkeypatch):
     # large batches go through lax.map in chunks; here 2 frames a chunk, so 5 frames
     # make two chunks and a remainder, with leading axes (5,) and (1, 5); on the FFT
@@ -326,8 +338,10 @@ def test_chunked_batches_equal_the_whole_batch(name, fft, image, monkeypatch):
     # the same draws; XLA may round a fused sum differently in the two programs, which
     # can move a deterministic blur's output across a grey level (seen: 0.1% of pixels)
     tol = 1 if name == "defocus_blur" else 0
-    for got in (C.corrupt(name, jax.random.PRNGKey(2), frames, 2),
-                C.corrupt(name, jax.random.PRNGKey(2), frames[None], 2)[0]):
+    for got in (
+        C.corrupt(name, jax.random.PRNGKey(2), frames, 2),
+        C.corrupt(name, jax.random.PRNGKey(2), frames[None], 2)[0],
+    ):
         diff = np.abs(np.asarray(got, int) - whole)
         assert diff.max() <= tol and (diff > 0).mean() < 0.01
     assert len({f.tobytes() for f in whole}) == len(frames)  # each frame its own key

@@ -1,5 +1,6 @@
 """Two processes on this machine (CPU collectives over gloo) train one run: the result is
 the single process's, and a killed process fails the run with one line instead of a hang."""
+
 import os
 import signal
 import socket
@@ -44,8 +45,9 @@ def free_port() -> int:
 
 def start(args, cwd, **kw):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}
-    return subprocess.Popen([sys.executable, *args], cwd=cwd, env=env, text=True, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, **kw)
+    return subprocess.Popen(
+        [sys.executable, *args], cwd=cwd, env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw
+    )
 
 
 def test_two_processes_train_what_one_process_trains(tmp_path):
@@ -76,9 +78,24 @@ def test_a_killed_process_ends_the_run_with_one_line(tmp_path):
     """The main job as two processes; process 1 killed once training runs: process 0 exits
     with status 1 and says why on one line, within seconds rather than a timeout."""
     port = str(free_port())
-    cmd = lambda i: ["-u", "-m", "experiments.pointnav", "--preset", "smoke", "--steps", "20000", "--no-baselines",
-                     "--out", "run", "--coordinator", f"localhost:{port}", "--num-processes", "2",
-                     "--process-id", str(i)]
+    cmd = lambda i: [
+        "-u",
+        "-m",
+        "experiments.pointnav",
+        "--preset",
+        "smoke",
+        "--steps",
+        "20000",
+        "--no-baselines",
+        "--out",
+        "run",
+        "--coordinator",
+        f"localhost:{port}",
+        "--num-processes",
+        "2",
+        "--process-id",
+        str(i),
+    ]
     procs = [start(cmd(i), tmp_path) for i in range(2)]
     try:
         seen = []

@@ -1,6 +1,7 @@
 """Evaluation: scripted policies on a hand-drawn corridor give the SR and SPL worked out
 by hand; the summary's SR intervals are Wilson's and the paired "avg" row is the mean of
 the seven (the intervals themselves are tested in test_stats)."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -30,12 +31,15 @@ def corridor():
 
 
 # the goal is 1 m east of the start, facing east
-@pytest.mark.parametrize("actions, sr, spl", [
-    ([MOVE] * 4, 1.0, 1.0),                                  # straight there: SPL 1
-    ([MOVE] * 5 + [LEFT] * 6 + [MOVE], 1.0, 1.0 / 1.5),     # overshoot, turn back: p = 1.5 m
-    ([MOVE] * 5, 0.0, 0.0),                                  # 0.25 m past the goal: a failed End
-    ([MOVE] * 2, 0.0, 0.0),
-])
+@pytest.mark.parametrize(
+    "actions, sr, spl",
+    [
+        ([MOVE] * 4, 1.0, 1.0),  # straight there: SPL 1
+        ([MOVE] * 5 + [LEFT] * 6 + [MOVE], 1.0, 1.0 / 1.5),  # overshoot, turn back: p = 1.5 m
+        ([MOVE] * 5, 0.0, 0.0),  # 0.25 m past the goal: a failed End
+        ([MOVE] * 2, 0.0, 0.0),
+    ],
+)
 def test_scripted_policy_gives_the_hand_computed_sr_and_spl(corridor, actions, sr, spl):
     cfg, pool = corridor
     runs = evaluate.run_conditions(scripted(actions), cfg, pool, ("clean",), jax.random.PRNGKey(0))
@@ -55,15 +59,18 @@ def test_an_agent_that_never_ends_stops_at_the_eval_limit(corridor):
 
 def test_summary_avg_is_the_mean_of_the_seven_corruptions():
     rng = np.random.default_rng(2)
-    runs = {c: {"success": (rng.random(30) < p).astype(float), "spl": rng.random(30) * 0.5}
-            for c, p in zip(evaluate.CONDITIONS, np.linspace(0.2, 0.9, len(evaluate.CONDITIONS)))}
+    runs = {
+        c: {"success": (rng.random(30) < p).astype(float), "spl": rng.random(30) * 0.5}
+        for c, p in zip(evaluate.CONDITIONS, np.linspace(0.2, 0.9, len(evaluate.CONDITIONS)))
+    }
     table = evaluate.summarise(runs, 500)
     want = np.mean([table[c]["sr"] for c in corruptions.ALL])
     np.testing.assert_allclose(table["avg"]["sr"], want)
     lo, hi = table["avg"]["sr_ci"]
     assert lo <= want <= hi and hi - lo < table["clean"]["sr_ci"][1] - table["clean"]["sr_ci"][0]
-    np.testing.assert_allclose(table["avg"]["sr_ci"], stats.bootstrap_ci(
-        np.stack([runs[c]["success"] for c in corruptions.ALL], -1), 500))
+    np.testing.assert_allclose(
+        table["avg"]["sr_ci"], stats.bootstrap_ci(np.stack([runs[c]["success"] for c in corruptions.ALL], -1), 500)
+    )
     for c in evaluate.CONDITIONS:  # each condition's SR: Wilson on its count; SPL: bootstrap
         k, n = int(runs[c]["success"].sum()), len(runs[c]["success"])
         assert table[c]["sr_ci"] == stats.proportion_ci(k, n) and table[c]["episodes"] == n

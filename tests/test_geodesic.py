@@ -1,5 +1,6 @@
 """Geodesic fields against a plain-Python Dijkstra over any-angle moves, and against
 Euclidean distances in the open and around a corner."""
+
 import heapq
 import math
 
@@ -10,9 +11,14 @@ from envs import geodesic, scene
 
 # Every offset up to 4 sub-cells whose direction is one of the field's 40: written out
 # here, not taken from the module, so that a changed move set fails the test.
-OFFSETS = [(dy, dx) for dy in range(-4, 5) for dx in range(-4, 5)
-           if (dy or dx) and math.gcd(dy, dx) == 1 and
-           sorted((abs(dy), abs(dx))) in ([0, 1], [1, 1], [1, 2], [1, 3], [1, 4], [2, 3])]
+OFFSETS = [
+    (dy, dx)
+    for dy in range(-4, 5)
+    for dx in range(-4, 5)
+    if (dy or dx)
+    and math.gcd(dy, dx) == 1
+    and sorted((abs(dy), abs(dx))) in ([0, 1], [1, 1], [1, 2], [1, 3], [1, 4], [2, 3])
+]
 
 
 def touched(dy, dx, samples=997):
@@ -149,4 +155,5 @@ def test_scene_free_space_is_one_component(pointnav):
 
 def jax_tree_take(tree, i):
     import jax
+
     return jax.tree.map(lambda x: np.asarray(x[i]), tree)

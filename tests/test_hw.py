@@ -1,6 +1,7 @@
 """The chip model: hand-counted inventories, exact activity, the cost model's laws, the
 calibration on the paper's measurement, its energy per operation and sensitivity (hand-
 computed on tiny cores), and the command."""
+
 import dataclasses
 import json
 import re
@@ -28,8 +29,10 @@ def tiny_net(params, x):
 @pytest.fixture(scope="module")
 def tiny():
     rng = np.random.default_rng(0)
-    params = {"k": jnp.asarray(rng.normal(size=(3, 3, 1, 4)), jnp.float32),
-              "w": jnp.asarray(rng.normal(size=(144, 5)), jnp.float32)}
+    params = {
+        "k": jnp.asarray(rng.normal(size=(3, 3, 1, 4)), jnp.float32),
+        "w": jnp.asarray(rng.normal(size=(144, 5)), jnp.float32),
+    }
     x = (rng.random((2, 6, 6, 1)) < 0.3).astype(np.float32)  # a hand-built spike input
     return params, jnp.asarray(x)
 
@@ -39,8 +42,9 @@ def test_inventory_of_a_tiny_net_matches_hand_counts(tiny):
     layers = graph.inventory(tiny_net, params, x)
     conv, neuron, dense = [l for l in layers if l.kind in ("conv", "neuron", "matmul")]
     assert conv.macs == 2 * 6 * 6 * 4 * 9 and conv.weight_shape == (3, 3, 1, 4)
-    conv_only = lambda k, x: jax.lax.conv_general_dilated(x, k, (1, 1), "SAME",
-                                                          dimension_numbers=("NHWC", "HWIO", "NHWC"))
+    conv_only = lambda k, x: jax.lax.conv_general_dilated(
+        x, k, (1, 1), "SAME", dimension_numbers=("NHWC", "HWIO", "NHWC")
+    )
     (c,) = graph.inventory(conv_only, params["k"], x)
     assert 2 * c.valid_macs == graph.xla_flops(conv_only, params["k"], x)  # XLA skips padding taps
     assert c.valid_macs == 2 * 4 * (4 * 3 + 2 * 2) ** 2  # per side: 4 rows see 3 taps, 2 see 2
@@ -71,8 +75,21 @@ def test_a_scans_length_multiplies_its_counts():
     assert mm.count == 5 and mm.macs == 5 * 2 * 3 * 4 and mm.inputs == 5 * 6
 
 
-STATIC = ("name", "kind", "in_shape", "out_shape", "weight_shape", "count", "macs", "valid_macs", "inputs",
-          "outputs", "weight_bytes", "in_bytes", "out_bytes")
+STATIC = (
+    "name",
+    "kind",
+    "in_shape",
+    "out_shape",
+    "weight_shape",
+    "count",
+    "macs",
+    "valid_macs",
+    "inputs",
+    "outputs",
+    "weight_bytes",
+    "in_bytes",
+    "out_bytes",
+)
 
 
 def test_a_shapes_only_walk_gives_the_same_static_counts(tiny):
@@ -96,6 +113,7 @@ def test_a_shapes_only_walk_gives_the_same_static_counts(tiny):
 def test_dense_flops_agree_with_xla_on_the_smoke_sse():
     from experiments.chip import sse_fn
     from spikenav_jax import agents, config
+
     cfg = config.resolve("spikingnav", "objectnav", "smoke")
     v = agents.init_params(cfg, jax.random.PRNGKey(0))
     rgb, goal = agents.dummy_inputs(cfg, 2)
@@ -108,8 +126,20 @@ def test_dense_flops_agree_with_xla_on_the_smoke_sse():
 
 def layer(macs, rate, binary=True, size=1000):
     inputs = size
-    return graph.Layer("l", "conv", (size,), (size,), count=1, macs=macs, inputs=inputs, nonzero=rate * inputs,
-                       binary=binary, weight_bytes=4 * 9 * 64, in_bytes=4 * size, out_bytes=4 * size)
+    return graph.Layer(
+        "l",
+        "conv",
+        (size,),
+        (size,),
+        count=1,
+        macs=macs,
+        inputs=inputs,
+        nonzero=rate * inputs,
+        binary=binary,
+        weight_bytes=4 * 9 * 64,
+        in_bytes=4 * size,
+        out_bytes=4 * size,
+    )
 
 
 def test_cycles_grow_with_size_and_event_cycles_with_spike_rate():
@@ -124,9 +154,19 @@ def test_cycles_grow_with_size_and_event_cycles_with_spike_rate():
 
 # 1 V at 1 GHz: a cycle at 100 mA is 100 pJ; 4 lanes at half their peak: a lane-op is 0.5
 # cycles; 8 B/cycle streaming at half the compute current: 50 pJ a cycle
-TINY = core.CoreConfig(frequency_hz=1e9, voltage_v=1.0, lanes=4, efficiency=0.5, bandwidth_bytes_per_cycle=8.0,
-                       layer_overhead_cycles=0.0, neuron_ops=4.0, event_decode_cycles=2.0, bytes_per_value=4.0,
-                       i_compute_ma=100.0, memory_current_ratio=0.5)
+TINY = core.CoreConfig(
+    frequency_hz=1e9,
+    voltage_v=1.0,
+    lanes=4,
+    efficiency=0.5,
+    bandwidth_bytes_per_cycle=8.0,
+    layer_overhead_cycles=0.0,
+    neuron_ops=4.0,
+    event_decode_cycles=2.0,
+    bytes_per_value=4.0,
+    i_compute_ma=100.0,
+    memory_current_ratio=0.5,
+)
 
 
 def test_energy_per_op_of_a_tiny_core_matches_hand_counts():
@@ -137,8 +177,9 @@ def test_energy_per_op_of_a_tiny_core_matches_hand_counts():
     assert e["neuron_update_pj"] == pytest.approx(4 * 50.0 + 50.0 * 8 / 8)  # 4 lane-ops + 8 B streamed
     # all-in over a graph: a conv (800 MACs, 100 inputs of which 25 spikes, no weights) and
     # its neurons (100 updates)
-    conv = graph.Layer("c", "conv", (100,), (100,), count=1, macs=800, inputs=100, nonzero=25, binary=True,
-                       in_bytes=400, out_bytes=400)
+    conv = graph.Layer(
+        "c", "conv", (100,), (100,), count=1, macs=800, inputs=100, nonzero=25, binary=True, in_bytes=400, out_bytes=400
+    )
     neu = graph.Layer("n", "neuron", (100,), (100,), count=1, macs=100, inputs=100, in_bytes=400, out_bytes=400)
     dense = core.workload_op_energy([conv, neu], TINY, "dense", 1)
     assert dense["per_synaptic_op_pj"] == pytest.approx((400 * 100 + 100 * 50) / 800)  # 400 compute, 100 memory cycles
@@ -162,8 +203,11 @@ def test_sensitivity_moves_by_the_hand_computed_factor():
     # compute-bound: 200 spikes x 1000 fan-out = 2e5 lane-ops, 1e5 cycles; 838 memory cycles
     work = [[layer(1e6, 0.2)]]
     compute, memory = 2e5 / (4 * 0.5), (4 * 9 * 64 + 200 * 2 + 4000) / 8
-    varied = (sensitivity.Assumption("lanes", 2, 8, ""), sensitivity.Assumption("bandwidth_bytes_per_cycle", 4, 16, ""),
-              sensitivity.Assumption("event_decode_cycles", 0, 2, ""))
+    varied = (
+        sensitivity.Assumption("lanes", 2, 8, ""),
+        sensitivity.Assumption("bandwidth_bytes_per_cycle", 4, 16, ""),
+        sensitivity.Assumption("event_decode_cycles", 0, 2, ""),
+    )
     held = {r["assumption"]: r for r in sensitivity.table(c, work, 1, varied)}
     assert held["lanes"]["nominal_cycles"] == pytest.approx(compute)
     assert held["lanes"]["high_cycles_ratio"] == pytest.approx(0.5)  # twice the lanes, half the cycles
@@ -187,6 +231,7 @@ def test_sensitivity_moves_by_the_hand_computed_factor():
 
 def test_calibration_reproduces_the_paper_cycles_and_current():
     from experiments.chip import calibrated_core
+
     fitted, info = calibrated_core(log=lambda *_: None)
     p = core.PAPER
     got = info["paper_preset_dense"]
@@ -195,16 +240,36 @@ def test_calibration_reproduces_the_paper_cycles_and_current():
     # the energy (cycles / f x V x I of these two) then matches by construction: not tested
     assert "implied by construction" in info["energy"]
     assert 0 < fitted.efficiency <= 1
-    changed = {f.name for f in dataclasses.fields(core.CoreConfig)
-               if getattr(fitted, f.name) != getattr(core.PRESETS["thruster_v2"], f.name)}
+    changed = {
+        f.name
+        for f in dataclasses.fields(core.CoreConfig)
+        if getattr(fitted, f.name) != getattr(core.PRESETS["thruster_v2"], f.name)
+    }
     assert changed == {"efficiency", "i_compute_ma"}  # the only fitted constants
 
 
 def test_chip_command_writes_its_table(tmp_path, monkeypatch, capsys):
     root = Path(__file__).resolve().parents[1]
-    r = subprocess.run([sys.executable, "-m", "experiments.chip", "--preset", "smoke", "--batch", "8",
-                        "--repeats", "2", "--out", str(tmp_path), "--json"], capture_output=True, text=True,
-                       cwd=root, timeout=900)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "experiments.chip",
+            "--preset",
+            "smoke",
+            "--batch",
+            "8",
+            "--repeats",
+            "2",
+            "--out",
+            str(tmp_path),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=root,
+        timeout=900,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     res = json.loads(r.stdout.strip().splitlines()[-1])
     assert set(res["chip"]) == {"dense", "event"} and res["chip"]["dense"]["cycles_std"] == 0.0
@@ -215,8 +280,12 @@ def test_chip_command_writes_its_table(tmp_path, monkeypatch, capsys):
     e = res["energy_per_op"]
     assert e["marginal_pj"] == pytest.approx(core.op_energy(fitted))
     rows = {(r["chip"], r["quantity"]): r for r in e["comparison"]}
-    assert {("Loihi", "synaptic_op"), ("TrueNorth", "synaptic_op"), ("SpiNNaker 2 (28 nm prototype)", "synaptic_op"),
-            ("Loihi", "neuron_update")} <= set(rows)
+    assert {
+        ("Loihi", "synaptic_op"),
+        ("TrueNorth", "synaptic_op"),
+        ("SpiNNaker 2 (28 nm prototype)", "synaptic_op"),
+        ("Loihi", "neuron_update"),
+    } <= set(rows)
     loihi = rows[("Loihi", "synaptic_op")]["ours"]
     assert loihi["event_accumulate"]["ratio"] == pytest.approx(e["marginal_pj"]["accumulate_pj"] / 23.6)
     spike_op = e["workload_pj"]["event"]["per_spike_synaptic_op_pj"]
@@ -227,8 +296,14 @@ def test_chip_command_writes_its_table(tmp_path, monkeypatch, capsys):
     assert refit["sram_kib"]["low_cycles_ratio"] == refit["sram_kib"]["high_energy_ratio"] == 1.0  # control row
     assert refit["event_decode_cycles"]["low_cycles_ratio"] < 1 < refit["event_decode_cycles"]["high_cycles_ratio"]
     from experiments import chip
+
     code, lines = refused(chip.main, ["--preset", "smoke", "--batch", "0", "--out", "x"], tmp_path, monkeypatch, capsys)
     assert code == 2 and len(lines) == 1 and not (tmp_path / "x").exists()
-    code, lines = refused(chip.main, ["--preset", "smoke", "--checkpoint", str(tmp_path / "nothing"), "--out", "y"],
-                          tmp_path, monkeypatch, capsys)
+    code, lines = refused(
+        chip.main,
+        ["--preset", "smoke", "--checkpoint", str(tmp_path / "nothing"), "--out", "y"],
+        tmp_path,
+        monkeypatch,
+        capsys,
+    )
     assert code == 2 and "no complete checkpoint" in lines[0] and not (tmp_path / "y").exists()

@@ -1,4 +1,5 @@
 """Hand-drawn maps: parsed as drawn, malformed ones refused with line and column."""
+
 import numpy as np
 import pytest
 
@@ -20,16 +21,19 @@ def test_map_is_parsed_as_drawn():
     assert float(m.scene.obj_base[0]) == pytest.approx(mapfile.TABLE_HEIGHT)
 
 
-@pytest.mark.parametrize("text, words", [
-    ("#####\n#S.Q#\n#####\n", "line 2, column 4: unknown symbol 'Q'"),
-    ("#####\n#S..#\n#...\n#####\n", "line 3, column 4: open boundary"),
-    ("#####\n#S.. \n#####\n", "line 2, column 4: open boundary"),
-    ("#####\n#...#\n#####\n", "no start"),
-    ("#########\n#...#...#\n#.S.#.G.#\n#...#...#\n#########\n", "line 3, column 7: unreachable goal"),
-    ("#########\n#...#...#\n#.S.#.m.#\n#...#...#\n#########\n", "line 3, column 7: unreachable goal object Mug"),
-    ("#####\n#S#.#\n#####\n", "line 2, column 2: the start is too close"),
-    ("yaw: north\n####\n#S.#\n####\n", "line 1: yaw must be a number"),
-])
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("#####\n#S.Q#\n#####\n", "line 2, column 4: unknown symbol 'Q'"),
+        ("#####\n#S..#\n#...\n#####\n", "line 3, column 4: open boundary"),
+        ("#####\n#S.. \n#####\n", "line 2, column 4: open boundary"),
+        ("#####\n#...#\n#####\n", "no start"),
+        ("#########\n#...#...#\n#.S.#.G.#\n#...#...#\n#########\n", "line 3, column 7: unreachable goal"),
+        ("#########\n#...#...#\n#.S.#.m.#\n#...#...#\n#########\n", "line 3, column 7: unreachable goal object Mug"),
+        ("#####\n#S#.#\n#####\n", "line 2, column 2: the start is too close"),
+        ("yaw: north\n####\n#S.#\n####\n", "line 1: yaw must be a number"),
+    ],
+)
 def test_malformed_maps_are_refused(text, words):
     with pytest.raises(mapfile.MapError, match=words):
         mapfile.parse(text, CFG)
@@ -53,4 +57,5 @@ def test_shipped_example_map_loads():
 
 def mapfile_path():
     from pathlib import Path
+
     return Path(envs.__file__).parent / "data" / "maps" / "corridor.txt"

@@ -1,5 +1,6 @@
 """The shortest-path follower solves drawn maps and the shipped val sets: every episode
 is winnable by an agent that goes to the goal region and looks."""
+
 import jax
 import numpy as np
 import pytest
@@ -77,6 +78,7 @@ def test_follower_never_turns_back_and_forth_at_a_wall_contact():
     import json
 
     from envs import episodes
+
     cfg = envs.resolve("pointnav", "cpu", width=8, height=8, depth=False)
     row = json.loads(episodes.episode_file(cfg, "test").read_text())["episodes"][669]
     sc = envs.scene.generate(row["scene"], cfg.scene, cfg.task)

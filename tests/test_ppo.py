@@ -1,5 +1,6 @@
 """PPO: GAE against numpy, the two done flags, re-running the carry, vmapping over the SPN's
 leak and threshold, and learning a tiny task."""
+
 import dataclasses
 
 import jax
@@ -47,8 +48,9 @@ def test_gae_matches_numpy_and_cuts_at_done():
     dones = np.zeros((9, 3))
     dones[3, 0] = dones[8, 1] = dones[0, 2] = dones[5, 2] = 1
     last = rng.normal(size=3)
-    adv, target = ppo.gae(jnp.asarray(rewards), jnp.asarray(values), jnp.asarray(dones, bool),
-                          jnp.asarray(last), 0.99, 0.95)
+    adv, target = ppo.gae(
+        jnp.asarray(rewards), jnp.asarray(values), jnp.asarray(dones, bool), jnp.asarray(last), 0.99, 0.95
+    )
     want = np_gae(rewards, values, dones, last, 0.99, 0.95)
     np.testing.assert_allclose(np.asarray(adv), want, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(np.asarray(target), want + values, rtol=1e-5, atol=1e-5)
@@ -64,8 +66,7 @@ def test_hand_built_trajectory_done_cuts_gae_first_resets_carry():
     done = np.array([[0], [1], [0], [0]], bool)
     first = np.array([[1], [0], [1], [0]], bool)
     assert (first[1:] == done[:-1]).all()  # the same event, one step apart
-    adv, _ = ppo.gae(jnp.asarray(rewards), jnp.asarray(values), jnp.asarray(done), jnp.asarray([5.0]),
-                     1.0, 1.0)
+    adv, _ = ppo.gae(jnp.asarray(rewards), jnp.asarray(values), jnp.asarray(done), jnp.asarray([5.0]), 1.0, 1.0)
     np.testing.assert_allclose(np.asarray(adv)[:, 0], [10 - 1.0, 10 - 2.0, 1 + 5 - 3.0, 1 + 5 - 4.0])
 
     cfg = config.resolve("spikingnav", "pointnav", "smoke")
@@ -77,14 +78,14 @@ def test_hand_built_trajectory_done_cuts_gae_first_resets_carry():
     def states(reset):
         out, u = [], carry0
         for t in range(4):
-            u, _ = agent.apply({"params": params}, u, r[t], jnp.asarray(reset[t]), None, None,
-                               method=agent._core_step)
+            u, _ = agent.apply({"params": params}, u, r[t], jnp.asarray(reset[t]), None, None, method=agent._core_step)
             out.append(np.asarray(u))
         return out
 
     got = states(first)
-    fresh = agent.apply({"params": params}, jnp.zeros_like(carry0), r[2], jnp.asarray([False]), None, None,
-                        method=agent._core_step)[0]
+    fresh = agent.apply(
+        {"params": params}, jnp.zeros_like(carry0), r[2], jnp.asarray([False]), None, None, method=agent._core_step
+    )[0]
     np.testing.assert_allclose(got[2], np.asarray(fresh))  # step 2 starts from zeros
     assert not np.allclose(states(done)[2], got[2])  # using done as the reset flag is wrong
 
@@ -111,12 +112,28 @@ def test_epochs_rerun_the_carry_from_the_rollouts_start(smoke):
     _, traj, carry0, _ = jax.jit(algo.rollout)(state, pool, frozen)
     assert traj.done.any() and traj.first[1:].any()
     agent = algo.agent
-    _, (logits, _) = agent.apply({"params": state.params}, carry0, algo.unstore(traj.feats, 1),
-                                 traj.goal, traj.first, state.leak, state.threshold, method=agent.unroll)
+    _, (logits, _) = agent.apply(
+        {"params": state.params},
+        carry0,
+        algo.unstore(traj.feats, 1),
+        traj.goal,
+        traj.first,
+        state.leak,
+        state.threshold,
+        method=agent.unroll,
+    )
     logp = jnp.take_along_axis(jax.nn.log_softmax(logits), traj.action[..., None], -1)[..., 0]
     np.testing.assert_allclose(np.asarray(logp), np.asarray(traj.logp), atol=1e-5)
-    _, (wrong, _) = agent.apply({"params": state.params}, carry0, algo.unstore(traj.feats, 1),
-                                traj.goal, traj.done, state.leak, state.threshold, method=agent.unroll)
+    _, (wrong, _) = agent.apply(
+        {"params": state.params},
+        carry0,
+        algo.unstore(traj.feats, 1),
+        traj.goal,
+        traj.done,
+        state.leak,
+        state.threshold,
+        method=agent.unroll,
+    )
     assert not np.allclose(np.asarray(wrong), np.asarray(logits), atol=1e-5)
 
 
@@ -140,8 +157,16 @@ def train_in_room(tmp_path, updates: int, **overrides) -> dict:
     x 32 steps an update; the stacked per-update logs (numpy)."""
     a_cfg = config.resolve("blind", "pointnav", "smoke", hidden=32)
     e_cfg, pool = room_pool(tmp_path)
-    p_cfg = dataclasses.replace(ppo.resolve("smoke", "pointnav"), num_envs=16, rollout=32, epochs=4,
-                                minibatches=2, total_steps=16 * 32 * updates, chunk=25, **overrides)
+    p_cfg = dataclasses.replace(
+        ppo.resolve("smoke", "pointnav"),
+        num_envs=16,
+        rollout=32,
+        epochs=4,
+        minibatches=2,
+        total_steps=16 * 32 * updates,
+        chunk=25,
+        **overrides,
+    )
     algo = ppo.PPO(e_cfg, a_cfg, p_cfg)
     state = jax.jit(algo.init)(jax.random.PRNGKey(0), pool, {})
     logs = []
@@ -162,23 +187,44 @@ def test_ppo_learns_a_one_room_pointnav(tmp_path):
 
 def test_recipe_schedule_worked_by_hand():
     """10 updates, forcing over the first 2, imitation alone over the first 5, weight 2."""
-    cfg = dataclasses.replace(ppo.resolve("smoke", "pointnav"), total_steps=10 * 32, recipe="dagger",
-                              forcing_frac=0.2, imitation_frac=0.5, imitation_coef=2.0)
+    cfg = dataclasses.replace(
+        ppo.resolve("smoke", "pointnav"),
+        total_steps=10 * 32,
+        recipe="dagger",
+        forcing_frac=0.2,
+        imitation_frac=0.5,
+        imitation_coef=2.0,
+    )
     assert cfg.num_updates == 10
     got = [{k: float(v) for k, v in ppo.recipe_schedule(cfg, u).items()} for u in range(10)]
-    want = [(1.0, 0, 2), (0.5, 0, 2), (0, 0, 2), (0, 0, 2), (0, 0, 2),
-            (0, 1, 2), (0, 1, 1.6), (0, 1, 1.2), (0, 1, 0.8), (0, 1, 0.4)]
+    want = [
+        (1.0, 0, 2),
+        (0.5, 0, 2),
+        (0, 0, 2),
+        (0, 0, 2),
+        (0, 0, 2),
+        (0, 1, 2),
+        (0, 1, 1.6),
+        (0, 1, 1.2),
+        (0, 1, 0.8),
+        (0, 1, 0.4),
+    ]
     for g, (forcing, rl, imitation) in zip(got, want):
         assert (g["forcing"], g["ppo"]) == pytest.approx((forcing, rl)) and g["imitation"] == pytest.approx(imitation)
     plain = ppo.recipe_schedule(dataclasses.replace(cfg, recipe="ppo"), 0)
     assert {k: float(v) for k, v in plain.items()} == {"forcing": 0.0, "ppo": 1.0, "imitation": 0.0}
 
 
-@pytest.mark.parametrize("bad, match", [(dict(recipe="bc"), "recipe"),
-                                        (dict(forcing_frac=0.6, imitation_frac=0.5), "forcing_frac"),
-                                        (dict(imitation_coef=-1.0), "imitation_coef"),
-                                        (dict(expert="search"), "ObjectNav only"),
-                                        (dict(expert="oracle"), "expert")])
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        (dict(recipe="bc"), "recipe"),
+        (dict(forcing_frac=0.6, imitation_frac=0.5), "forcing_frac"),
+        (dict(imitation_coef=-1.0), "imitation_coef"),
+        (dict(expert="search"), "ObjectNav only"),
+        (dict(expert="oracle"), "expert"),
+    ],
+)
 def test_bad_recipe_options_are_refused(bad, match):
     with pytest.raises(envs.ConfigError, match=match):
         ppo.resolve("smoke", "pointnav", **bad)
@@ -207,8 +253,15 @@ def test_teacher_forcing_at_one_executes_the_experts_actions(tmp_path):
     policy's own for it); at p = 0 (imitation alone, after the forcing) the policy acts."""
     a_cfg = config.resolve("blind", "pointnav", "smoke", hidden=16)
     e_cfg, pool = room_pool(tmp_path)
-    p_cfg = dataclasses.replace(ppo.resolve("smoke", "pointnav"), num_envs=8, rollout=16, total_steps=8 * 16 * 4,
-                                recipe="dagger", forcing_frac=0.25, imitation_frac=1.0)
+    p_cfg = dataclasses.replace(
+        ppo.resolve("smoke", "pointnav"),
+        num_envs=8,
+        rollout=16,
+        total_steps=8 * 16 * 4,
+        recipe="dagger",
+        forcing_frac=0.25,
+        imitation_frac=1.0,
+    )
     algo = ppo.PPO(e_cfg, a_cfg, p_cfg)
     state = jax.jit(algo.init)(jax.random.PRNGKey(0), pool, {})
     rollout = jax.jit(algo.rollout)
@@ -233,8 +286,16 @@ def test_the_replay_ring_holds_the_last_rollouts_and_each_is_replayed(tmp_path):
     PPO-phase update replays nothing."""
     a_cfg = config.resolve("blind", "pointnav", "smoke", hidden=16)
     e_cfg, pool = room_pool(tmp_path)
-    p_cfg = dataclasses.replace(ppo.resolve("smoke", "pointnav"), num_envs=8, rollout=16, total_steps=8 * 16 * 5,
-                                recipe="dagger", forcing_frac=0.2, imitation_frac=0.8, replay=2)
+    p_cfg = dataclasses.replace(
+        ppo.resolve("smoke", "pointnav"),
+        num_envs=8,
+        rollout=16,
+        total_steps=8 * 16 * 5,
+        recipe="dagger",
+        forcing_frac=0.2,
+        imitation_frac=0.8,
+        replay=2,
+    )
     algo = ppo.PPO(e_cfg, a_cfg, p_cfg)
     state = jax.jit(algo.init)(jax.random.PRNGKey(0), pool, {})
     update = jax.jit(algo.update, static_argnums=3)
@@ -245,8 +306,12 @@ def test_the_replay_ring_holds_the_last_rollouts_and_each_is_replayed(tmp_path):
         _, traj, carry0, _ = algo.rollout(state, pool, {})
         state, _ = update(state, pool, {}, p_cfg.epochs_at(u))
         slot = u % 2
-        for got, want in ((state.replay.expert[slot], traj.expert), (state.replay.first[slot], traj.first),
-                          (state.replay.goal[slot], traj.goal), (state.replay.carry0[slot], carry0)):
+        for got, want in (
+            (state.replay.expert[slot], traj.expert),
+            (state.replay.first[slot], traj.first),
+            (state.replay.goal[slot], traj.goal),
+            (state.replay.carry0[slot], carry0),
+        ):
             np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
         counts.append(steps(state))
     assert state.replay.feats is None  # the blind agent stores no features (orbax refuses zero-size leaves)
@@ -286,8 +351,9 @@ def test_the_reach_head_learns_when_end_would_succeed(tmp_path):
     and acting never reads them."""
     # the head reads a linear embedding of raw metres and radians, so it needs large
     # weights: a high learning rate gets there within the budget
-    logs = train_in_room(tmp_path, 30, recipe="dagger", lr=1e-2, forcing_frac=0.5, imitation_frac=1.0,
-                         imitation_epochs=4, reach_coef=1.0)
+    logs = train_in_room(
+        tmp_path, 30, recipe="dagger", lr=1e-2, forcing_frac=0.5, imitation_frac=1.0, imitation_epochs=4, reach_coef=1.0
+    )
     assert 0.0 < float(logs["reached_rate"].mean()) < 0.5  # positives are the rarer class
     assert float(logs["reach_accuracy"][:2].mean()) < 0.8
     assert float(logs["reach_accuracy"][-10:].mean()) > 0.95
@@ -300,8 +366,9 @@ def test_imitation_alone_learns_a_one_room_pointnav(tmp_path):
     """The blind agent in the open room, by the expert's labels alone (no reward in the
     loss): half of PPO's budget above takes it to agreeing with the expert and reaching
     the goal on its own (forcing off for the last half)."""
-    logs = train_in_room(tmp_path, 100, recipe="dagger", lr=3e-3, forcing_frac=0.5, imitation_frac=1.0,
-                         imitation_epochs=4)
+    logs = train_in_room(
+        tmp_path, 100, recipe="dagger", lr=3e-3, forcing_frac=0.5, imitation_frac=1.0, imitation_epochs=4
+    )
     assert float(logs["forcing"][0]) == 1.0 and (logs["forcing"][50:] == 0).all()
     assert (logs["imitation_loss"][:3] > 1.0).all()  # ~log 4 at first
     last = slice(-5, None)

@@ -1,4 +1,5 @@
 """The recognition data set and backbone pretraining with its orbax checkpoints."""
+
 import shutil
 
 import jax.numpy as jnp
@@ -32,8 +33,9 @@ def test_recognition_splits(data):
     assert len(np.unique(data["train"]["label"])) > 2  # several classes, not only none
     scenes = [set(d["scene"].tolist()) for d in data.values()]
     assert not (scenes[0] & scenes[1]) and not (scenes[1] & scenes[2]) and not (scenes[0] & scenes[2])
-    again = recognition.build(envs.resolve("objectnav", "smoke", width=28, height=28),
-                              recognition.PRESETS["smoke"], "val")
+    again = recognition.build(
+        envs.resolve("objectnav", "smoke", width=28, height=28), recognition.PRESETS["smoke"], "val"
+    )
     assert np.array_equal(again["rgb"], data["val"]["rgb"])
 
 
@@ -67,11 +69,13 @@ def test_checkpoint_key_changes_with_what_determines_it():
     base = pretrain.checkpoint_key(cfg, True, "w", "smoke", pre)
     assert base == pretrain.checkpoint_key(cfg, True, "w", "smoke", pre)
     assert base != pretrain.checkpoint_key(cfg, False, "w", "smoke", pre)
-    assert base != pretrain.checkpoint_key(config.resolve("spikingnav", "objectnav", "smoke", time_steps=3),
-                                           True, "w", "smoke", pre)
+    assert base != pretrain.checkpoint_key(
+        config.resolve("spikingnav", "objectnav", "smoke", time_steps=3), True, "w", "smoke", pre
+    )
     # the SPN's leak and threshold do not touch the backbone: same checkpoint
-    assert base == pretrain.checkpoint_key(config.resolve("spikingnav", "objectnav", "smoke", leak=0.9),
-                                           True, "w", "smoke", pre)
+    assert base == pretrain.checkpoint_key(
+        config.resolve("spikingnav", "objectnav", "smoke", leak=0.9), True, "w", "smoke", pre
+    )
 
 
 @pytest.mark.parametrize("backbone", ["ann", "snn"])

@@ -1,5 +1,6 @@
 """The feature probe: its fit learns a label that the goal decides and not one it does not,
 and its smoke run collects what it says from expert-driven rollouts."""
+
 import numpy as np
 import pytest
 
@@ -22,8 +23,16 @@ def goal_data(n, seed, random_labels=False):
 def test_the_goal_student_learns_what_the_goal_decides_and_no_more(random_labels):
     cfg = config.resolve("spikingnav", "pointnav", "smoke")
     p = probe.ProbeConfig(iters=400, batch=64, lr=1e-2, evals=2)
-    out = probe.fit(cfg, "goal", p, goal_data(4096, 0, random_labels), goal_data(2048, 1, random_labels),
-                    None, seed=0, log=lambda *_: None)
+    out = probe.fit(
+        cfg,
+        "goal",
+        p,
+        goal_data(4096, 0, random_labels),
+        goal_data(2048, 1, random_labels),
+        None,
+        seed=0,
+        log=lambda *_: None,
+    )
     assert [r["iter"] for r in out["curve"]] == [0, 200, 400]
     assert out["best_held_out"] == max(r["held_out"] for r in out["curve"]) >= out["held_out"]
     if random_labels:
@@ -36,8 +45,10 @@ def test_the_smoke_probe_collects_expert_rollouts_and_fits_each_student():
     p = probe.PRESETS["smoke"]
     res = probe.run("pointnav", "spikingnav", "smoke", p, log=lambda *_: None)
     c = ppo.resolve("smoke", "pointnav")
-    assert res["steps"] == {"train": p.rounds * p.rollouts * c.num_envs * c.rollout,
-                            "held_out": p.held_out_rollouts * c.num_envs * c.rollout}
+    assert res["steps"] == {
+        "train": p.rounds * p.rollouts * c.num_envs * c.rollout,
+        "held_out": p.held_out_rollouts * c.num_envs * c.rollout,
+    }
     assert sum(res["label_mix"]) == pytest.approx(1.0) and res["majority"] == max(res["label_mix"])
     assert res["label_mix"][0] > 0  # the expert moves ahead somewhere
     assert set(res["students"]) == set(probe.STUDENTS)

@@ -1,4 +1,5 @@
 """Rendering invariants on drawn maps, checked against hand-computed geometry."""
+
 import dataclasses
 import math
 
@@ -39,8 +40,9 @@ _render = jax.jit(render.render, static_argnums=(4, 5))
 def view(cfg, text, yaw=0.0, horizon=0.0, cam=None):
     m = mapfile.parse(text, cfg)
     sc = jax.tree.map(jnp.asarray, m.scene)
-    return m, _render(sc, jnp.asarray(m.start_pos), jnp.float32(yaw), jnp.float32(horizon),
-                      cam or cfg.camera, cfg.scene)
+    return m, _render(
+        sc, jnp.asarray(m.start_pos), jnp.float32(yaw), jnp.float32(horizon), cam or cfg.camera, cfg.scene
+    )
 
 
 def test_wall_straight_ahead_has_its_planar_distance(cfg):
@@ -51,7 +53,7 @@ def test_wall_straight_ahead_has_its_planar_distance(cfg):
     want = 2.0 - float(m.start_pos[0])
     assert depth[h // 2, w // 2] == pytest.approx(want, abs=1e-4)
     # planar depth: every pixel of that wall on the horizon row shares it
-    assert np.allclose(depth[h // 2, w // 2 - 3:w // 2 + 3], want, atol=1e-4)
+    assert np.allclose(depth[h // 2, w // 2 - 3 : w // 2 + 3], want, atol=1e-4)
 
 
 def test_floor_depth_follows_the_pitch(cfg):
@@ -102,8 +104,10 @@ def test_views_vary_with_heading(objectnav):
     sc = jax.tree.map(lambda x: x[0], objectnav.pool.scene)
     pos = objectnav.pool.start_pos[0]
     cfg = objectnav.cfg
-    frames = [np.asarray(_render(sc, pos, jnp.float32(y), jnp.float32(30), cfg.camera, cfg.scene).rgb)
-              for y in np.linspace(0, 2 * np.pi, 4, endpoint=False)]
+    frames = [
+        np.asarray(_render(sc, pos, jnp.float32(y), jnp.float32(30), cfg.camera, cfg.scene).rgb)
+        for y in np.linspace(0, 2 * np.pi, 4, endpoint=False)
+    ]
     for i in range(4):
         assert frames[i].std() > 5  # shaded, textured: not a flat fill
         for j in range(i):
@@ -121,6 +125,7 @@ def _sampled_ray(kind, pos_c, d, t_max=80.0, dt=1e-3):
 
 def test_march_finds_the_first_wall_and_furniture_run_along_each_ray():
     from envs.scene import LOW, OPAQUE, generate
+
     cfg = envs.resolve("objectnav", "cpu")
     sc = generate(1000, cfg.scene, cfg.task)
     kind = np.asarray(sc.kind)
@@ -133,8 +138,13 @@ def test_march_finds_the_first_wall_and_furniture_run_along_each_ray():
         pos_c = np.array([c, r]) + rng.uniform(0.1, 0.9, 2)
         ang = rng.uniform(0, 2 * np.pi, 16)
         dx, dy = np.cos(ang) / 0.9, np.sin(ang) / 0.9  # per unit planar depth
-        hits = march(jnp.asarray(kind), jnp.asarray(pos_c, jnp.float32), jnp.asarray(dx, jnp.float32),
-                     jnp.asarray(dy, jnp.float32), 2 * kind.shape[0] + 2)
+        hits = march(
+            jnp.asarray(kind),
+            jnp.asarray(pos_c, jnp.float32),
+            jnp.asarray(dx, jnp.float32),
+            jnp.asarray(dy, jnp.float32),
+            2 * kind.shape[0] + 2,
+        )
         for i in range(len(ang)):
             t, rows, cols = _sampled_ray(kind, pos_c, (dx[i], dy[i]))
             k = kind[rows, cols]
@@ -191,8 +201,7 @@ def test_silhouette_edges_give_the_profile_by_parity():
 
 def test_columns_returns_its_inputs_exactly():
     rng = np.random.default_rng(3)
-    xs = [(rng.standard_normal((2, 64)) * 10.0 ** rng.integers(-20, 20, (2, 64))).astype(np.float32)
-          for _ in range(5)]
+    xs = [(rng.standard_normal((2, 64)) * 10.0 ** rng.integers(-20, 20, (2, 64))).astype(np.float32) for _ in range(5)]
     got = jax.jit(jax.vmap(lambda *a: render._columns(*a)))(*[jnp.asarray(x) for x in xs])
     for g, x in zip(got, xs):
         np.testing.assert_array_equal(np.asarray(g), x)

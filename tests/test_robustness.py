@@ -1,5 +1,6 @@
 """Proposition 1 on random small SPNs: wherever the bound certifies preservation, the
 spikes are preserved and the logit change stays within ||W_pi|| B."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -31,8 +32,12 @@ def test_proposition_1_holds_on_random_small_spns():
         r = rng.normal(0, 1, (length, d))
         scale = 10.0 ** rng.uniform(-4, 0)  # from negligible to spike-flipping perturbations
         r_hat = r + rng.normal(0, scale, r.shape)
-        out = {k: np.asarray(v) for k, v in run(w_r, w_h, w_pi, jnp.asarray(r, jnp.float32),
-                                                   jnp.asarray(r_hat, jnp.float32), 0.6, 0.8).items()}
+        out = {
+            k: np.asarray(v)
+            for k, v in run(
+                w_r, w_h, w_pi, jnp.asarray(r, jnp.float32), jnp.asarray(r_hat, jnp.float32), 0.6, 0.8
+            ).items()
+        }
         cert = out["certified"]
         # certified up to t => preserved at every step up to t, and the logit bound holds
         upto = np.cumprod(out["preserved"]).astype(bool)

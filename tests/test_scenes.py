@@ -1,4 +1,5 @@
 """Procedural scenes, seed splits, pools and the fixed evaluation sets."""
+
 import numpy as np
 import pytest
 

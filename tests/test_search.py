@@ -1,5 +1,6 @@
 """The searching expert: it knows only what it has seen (its actions do not depend on
 where an unseen target is), sweeps rooms in turn, and wins; its view map stops at walls."""
+
 import jax
 import numpy as np
 import pytest
@@ -23,8 +24,7 @@ target: BasketBall
 #....#....D..Y.#
 ################
 """
-PLACES = {"north": ROOMS.replace("X", "k").replace("Y", "."),
-          "south": ROOMS.replace("X", ".").replace("Y", "k")}
+PLACES = {"north": ROOMS.replace("X", "k").replace("Y", "."), "south": ROOMS.replace("X", ".").replace("Y", "k")}
 
 
 def play(env):

@@ -1,6 +1,7 @@
 """Statistics against known answers: the Wilson and Clopper-Pearson intervals against
 their closed forms at 0 and n and against scipy; the sign-flip p-value against its exact
 enumeration; the ratio CI and its dropped fraction on resamples worked out by hand."""
+
 import itertools
 
 import numpy as np
@@ -23,14 +24,13 @@ def mc_tolerance(p: float, draws: int) -> float:
 @pytest.mark.parametrize("method, scipy_method", [("wilson", "wilson"), ("clopper-pearson", "exact")])
 def test_proportion_ci_matches_scipy(k, n, level, method, scipy_method):
     want = binomtest(k, n).proportion_ci(confidence_level=level, method=scipy_method)
-    np.testing.assert_allclose(stats.proportion_ci(k, n, level, method), (want.low, want.high),
-                               rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(stats.proportion_ci(k, n, level, method), (want.low, want.high), rtol=1e-9, atol=1e-12)
 
 
 def test_wilson_by_hand():
     # 2/30: centre (k + z^2/2) / (n + z^2), half z / (n + z^2) sqrt(k (n - k) / n + z^2 / 4)
     np.testing.assert_allclose(stats.proportion_ci(2, 30), (0.018477024, 0.213234584), atol=1e-9)
-    z2 = Z95 ** 2
+    z2 = Z95**2
     assert stats.proportion_ci(0, 20) == (0.0, pytest.approx(z2 / (20 + z2), abs=1e-12))
     assert stats.proportion_ci(20, 20) == (pytest.approx(20 / (20 + z2), abs=1e-12), 1.0)
     np.testing.assert_allclose(stats.proportion_ci(7, 105), (0.032665885, 0.131255649), atol=1e-9)
@@ -40,9 +40,13 @@ def test_clopper_pearson_by_hand():
     # with no successes (all successes) the bound solves (1 - p)^n = alpha / 2 (p^n = alpha / 2)
     alpha = 0.05
     assert stats.proportion_ci(0, 20, method="clopper-pearson") == (
-        0.0, pytest.approx(1 - (alpha / 2) ** (1 / 20), abs=1e-12))
+        0.0,
+        pytest.approx(1 - (alpha / 2) ** (1 / 20), abs=1e-12),
+    )
     assert stats.proportion_ci(20, 20, method="clopper-pearson") == (
-        pytest.approx((alpha / 2) ** (1 / 20), abs=1e-12), 1.0)
+        pytest.approx((alpha / 2) ** (1 / 20), abs=1e-12),
+        1.0,
+    )
     # the bounds are where the binomial tail probabilities are alpha / 2 each
     lo, hi = stats.proportion_ci(2, 30, method="clopper-pearson")
     np.testing.assert_allclose([binom.sf(1, 30, lo), binom.cdf(2, 30, hi)], alpha / 2, rtol=1e-9)

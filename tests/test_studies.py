@@ -1,6 +1,7 @@
 """The paper's studies at the smoke preset: each writes what it says, and what it writes
 agrees with itself and with the runs it read. The studies share one working folder, so
 the navigation runs the retention study trains are the ones the others find."""
+
 import csv
 import functools
 import json
@@ -19,8 +20,14 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def run(*args, cwd):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.run([sys.executable, "-m", *args, "--preset", "smoke", "--json"], capture_output=True,
-                          text=True, cwd=cwd, env=env, timeout=900)
+    return subprocess.run(
+        [sys.executable, "-m", *args, "--preset", "smoke", "--json"],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=env,
+        timeout=900,
+    )
 
 
 def last_json(r):
@@ -52,6 +59,7 @@ def retention(work, main_job):
 
 def test_main_job_trains_evaluates_and_writes_results(work, main_job):
     from envs import corruptions
+
     out, results = main_job
     assert json.loads((out / "results.json").read_text()) == results
     assert set(results["eval"]) == {"clean", "avg", *corruptions.ALL}
@@ -68,8 +76,13 @@ def test_main_job_trains_evaluates_and_writes_results(work, main_job):
     for cond, row in results["eval"].items():
         if cond != "avg":
             assert sum(saved["runs"][cond]["spl"]) == pytest.approx(row["spl"] * n)
-    again = subprocess.run([sys.executable, "-m", "experiments.objectnav", "--preset", "smoke", "--out", str(out)],
-                           capture_output=True, text=True, cwd=work, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    again = subprocess.run(
+        [sys.executable, "-m", "experiments.objectnav", "--preset", "smoke", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        cwd=work,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
     assert again.returncode == 2 and "--resume" in again.stderr  # an existing run is not overwritten
 
 
@@ -81,13 +94,25 @@ def test_a_kept_run_gives_its_weights_without_training(work, main_job, monkeypat
 
     from experiments import keep, navigation
     from spikenav_jax import checkpoints
+
     out, results = main_job
-    r = subprocess.run([sys.executable, "-m", "experiments.keep", str(out), "--root", str(work / "kept")],
-                       capture_output=True, text=True, cwd=work, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    r = subprocess.run(
+        [sys.executable, "-m", "experiments.keep", str(out), "--root", str(work / "kept")],
+        capture_output=True,
+        text=True,
+        cwd=work,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     dest = work / "kept" / "smoke" / "objectnav" / "spikingnav_seed0"
-    assert {p.name for p in dest.iterdir()} == {"config.json", "results.json", "episodes.json", "params.msgpack",
-                                                 "meta.json", *results["figures"]}
+    assert {p.name for p in dest.iterdir()} == {
+        "config.json",
+        "results.json",
+        "episodes.json",
+        "params.msgpack",
+        "meta.json",
+        *results["figures"],
+    }
     assert json.loads((dest / "results.json").read_text()) == results
     last = checkpoints.latest(out)
     meta = json.loads((last / "meta.json").read_text())
@@ -104,8 +129,13 @@ def test_a_kept_run_gives_its_weights_without_training(work, main_job, monkeypat
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert keep.weights(dest, "another-fingerprint", trained.params) is None
     assert navigation.finished("objectnav", "spikingnav", "smoke", 1) is None  # no such run anywhere
-    bad = subprocess.run([sys.executable, "-m", "experiments.keep", str(tmp_path)], capture_output=True, text=True,
-                         cwd=work, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    bad = subprocess.run(
+        [sys.executable, "-m", "experiments.keep", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=work,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
     assert bad.returncode == 2 and "not a finished run" in bad.stderr and len(bad.stderr.splitlines()) == 1
 
 
@@ -114,11 +144,17 @@ def test_the_report_is_the_kept_runs_formatted(work, main_job, tmp_path):
     as its results.json has them, between the markers, leaving the hand-written rest
     alone; --check then passes, and fails once the document is edited."""
     from experiments import report
+
     out, results = main_job
     kept = work / "kept"
     if not (kept / "smoke" / "objectnav" / "spikingnav_seed0" / "meta.json").exists():
-        subprocess.run([sys.executable, "-m", "experiments.keep", str(out), "--root", str(kept)], check=True,
-                       capture_output=True, cwd=work, env={**os.environ, "PYTHONPATH": str(ROOT)})
+        subprocess.run(
+            [sys.executable, "-m", "experiments.keep", str(out), "--root", str(kept)],
+            check=True,
+            capture_output=True,
+            cwd=work,
+            env={**os.environ, "PYTHONPATH": str(ROOT)},
+        )
     doc = tmp_path / "results.md"
     doc.write_text("# Results\n\nwritten by hand\n")
     cmd = [sys.executable, "-m", "experiments.report", "--root", str(kept), "--document", str(doc)]
@@ -129,8 +165,10 @@ def test_the_report_is_the_kept_runs_formatted(work, main_job, tmp_path):
     lines = text.splitlines()
     for cond, row in results["eval"].items():
         name = "average of the seven" if cond == "avg" else cond
-        want = (f"| {name} | {row['sr']:.3f} [{row['sr_ci'][0]:.3f}, {row['sr_ci'][1]:.3f}] | "
-                f"{row['spl']:.3f} [{row['spl_ci'][0]:.3f}, {row['spl_ci'][1]:.3f}] |")
+        want = (
+            f"| {name} | {row['sr']:.3f} [{row['sr_ci'][0]:.3f}, {row['sr_ci'][1]:.3f}] | "
+            f"{row['spl']:.3f} [{row['spl_ci'][0]:.3f}, {row['spl_ci'][1]:.3f}] |"
+        )
         assert want in lines, cond
     assert sum(line.startswith("| [") for line in lines) == len(results["baselines"]) == 2
     assert subprocess.run(cmd, capture_output=True, cwd=work, env=env).returncode == 0
@@ -175,8 +213,20 @@ def test_robustness_study_writes_consistent_tables(work, main_job, monkeypatch):
     from experiments import navigation
     from experiments import robustness as study
     from spikenav_jax import agents, checkpoints, config, evaluate, pretrain, robustness
-    res = last_json(run("experiments.robustness", "--task", "objectnav", "--corruptions", "spatter", "lower_fov",
-                        "--out", "rob", cwd=work))
+
+    res = last_json(
+        run(
+            "experiments.robustness",
+            "--task",
+            "objectnav",
+            "--corruptions",
+            "spatter",
+            "lower_fov",
+            "--out",
+            "rob",
+            cwd=work,
+        )
+    )
     assert set(res["per_corruption"]) == {"spatter", "lower_fov"}
     for row in rows_of(work / "rob" / "robustness.csv"):
         want = res["per_corruption"][row["corruption"]]
@@ -194,8 +244,9 @@ def test_robustness_study_writes_consistent_tables(work, main_job, monkeypatch):
     env_cfg = navigation.env_config("objectnav", "smoke", cfg)
     frozen = agents.frozen_from_pretrained(pretrain.obtain(cfg, "smoke", log=lambda *_: None)[0])
     pool = evaluate.subset(eval_set(env_cfg, "val"), evaluate.PRESETS["smoke"].episodes_per_scene)
-    streams = robustness.sensory_streams(cfg, state["params"], frozen, env_cfg, pool, "spatter",
-                                         study.STEPS["smoke"], jax.random.PRNGKey(20_000))
+    streams = robustness.sensory_streams(
+        cfg, state["params"], frozen, env_cfg, pool, "spatter", study.STEPS["smoke"], jax.random.PRNGKey(20_000)
+    )
     alive = np.asarray(streams["alive"])
     r, r_hat = (np.asarray(streams[k], np.float64) for k in ("r", "r_hat"))
     core = state["params"]["core"]
@@ -222,8 +273,12 @@ def test_robustness_study_writes_consistent_tables(work, main_job, monkeypatch):
     flipped = certified_perturbed = 0
     for scale in (0.1, 1.0, 10.0, 100.0):
         r_scaled = r + scale * (r_hat - r)
-        out = {k: np.asarray(v) for k, v in pairs(core["w_r"], core["w_h"], heads, r.astype(np.float32),
-                                                   r_scaled.astype(np.float32), leak, threshold).items()}
+        out = {
+            k: np.asarray(v)
+            for k, v in pairs(
+                core["w_r"], core["w_h"], heads, r.astype(np.float32), r_scaled.astype(np.float32), leak, threshold
+            ).items()
+        }
         _, ref = np_paired_run(w_r, w_h, r, r_scaled, leak, threshold, cfg.membrane_floor)
         np.testing.assert_array_equal(out["preserved"][alive], ref["preserved"][alive])
         cert = out["certified"] & alive
@@ -257,18 +312,28 @@ def test_ablation_rows_are_paired_on_the_same_episodes(work, retention):
     res = last_json(run("experiments.ablation", "--models", "spikingnav", "annnav", "--out", "abl", cwd=work))
     table = {r["model"]: r for r in rows_of(work / "abl" / "ablation.csv")}
     assert set(table) == {"spikingnav", "annnav"} and (work / "abl" / "ablation.png").exists()
-    ids = {m: json.loads((work / "runs" / "objectnav" / f"{m}_smoke_seed0" / "episodes.json").read_text())
-           for m in ("spikingnav", "annnav")}
+    ids = {
+        m: json.loads((work / "runs" / "objectnav" / f"{m}_smoke_seed0" / "episodes.json").read_text())
+        for m in ("spikingnav", "annnav")
+    }
     assert ids["spikingnav"]["episode_id"] == ids["annnav"]["episode_id"] == res["episode_id"]
     # each paired test again from the saved per-episode metrics: the difference of means, and
     # the sign-flip p-value by exact enumeration, which the study's Monte-Carlo p must match
     from envs import corruptions
     from spikenav_jax import evaluate
     from tests.test_stats import check_monte_carlo_p, exact_sign_flip_p
-    per_episode = lambda m, cond, metric: (np.asarray(ids[m]["runs"][cond][metric], float) if cond == "clean" else
-                                           np.mean([ids[m]["runs"][c][metric] for c in corruptions.ALL], axis=0))
-    for name, cond, metric in (("clean_sr", "clean", "success"), ("clean_spl", "clean", "spl"),
-                               ("avg_sr", "avg", "success"), ("avg_spl", "avg", "spl")):
+
+    per_episode = lambda m, cond, metric: (
+        np.asarray(ids[m]["runs"][cond][metric], float)
+        if cond == "clean"
+        else np.mean([ids[m]["runs"][c][metric] for c in corruptions.ALL], axis=0)
+    )
+    for name, cond, metric in (
+        ("clean_sr", "clean", "success"),
+        ("clean_spl", "clean", "spl"),
+        ("avg_sr", "avg", "success"),
+        ("avg_spl", "avg", "spl"),
+    ):
         test = res["paired_tests"]["annnav"][name]
         d = per_episode("annnav", cond, metric) - per_episode("spikingnav", cond, metric)
         assert test["diff"] == pytest.approx(d.mean(), abs=1e-12) and test["episodes"] == len(d)
@@ -282,6 +347,7 @@ def test_qualitative_traces_one_episode(work, retention):
     res = last_json(run("experiments.qualitative", "--corruption", "spatter", "--out", "qual", cwd=work))
     assert (work / "qual" / "qualitative.png").stat().st_size > 1000
     from PIL import Image
+
     gif = Image.open(work / "qual" / "episode.gif")
     assert gif.size[0] == 2 * gif.size[1]  # clean | corrupted
     duration = 0  # identical frames may be merged into one longer frame: count time, not frames
@@ -297,8 +363,20 @@ def test_qualitative_traces_one_episode(work, retention):
 
 
 def test_model_scale_table_reads_the_runs_it_finds(work, retention):
-    res = last_json(run("experiments.complexity", "--batch", "1", "--models", "spikingnav", "annnav", "sse_only",
-                        "--out", "cx", cwd=work))
+    res = last_json(
+        run(
+            "experiments.complexity",
+            "--batch",
+            "1",
+            "--models",
+            "spikingnav",
+            "annnav",
+            "sse_only",
+            "--out",
+            "cx",
+            cwd=work,
+        )
+    )
     table = {r["model"]: r for r in rows_of(work / "cx" / "complexity.csv")}
     found = json.loads((work / "runs" / "objectnav" / "spikingnav_smoke_seed0" / "results.json").read_text())
     assert float(table["spikingnav"]["objectnav_sr"]) == pytest.approx(found["eval"]["clean"]["sr"])
@@ -323,15 +401,19 @@ def test_sweep_heatmaps_match_the_csv_and_resume_skips_done_points(work):
     assert [p.stat().st_mtime_ns for p in points] == stamps  # finished points are not redone
 
 
-@pytest.mark.parametrize("module, args, words", [
-    ("sweep", ("--leak", "1.2"), "--leak values must be in (0, 1)"),
-    ("sweep", ("--threshold", "0.5", "0.5"), "--threshold values must be distinct"),
-    ("qualitative", ("--corruption", "fog"), "--corruption: invalid choice"),
-    ("ablation", ("--models", "annnav"), "--models must include spikingnav"),
-    ("robustness", ("--corruptions", "fog"), "--corruptions: 'fog' is not one of"),
-])
+@pytest.mark.parametrize(
+    "module, args, words",
+    [
+        ("sweep", ("--leak", "1.2"), "--leak values must be in (0, 1)"),
+        ("sweep", ("--threshold", "0.5", "0.5"), "--threshold values must be distinct"),
+        ("qualitative", ("--corruption", "fog"), "--corruption: invalid choice"),
+        ("ablation", ("--models", "annnav"), "--models must include spikingnav"),
+        ("robustness", ("--corruptions", "fog"), "--corruptions: 'fog' is not one of"),
+    ],
+)
 def test_study_bad_input_exits_2_with_one_line(module, args, words, tmp_path, monkeypatch, capsys):
     import importlib
+
     main = importlib.import_module(f"experiments.{module}").main
     code, lines = refused(main, [*args, "--preset", "smoke", "--out", "x"], tmp_path, monkeypatch, capsys)
     assert code == 2 and len(lines) == 1 and words in lines[0], lines
@@ -346,6 +428,7 @@ def test_studies_evaluate_again_a_run_made_on_other_episodes(tmp_path, monkeypat
     from envs.episodes import eval_set
     from experiments import navigation
     from spikenav_jax import config, evaluate
+
     monkeypatch.chdir(tmp_path)
     want = evaluate.PRESETS["smoke"]
     env_cfg = navigation.env_config("objectnav", "smoke", config.resolve("spikingnav", "objectnav", "smoke"))
@@ -361,11 +444,16 @@ def test_studies_evaluate_again_a_run_made_on_other_episodes(tmp_path, monkeypat
 
     monkeypatch.setattr(navigation, "job", fake_job)
     current = corruptions.VERSION
-    for saved, version, evaluated_again in ((ids[:-1], current, True), (ids, current - 1, True),
-                                            (ids, None, True), (ids, current, False)):
+    for saved, version, evaluated_again in (
+        (ids[:-1], current, True),
+        (ids, current - 1, True),
+        (ids, None, True),
+        (ids, current, False),
+    ):
         stamp = {} if version is None else {"corruptions_version": version}  # None: before versions
-        (out / "results.json").write_text(json.dumps({"split": want.split, "greedy": want.greedy,
-                                                      "baselines": {"blind": {}}, **stamp}))
+        (out / "results.json").write_text(
+            json.dumps({"split": want.split, "greedy": want.greedy, "baselines": {"blind": {}}, **stamp})
+        )
         (out / "episodes.json").write_text(json.dumps({"episode_id": saved.tolist(), "runs": {}}))
         calls.clear()
         _, runs = navigation.obtain("objectnav", "spikingnav", "smoke", 0, log=lambda *_: None)
@@ -389,6 +477,7 @@ def test_recipes_study_evaluates_every_milestone_of_both_recipes(work):
     from envs.episodes import eval_set
     from experiments import navigation
     from spikenav_jax import checkpoints, evaluate
+
     for recipe in ("ppo", "dagger"):
         run_dir = work / "rec" / recipe
         last = checkpoints.latest(run_dir)
@@ -400,6 +489,7 @@ def test_recipes_study_evaluates_every_milestone_of_both_recipes(work):
         assert ("forcing" in meta["curve"][-1]) == (recipe == "dagger")
     # the dagger row again: its final params on the preset's val episodes, the main job's key
     from spikenav_jax import agents, config, pretrain
+
     cfg = config.resolve("spikingnav", "pointnav", "smoke")
     env_cfg = navigation.env_config("pointnav", "smoke", cfg)
     frozen = agents.frozen_from_pretrained(pretrain.obtain(cfg, "smoke", log=lambda *_: None)[0])

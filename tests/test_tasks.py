@@ -1,4 +1,5 @@
 """Success, SPL, rewards and collisions, worked out by hand on drawn maps."""
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -92,12 +93,12 @@ def test_objectnav_success_needs_the_target_in_view_and_near(corridor_objectnav)
     assert float(far[-1].metrics["success"]) == 0
 
 
-def test_objectnav_success_is_judged_by_the_success_camera_whatever_the_agent_sees(
-        corridor_objectnav, tmp_path):
+def test_objectnav_success_is_judged_by_the_success_camera_whatever_the_agent_sees(corridor_objectnav, tmp_path):
     # The blind baseline's 8x8 camera: the mug 0.5-1.0 m ahead is not in its own frame,
     # yet success (judged by the task's 28x28 success camera at smoke) is the same as
     # with the agent's 28x28 camera, at every distance.
     from envs import render
+
     small = map_env("objectnav", CORRIDOR, tmp_path, width=8, height=8)
     full = corridor_objectnav
     assert small.cfg.success_camera == full.cfg.success_camera

@@ -2,6 +2,7 @@
 level 0 and with the chunk compiled at XLA's default level), determinism, refused
 checkpoints, the divergence guard, grid runs against single runs, and data-parallel
 sharding over two devices."""
+
 import subprocess
 import sys
 import textwrap
@@ -45,8 +46,9 @@ def dagger():
     with imitation (2 epochs): every phase, in chunks of 2, 1 (the phase ends) and 1."""
     a_cfg = config.resolve("blind", "pointnav", "smoke")
     e_cfg = envs.resolve("pointnav", "smoke", width=8, height=8, depth=False)
-    p_cfg = ppo.resolve("smoke", "pointnav", recipe="dagger", forcing_frac=0.5, imitation_frac=0.75,
-                        imitation_epochs=3, replay=2)
+    p_cfg = ppo.resolve(
+        "smoke", "pointnav", recipe="dagger", forcing_frac=0.5, imitation_frac=0.75, imitation_epochs=3, replay=2
+    )
     return pinned(ppo.PPO(e_cfg, a_cfg, p_cfg))
 
 
@@ -69,8 +71,9 @@ def leaves(state):
 
 
 def run(algo, run_dir=None, frozen=None, **kw):
-    return training.run(algo, {} if frozen is None else frozen, seed=1, run_dir=run_dir, fingerprint="fp",
-                        log=lambda *_: None, **kw)
+    return training.run(
+        algo, {} if frozen is None else frozen, seed=1, run_dir=run_dir, fingerprint="fp", log=lambda *_: None, **kw
+    )
 
 
 def strip(curve):
@@ -172,6 +175,7 @@ def test_a_diverged_grid_point_is_recorded_and_the_others_go_on(algo, monkeypatc
     """Point 1's loss turns NaN in the second chunk: it is kept at its state after the first
     chunk, its curve ends there, point 0 trains to the end as if alone; all NaN raises."""
     import jax.numpy as jnp
+
     real = algo.grid_chunk
     calls = []
 
@@ -182,6 +186,7 @@ def test_a_diverged_grid_point_is_recorded_and_the_others_go_on(algo, monkeypatc
             if len(calls) == 2:
                 logs = {**logs, "loss": logs["loss"].at[jnp.asarray(bad_points)].set(jnp.nan)}
             return new, logs
+
         return chunk
 
     grid = dict(leak=np.array([0.5, 0.9]), threshold=np.array([1.0, 1.0]))
@@ -194,8 +199,10 @@ def test_a_diverged_grid_point_is_recorded_and_the_others_go_on(algo, monkeypatc
         np.testing.assert_array_equal(a, b)
     monkeypatch.setattr(algo, "grid_chunk", real)
     clean = run(algo, **grid)
-    for a, b in zip(leaves(jax.tree.map(lambda x: np.asarray(x)[0], clean.state)),
-                    leaves(jax.tree.map(lambda x: np.asarray(x)[0], res.state))):
+    for a, b in zip(
+        leaves(jax.tree.map(lambda x: np.asarray(x)[0], clean.state)),
+        leaves(jax.tree.map(lambda x: np.asarray(x)[0], res.state)),
+    ):
         np.testing.assert_array_equal(a, b)
     calls.clear()
     monkeypatch.setattr(algo, "grid_chunk", poisoned([0, 1]))
@@ -207,8 +214,7 @@ def test_truncated_and_foreign_checkpoints_are_refused(algo, tmp_path):
     run(algo, tmp_path)
     last = checkpoints.latest(tmp_path)
     with pytest.raises(checkpoints.CheckpointError, match="another configuration"):
-        training.run(algo, {}, seed=1, run_dir=tmp_path, resume=True, fingerprint="other",
-                     log=lambda *_: None)
+        training.run(algo, {}, seed=1, run_dir=tmp_path, resume=True, fingerprint="other", log=lambda *_: None)
     for f in (last / "state").rglob("*"):
         if f.is_file() and f.stat().st_size > 100:
             f.write_bytes(f.read_bytes()[:20])  # truncate the array data
@@ -239,7 +245,8 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(algo, tmp_path, mo
     assert [p.name for p in checkpoints.complete(tmp_path)] == ["00000002"]
 
 
-SHARDED = textwrap.dedent("""
+SHARDED = (
+    textwrap.dedent("""
     import jax, numpy as np, envs
     from spikenav_jax import agents, config, ppo, training
     assert len(jax.devices()) == 2
@@ -266,7 +273,10 @@ SHARDED = textwrap.dedent("""
             close(x, y[g])
         assert max(np.abs(x - y[g]).max() for x, y in zip(params(ones[1 - g]), params(grid))) > 100 * 2e-6
     print("ok")
-""").replace("LEAK", repr(GRID["leak"].tolist())).replace("THRESHOLD", repr(GRID["threshold"].tolist()))
+""")
+    .replace("LEAK", repr(GRID["leak"].tolist()))
+    .replace("THRESHOLD", repr(GRID["threshold"].tolist()))
+)
 
 
 def test_sharded_over_two_devices_equals_one_device():
@@ -275,6 +285,5 @@ def test_sharded_over_two_devices_equals_one_device():
     same constants (to float tolerance)."""
     env = with_xla_flag("--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
     root = Path(__file__).resolve().parents[1]
-    r = subprocess.run([sys.executable, "-c", SHARDED], capture_output=True, text=True, cwd=root,
-                       env=env, timeout=600)
+    r = subprocess.run([sys.executable, "-c", SHARDED], capture_output=True, text=True, cwd=root, env=env, timeout=600)
     assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr[-3000:]

@@ -1,4 +1,5 @@
 """Auto-reset, flip augmentation, batching, brax's wrappers and the gymnasium adapter."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -41,8 +42,7 @@ def test_auto_reset_draws_fresh_episodes(batched):
         assert (np.asarray(cur.pipeline_state.t)[done] == 0).all()
         assert (np.asarray(cur.pipeline_state.path_len)[done] == 0).all()
         # the done step reports the finished episode's metrics
-        assert (np.asarray(cur.metrics["episode_length"])[done] ==
-                np.asarray(prev.pipeline_state.t)[done] + 1).all()
+        assert (np.asarray(cur.metrics["episode_length"])[done] == np.asarray(prev.pipeline_state.t)[done] + 1).all()
 
 
 def test_same_key_same_trajectory(batched):
@@ -114,6 +114,7 @@ def test_expert_labels_are_mirrored_with_the_view_and_win(objectnav, expert):
     the map the wrapper carries, restarted at each new episode), its turns swapped where
     the view is flipped."""
     from envs import oracle, search
+
     base = objectnav if expert == "shortest" else envs.make("objectnav", preset="smoke", expert="search")
     env = wrappers.training_env(base, base.pool, flip=True, batch_size=BATCH, expert=True)
     reset, step = jax.jit(env.reset), jax.jit(env.step)
@@ -127,8 +128,7 @@ def test_expert_labels_are_mirrored_with_the_view_and_win(objectnav, expert):
         if expert == "search":  # a fresh map at every episode start: only the first view in it
             starts = np.asarray(state.pipeline_state.t) == 0
             fresh = jax.vmap(lambda nav: search.start(base, nav))(state.pipeline_state)
-            np.testing.assert_array_equal(np.asarray(state.info["search"].seen)[starts],
-                                          np.asarray(fresh.seen)[starts])
+            np.testing.assert_array_equal(np.asarray(state.info["search"].seen)[starts], np.asarray(fresh.seen)[starts])
         label = np.asarray(state.info["expert"])
         real = np.asarray(follow(state.pipeline_state, state.info.get("search")))
         flip = np.asarray(state.info["flip"])

@@ -1,4 +1,5 @@
 """python -m experiments.bench WHAT: the command line (the package docstring lists the benchmarks)."""
+
 from __future__ import annotations
 
 import importlib
@@ -20,8 +21,14 @@ def main():
     p.add_argument("--updates", type=int, default=2, help="sweep: PPO updates a point")
     p.add_argument("--parts", action="store_true", help="env: also time the render alone")
     p.add_argument("--memory-gb", type=float, default=80.0, help="plan: the device memory to fit (default an H100's)")
-    p.add_argument("--plan-envs", type=int, nargs=2, default=[2, 4], metavar=("SMALL", "LARGE"),
-                   help="plan: the two agent counts the update is compiled at (memory is fitted linearly)")
+    p.add_argument(
+        "--plan-envs",
+        type=int,
+        nargs=2,
+        default=[2, 4],
+        metavar=("SMALL", "LARGE"),
+        help="plan: the two agent counts the update is compiled at (memory is fitted linearly)",
+    )
     args = p.parse_args()
     if any(b < 1 for b in args.batches) or args.steps < 1 or args.seconds <= 0:
         raise cli.UsageError("--batches and --steps must be >= 1, --seconds > 0")
@@ -32,8 +39,7 @@ def main():
     preset = cli.resolve_preset(args)
     results = importlib.import_module(f"experiments.bench.{args.what}").run(args, preset)
     results["provenance"] = cli.provenance()
-    cli.finish(args, args.out, {"bench": args.what, **{k: v for k, v in vars(args).items() if k != "out"}},
-               results)
+    cli.finish(args, args.out, {"bench": args.what, **{k: v for k, v in vars(args).items() if k != "out"}}, results)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
 """Each corruption's frames/s beside the render's."""
+
 from __future__ import annotations
 
 import jax
@@ -22,8 +23,9 @@ def run(args, preset: str) -> dict:
     batch = args.batches[0] if args.batches != [1, 256, 1024, 4096] else 256
     split, _ = timing.shardings()
     mesh = split.mesh
-    local = lambda fn, specs: (fn if mesh.size == 1 else jax.shard_map(
-        fn, mesh=mesh, in_specs=specs, out_specs=PartitionSpec("batch")))
+    local = lambda fn, specs: (
+        fn if mesh.size == 1 else jax.shard_map(fn, mesh=mesh, in_specs=specs, out_specs=PartitionSpec("batch"))
+    )
     results = {"batch": batch, "preset": preset, "devices": mesh.size, "sizes": {}}
     # 56 first: run after the 224x224 ones in one process, some 56x56 timings came out 2-2.5x slower
     for size in (56, 224):
@@ -46,8 +48,11 @@ def run(args, preset: str) -> dict:
             # by 20% or more over a run, which a single render timing would fold in
             render_fps = timing.throughput(draw, view, batch, args.seconds)
             row["corruptions"][name] = {"fps": fps, "render_fps": render_fps, "cost_vs_render": render_fps / fps}
-            print(f"    {name:14s} {fps:9.0f} frames/s, render beside it {render_fps:7.0f}  "
-                  f"({render_fps / fps:.2f}x the render's time)", flush=True)
+            print(
+                f"    {name:14s} {fps:9.0f} frames/s, render beside it {render_fps:7.0f}  "
+                f"({render_fps / fps:.2f}x the render's time)",
+                flush=True,
+            )
         row["render_fps"] = float(np.median([c["render_fps"] for c in row["corruptions"].values()]))
         results["sizes"][f"{size}x{size}"] = row
     return results

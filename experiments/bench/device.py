@@ -8,6 +8,7 @@ default), each encoder's forward frames/s (batch 256), and one training update o
 SpikingNav under each recipe (env steps/s, compile time, XLA's memory analysis), then
 the device's own memory counters (peak bytes in use, where the runtime reports them).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,8 +38,13 @@ def run(args, preset: str) -> dict:
     t0 = time.perf_counter()
     batches = args.batches if args.batches != [1, 256, 1024, 4096] else DEVICE_BATCHES
     dev = jax.devices()[0]
-    results = {"preset": preset, "task": args.task, "platform": dev.platform, "device_kind": dev.device_kind,
-               "devices": len(jax.devices())}
+    results = {
+        "preset": preset,
+        "task": args.task,
+        "platform": dev.platform,
+        "device_kind": dev.device_kind,
+        "devices": len(jax.devices()),
+    }
     print(f"  env step at {batches}", flush=True)
     results["env"] = env.run(argparse.Namespace(**{**vars(args), "batches": batches, "parts": False}), preset)["runs"]
     print("  encoders' forward", flush=True)
@@ -49,9 +55,12 @@ def run(args, preset: str) -> dict:
         row, _ = train.time_update(algo, state, pool, frozen)
         row = {**row, "num_envs": algo.cfg.num_envs, "rollout": algo.cfg.rollout, "epochs": algo.cfg.epochs_at(0)}
         results["updates"][recipe] = row
-        print(f"  spikingnav/{recipe:<6} one update: {row['env_steps_per_s']:8.0f} env steps/s "
-              f"({row['update_s']:.2f} s, compile {row['compile_s']:.0f} s, "
-              f"XLA {row['xla_memory_mb'] or 0:.0f} MB)", flush=True)
+        print(
+            f"  spikingnav/{recipe:<6} one update: {row['env_steps_per_s']:8.0f} env steps/s "
+            f"({row['update_s']:.2f} s, compile {row['compile_s']:.0f} s, "
+            f"XLA {row['xla_memory_mb'] or 0:.0f} MB)",
+            flush=True,
+        )
     results["device_memory"] = memory_stats()
     results["peak_rss_mb"] = timing.peak_rss_mb()
     results["wall_s"] = time.perf_counter() - t0

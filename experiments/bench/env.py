@@ -1,4 +1,5 @@
 """The batched env step (and, with --parts, the render alone) at several batch sizes."""
+
 from __future__ import annotations
 
 import jax
@@ -55,8 +56,11 @@ def time_render(cfg, batch: int, steps: int, min_seconds: float) -> dict:
 
     by_agent, _ = timing.shardings()
     args = jax.device_put((state.pipeline_state, state.obs), by_agent)
-    return {"batch": batch, **timing.timed(run, args, (by_agent, by_agent), batch * steps, min_seconds),
-            "steps_per_call": steps}
+    return {
+        "batch": batch,
+        **timing.timed(run, args, (by_agent, by_agent), batch * steps, min_seconds),
+        "steps_per_call": steps,
+    }
 
 
 def run(args, preset: str) -> dict:
@@ -76,8 +80,10 @@ def run(args, preset: str) -> dict:
         for batch in args.batches:
             steps = max(1, min(args.steps, 16384 // batch))  # keep a call to ~16k frames
             row = {"setting": name, **time_env(cfg, batch, steps, args.seconds)}
-            line = (f"  {name:8s} batch {batch:5d}: {row['steps_per_s']:10.0f} env steps/s  "
-                    f"(compile {row['compile_s']:.1f} s, XLA {row['xla_memory_mb'] or 0:.0f} MB")
+            line = (
+                f"  {name:8s} batch {batch:5d}: {row['steps_per_s']:10.0f} env steps/s  "
+                f"(compile {row['compile_s']:.1f} s, XLA {row['xla_memory_mb'] or 0:.0f} MB"
+            )
             if args.parts:
                 row["render"] = time_render(cfg, batch, steps, args.seconds)
                 step_ms, render_ms = (1e3 * batch / r["steps_per_s"] for r in (row, row["render"]))

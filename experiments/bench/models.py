@@ -1,4 +1,5 @@
 """Each encoder's forward frames/s against the machine's measured peak."""
+
 from __future__ import annotations
 
 import jax
@@ -23,14 +24,22 @@ def run(args, preset: str) -> dict:
         size = cfg.backbone.input_size
         rgb = jax.random.randint(jax.random.PRNGKey(1), (batch, size, size, 3), 0, 256).astype(jnp.uint8)
         goal = jnp.zeros((batch,), jnp.int32)
-        encode = lambda v, x, g: agent.apply(v, agent.apply(v, x, method=agent.features), g,
-                                             method=lambda m, f, g: m.encoder.fuse(f, g))
+        encode = lambda v, x, g: agent.apply(
+            v, agent.apply(v, x, method=agent.features), g, method=lambda m, f, g: m.encoder.fuse(f, g)
+        )
         fps = timing.throughput(encode, (variables, rgb, goal), batch, args.seconds)
         rows = complexity.inventory(cfg, variables, rgb[:2], goal[:2])
         flops = sum(2 * r["dense_macs"] for r in rows if r["layer"].startswith("encoder/"))
         achieved = fps * flops / 1e9
-        results["encoders"][name] = {"fps": fps, "dense_flops_per_frame": flops, "gflops": achieved,
-                                     "fraction_of_conv_peak": achieved / peak["conv_gflops"]}
-        print(f"  {name} encoder: {fps:8.0f} frames/s, {achieved:6.1f} GFLOP/s = "
-              f"{achieved / peak['conv_gflops']:.0%} of the conv peak", flush=True)
+        results["encoders"][name] = {
+            "fps": fps,
+            "dense_flops_per_frame": flops,
+            "gflops": achieved,
+            "fraction_of_conv_peak": achieved / peak["conv_gflops"],
+        }
+        print(
+            f"  {name} encoder: {fps:8.0f} frames/s, {achieved:6.1f} GFLOP/s = "
+            f"{achieved / peak['conv_gflops']:.0%} of the conv peak",
+            flush=True,
+        )
     return results

@@ -15,6 +15,7 @@ peak they give a compute-bound lower bound on the hours the preset's env steps t
 The memory analysis is the CPU compiler's; an accelerator's compiler fuses and schedules
 differently, so read it as an estimate to within a factor, not a promise.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -48,8 +49,13 @@ def memory(compiled) -> dict:
     mb = lambda b: b / 2**20
     # outputs aliased to donated arguments are counted once
     total = mem.argument_size_in_bytes + mem.output_size_in_bytes - mem.alias_size_in_bytes + mem.temp_size_in_bytes
-    return {"argument_mb": mb(mem.argument_size_in_bytes), "output_mb": mb(mem.output_size_in_bytes),
-            "temp_mb": mb(mem.temp_size_in_bytes), "alias_mb": mb(mem.alias_size_in_bytes), "total_mb": mb(total)}
+    return {
+        "argument_mb": mb(mem.argument_size_in_bytes),
+        "output_mb": mb(mem.output_size_in_bytes),
+        "temp_mb": mb(mem.temp_size_in_bytes),
+        "alias_mb": mb(mem.alias_size_in_bytes),
+        "total_mb": mb(total),
+    }
 
 
 def compile_update(e_cfg, a_cfg, p_cfg) -> tuple[object, float]:
@@ -76,8 +82,11 @@ def compile_env_step(e_cfg, batch: int) -> tuple[object, float]:
     state = jax.eval_shape(env.reset, jax.ShapeDtypeStruct((batch, 2), jax.numpy.uint32))
     action = jax.ShapeDtypeStruct((batch,), jax.numpy.int32)
     t0 = time.perf_counter()
-    compiled = jax.jit(lambda p, s, a: wrappers.training_env(base, p, flip=False).step(s, a)).lower(
-        pool, state, action).compile()
+    compiled = (
+        jax.jit(lambda p, s, a: wrappers.training_env(base, p, flip=False).step(s, a))
+        .lower(pool, state, action)
+        .compile()
+    )
     return compiled, time.perf_counter() - t0
 
 
@@ -87,8 +96,11 @@ def fit(small: dict, large: dict, n_small: int, n_large: int, budget_mb: float) 
     per_agent = (large["total_mb"] - small["total_mb"]) / (n_large - n_small)
     fixed = small["total_mb"] - per_agent * n_small
     largest = math.floor((budget_mb - fixed) / per_agent) if per_agent > 0 else None
-    return {"fixed_mb": fixed, "per_agent_mb": per_agent,
-            "largest_num_envs": max(largest, 0) if largest is not None else None}
+    return {
+        "fixed_mb": fixed,
+        "per_agent_mb": per_agent,
+        "largest_num_envs": max(largest, 0) if largest is not None else None,
+    }
 
 
 def hours_at_peak(a_cfg, p_cfg, total_steps: int, peaks_tflops: dict) -> dict:
@@ -105,8 +117,15 @@ def run(args, preset: str) -> dict:
 
     budget_mb = args.memory_gb * 1024
     small, large = args.plan_envs
-    results = {"preset": preset, "task": args.task, "memory_budget_gb": args.memory_gb,
-               "peaks_tflops": H100_PEAK_TFLOPS, "compiled_at_num_envs": [small, large], "updates": {}, "env": []}
+    results = {
+        "preset": preset,
+        "task": args.task,
+        "memory_budget_gb": args.memory_gb,
+        "peaks_tflops": H100_PEAK_TFLOPS,
+        "compiled_at_num_envs": [small, large],
+        "updates": {},
+        "env": [],
+    }
     a_cfg = config.resolve("spikingnav", args.task, preset)
     size = a_cfg.backbone.input_size
     e_cfg = envs.resolve(args.task, preset, width=size, height=size, depth=False)
@@ -120,23 +139,35 @@ def run(args, preset: str) -> dict:
                 mb -= 1
             compiled, seconds = compile_update(e_cfg, a_cfg, dataclasses.replace(p_cfg, num_envs=n, minibatches=mb))
             rows[n] = {**memory(compiled), "compile_s": seconds}
-            print(f"  spikingnav/{recipe:<7} {n:3d} agents: XLA {rows[n]['total_mb']:9.1f} MB "
-                  f"(arguments {rows[n]['argument_mb']:.1f}, temporaries {rows[n]['temp_mb']:.1f}; "
-                  f"compile {seconds:.0f} s)", flush=True)
+            print(
+                f"  spikingnav/{recipe:<7} {n:3d} agents: XLA {rows[n]['total_mb']:9.1f} MB "
+                f"(arguments {rows[n]['argument_mb']:.1f}, temporaries {rows[n]['temp_mb']:.1f}; "
+                f"compile {seconds:.0f} s)",
+                flush=True,
+            )
         line = fit(rows[small], rows[large], small, large, budget_mb)
         at_preset = line["fixed_mb"] + line["per_agent_mb"] * p_cfg.num_envs
         ceiling = train_bench.compute_ceiling(a_cfg, p_cfg, {"conv_gflops": 1.0, "matmul_gflops": 1.0})
         flop_per_step = ceiling["update_gflop"] * 1e9 / p_cfg.steps_per_update
         hours = hours_at_peak(a_cfg, p_cfg, p_cfg.total_steps, H100_PEAK_TFLOPS)
         results["updates"][recipe] = {
-            "compiles": {str(n): r for n, r in rows.items()}, **line, "num_envs": p_cfg.num_envs,
-            "memory_at_num_envs_mb": at_preset, "fits": at_preset <= budget_mb,
-            "flop_per_env_step": flop_per_step, "total_steps": p_cfg.total_steps, "hours_at_peak": hours}
-        print(f"  spikingnav/{recipe:<7} at {p_cfg.num_envs} agents: ~{at_preset / 1024:.1f} GB "
-              f"({'fits' if at_preset <= budget_mb else 'does not fit'} in {args.memory_gb:.0f} GB; "
-              f"largest that fits ~{line['largest_num_envs']} agents); {flop_per_step / 1e9:.1f} GFLOP an env step; "
-              f"{p_cfg.total_steps / 1e6:.0f}M steps take at least "
-              + ", ".join(f"{h:.1f} h at {k}" for k, h in hours.items()), flush=True)
+            "compiles": {str(n): r for n, r in rows.items()},
+            **line,
+            "num_envs": p_cfg.num_envs,
+            "memory_at_num_envs_mb": at_preset,
+            "fits": at_preset <= budget_mb,
+            "flop_per_env_step": flop_per_step,
+            "total_steps": p_cfg.total_steps,
+            "hours_at_peak": hours,
+        }
+        print(
+            f"  spikingnav/{recipe:<7} at {p_cfg.num_envs} agents: ~{at_preset / 1024:.1f} GB "
+            f"({'fits' if at_preset <= budget_mb else 'does not fit'} in {args.memory_gb:.0f} GB; "
+            f"largest that fits ~{line['largest_num_envs']} agents); {flop_per_step / 1e9:.1f} GFLOP an env step; "
+            f"{p_cfg.total_steps / 1e6:.0f}M steps take at least "
+            + ", ".join(f"{h:.1f} h at {k}" for k, h in hours.items()),
+            flush=True,
+        )
     for batch in args.batches:
         compiled, seconds = compile_env_step(e_cfg, batch)
         row = {"batch": batch, "camera": f"{size}x{size} RGB", **memory(compiled), "compile_s": seconds}

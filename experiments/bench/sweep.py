@@ -1,4 +1,5 @@
 """A leak/threshold sweep vmapped over the grid against one run after another."""
+
 from __future__ import annotations
 
 import time
@@ -35,8 +36,11 @@ def run(args, preset: str) -> dict:
         jax.clear_caches()
         count, secs, t0 = counter.count, counter.seconds, time.perf_counter()
         fn()
-        return {"wall_s": time.perf_counter() - t0, "compiles": counter.count - count,
-                "compile_s": counter.seconds - secs}
+        return {
+            "wall_s": time.perf_counter() - t0,
+            "compiles": counter.count - count,
+            "compile_s": counter.seconds - secs,
+        }
 
     def grid():
         r = training.run(ppo.PPO(e_cfg, a_cfg, p_cfg), frozen, leak=leaks, threshold=thresholds, log=quiet)
@@ -51,14 +55,26 @@ def run(args, preset: str) -> dict:
             r = training.run(algo, frozen, leak=float(leak), threshold=float(thr), log=quiet)
             jax.block_until_ready(r.state.params)
 
-    rows = {"vmapped": timed(grid), "sequential_shared_compile": timed(lambda: one_after_another(True)),
-            "sequential_separate_compiles": timed(lambda: one_after_another(False))}
+    rows = {
+        "vmapped": timed(grid),
+        "sequential_shared_compile": timed(lambda: one_after_another(True)),
+        "sequential_separate_compiles": timed(lambda: one_after_another(False)),
+    }
     steps = args.points * p_cfg.num_updates * p_cfg.steps_per_update
     for name, row in rows.items():
         row["env_steps_per_s"] = steps / row["wall_s"]
         row["vmapped_speedup"] = row["wall_s"] / rows["vmapped"]["wall_s"]
-        print(f"  {name:<29} {row['wall_s']:7.1f} s  {row['compiles']:3d} compiles ({row['compile_s']:5.1f} s)  "
-              f"{row['env_steps_per_s']:6.0f} env steps/s  (vmapped is {row['vmapped_speedup']:.2f}x faster)",
-              flush=True)
-    return {"preset": preset, "task": args.task, "points": args.points, "updates_per_point": p_cfg.num_updates,
-            "env_steps": steps, "ways": rows, "peak_rss_mb": timing.peak_rss_mb()}
+        print(
+            f"  {name:<29} {row['wall_s']:7.1f} s  {row['compiles']:3d} compiles ({row['compile_s']:5.1f} s)  "
+            f"{row['env_steps_per_s']:6.0f} env steps/s  (vmapped is {row['vmapped_speedup']:.2f}x faster)",
+            flush=True,
+        )
+    return {
+        "preset": preset,
+        "task": args.task,
+        "points": args.points,
+        "updates_per_point": p_cfg.num_updates,
+        "env_steps": steps,
+        "ways": rows,
+        "peak_rss_mb": timing.peak_rss_mb(),
+    }

@@ -1,5 +1,6 @@
 """What the benchmarks share: timing a compiled function, the machine's measured peak,
 peak memory, compile counts."""
+
 from __future__ import annotations
 
 import resource
@@ -28,8 +29,16 @@ def timed(run, args: tuple, shardings_in: tuple, steps_per_call: int, min_second
     _, replicated = shardings()
     head, carried = args[:-1], args[-1]
     t0 = time.perf_counter()
-    compiled = jax.jit(run, donate_argnums=len(args) - 1, in_shardings=(*shardings_in, replicated),
-                       out_shardings=(shardings_in[-1], replicated)).lower(*args, jax.random.PRNGKey(1)).compile()
+    compiled = (
+        jax.jit(
+            run,
+            donate_argnums=len(args) - 1,
+            in_shardings=(*shardings_in, replicated),
+            out_shardings=(shardings_in[-1], replicated),
+        )
+        .lower(*args, jax.random.PRNGKey(1))
+        .compile()
+    )
     compile_s = time.perf_counter() - t0
     mem = compiled.memory_analysis()
     carried, _ = compiled(*head, carried, jax.random.PRNGKey(1))  # warm-up
@@ -45,8 +54,13 @@ def timed(run, args: tuple, shardings_in: tuple, steps_per_call: int, min_second
     xla_mb = None
     if mem is not None:
         xla_mb = (mem.temp_size_in_bytes + mem.argument_size_in_bytes + mem.output_size_in_bytes) / 2**20
-    return {"steps_per_s": steps_per_call * calls / wall, "compile_s": compile_s,
-            "xla_memory_mb": xla_mb, "seconds": wall, "calls": calls}
+    return {
+        "steps_per_s": steps_per_call * calls / wall,
+        "compile_s": compile_s,
+        "xla_memory_mb": xla_mb,
+        "seconds": wall,
+        "calls": calls,
+    }
 
 
 def throughput(fn, args, frames: int, min_seconds: float, repeats: int = 3) -> float:
@@ -85,7 +99,6 @@ def peak_gflops(seconds: float) -> dict:
     conv = lambda x: jax.lax.conv_general_dilated(x, k, (1, 1), "SAME", dimension_numbers=("NHWC", "HWIO", "NHWC"))
     cv = throughput(conv, (x,), 1, seconds) * 2 * 256 * 28 * 28 * 64 * 64 * 9 / 1e9
     return {"matmul_gflops": mm, "conv_gflops": cv}
-
 
 
 class CompileCounter:

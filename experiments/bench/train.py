@@ -1,4 +1,5 @@
 """One training update end to end, its parts apart, and its ceiling at the measured peaks."""
+
 from __future__ import annotations
 
 import time
@@ -26,9 +27,13 @@ def compute_ceiling(a_cfg, p_cfg, peak: dict) -> dict:
     # rollout forward, then fwd + bwd per epoch (the first update's: imitation's under dagger)
     steps, passes = p_cfg.steps_per_update, 1 + 3 * p_cfg.epochs_at(0)
     seconds = steps * (frozen / (peak["conv_gflops"] * 1e9) + trained * passes / (peak["matmul_gflops"] * 1e9))
-    return {"frozen_mflop_per_step": frozen / 1e6, "trained_mflop_per_step": trained / 1e6,
-            "update_gflop": steps * (frozen + trained * passes) / 1e9,
-            "update_s_at_peak": seconds, "env_steps_per_s_at_peak": steps / seconds}
+    return {
+        "frozen_mflop_per_step": frozen / 1e6,
+        "trained_mflop_per_step": trained / 1e6,
+        "update_gflop": steps * (frozen + trained * passes) / 1e9,
+        "update_s_at_peak": seconds,
+        "env_steps_per_s_at_peak": steps / seconds,
+    }
 
 
 def build(model: str, task: str, preset: str, recipe: str):
@@ -57,10 +62,17 @@ def time_update(algo, state, pool, frozen) -> tuple[dict, object]:
     mem = update.memory_analysis()
     state, _ = update(state, pool, frozen)
     total = timing.best_seconds(update, (state, pool, frozen))
-    xla_mb = (mem.temp_size_in_bytes + mem.argument_size_in_bytes + mem.output_size_in_bytes) / 2**20 \
-        if mem is not None else None
-    return {"env_steps_per_s": algo.cfg.steps_per_update / total, "update_s": total, "compile_s": compile_s,
-            "xla_memory_mb": xla_mb}, state
+    xla_mb = (
+        (mem.temp_size_in_bytes + mem.argument_size_in_bytes + mem.output_size_in_bytes) / 2**20
+        if mem is not None
+        else None
+    )
+    return {
+        "env_steps_per_s": algo.cfg.steps_per_update / total,
+        "update_s": total,
+        "compile_s": compile_s,
+        "xla_memory_mb": xla_mb,
+    }, state
 
 
 def run(args, preset: str) -> dict:
@@ -99,20 +111,35 @@ def run(args, preset: str) -> dict:
         jax.block_until_ready(rollout(state, pool, frozen))
         rollout_s = timing.best_seconds(rollout, (state, pool, frozen))
         steps = p_cfg.steps_per_update
-        row = {**whole,
-               "split_s": {"env": env_s, "backbone": backbone_s,
-                           "policy_in_rollout": max(rollout_s - env_s - backbone_s, 0.0),
-                           "ppo_epochs": max(total - rollout_s, 0.0)},
-               "peak_rss_mb": timing.peak_rss_mb(), "num_envs": n, "rollout": L, "epochs": p_cfg.epochs_at(0),
-               "minibatches": p_cfg.minibatches, "ceiling": compute_ceiling(a_cfg, p_cfg, peak)}
+        row = {
+            **whole,
+            "split_s": {
+                "env": env_s,
+                "backbone": backbone_s,
+                "policy_in_rollout": max(rollout_s - env_s - backbone_s, 0.0),
+                "ppo_epochs": max(total - rollout_s, 0.0),
+            },
+            "peak_rss_mb": timing.peak_rss_mb(),
+            "num_envs": n,
+            "rollout": L,
+            "epochs": p_cfg.epochs_at(0),
+            "minibatches": p_cfg.minibatches,
+            "ceiling": compute_ceiling(a_cfg, p_cfg, peak),
+        }
         model = f"{model}/{recipe}"
         results["models"][model] = row
         split = ", ".join(f"{k} {v / total:.0%}" for k, v in row["split_s"].items())
-        print(f"  {model:<17} {row['env_steps_per_s']:7.0f} env steps/s  (one update of {steps} steps: "
-              f"{total:.2f} s; {split}; XLA {row['xla_memory_mb'] or 0:.0f} MB, "
-              f"peak RSS {row['peak_rss_mb']:.0f} MB)", flush=True)
+        print(
+            f"  {model:<17} {row['env_steps_per_s']:7.0f} env steps/s  (one update of {steps} steps: "
+            f"{total:.2f} s; {split}; XLA {row['xla_memory_mb'] or 0:.0f} MB, "
+            f"peak RSS {row['peak_rss_mb']:.0f} MB)",
+            flush=True,
+        )
         c = row["ceiling"]
-        print(f"  {'':<17} ceiling at the measured peaks: {c['env_steps_per_s_at_peak']:7.0f} env steps/s "
-              f"({c['update_gflop']:.1f} GFLOP an update: backbone {c['frozen_mflop_per_step']:.1f} MFLOP a step, "
-              f"trained layers {c['trained_mflop_per_step']:.2f} MFLOP a step forward)", flush=True)
+        print(
+            f"  {'':<17} ceiling at the measured peaks: {c['env_steps_per_s_at_peak']:7.0f} env steps/s "
+            f"({c['update_gflop']:.1f} GFLOP an update: backbone {c['frozen_mflop_per_step']:.1f} MFLOP a step, "
+            f"trained layers {c['trained_mflop_per_step']:.2f} MFLOP a step forward)",
+            flush=True,
+        )
     return results
