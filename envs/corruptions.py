@@ -28,7 +28,8 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.special import ndtri
+
+from envs import filters, noise
 
 NAMES = ("speckle_noise", "defocus_blur", "motion_blur", "low_lighting", "spatter", "camera_crack")
 ALL = NAMES + ("lower_fov",)  # the seven of the paper; lower_fov is a renderer setting
@@ -104,7 +105,7 @@ def streams_per_pass(name: str, frame_shape: tuple[int, int, int], severity: int
     loops over the cores; two chunks made speckle and spatter 2x slower)."""
     if name != "defocus_blur":
         return 1
-    return 2 if _takes_fft(_defocus_taps(*frame_shape[:2], severity)) else 1
+    return 2 if filters.takes_fft(_defocus_taps(*frame_shape[:2], severity)) else 1
 
 
 def _in_passes(fn, xs, chunk: int, streams: int):
@@ -154,229 +155,20 @@ def _scales(h: int, w: int) -> tuple[float, float]:
     return h / CAMERA_H, w / CAMERA_W
 
 
-# --- kernels built at camera resolution, integrated onto observation pixels ------------
-
-
-def _resample_kernel(k: np.ndarray, sy: float, sx: float) -> np.ndarray:
-    """A kernel on camera pixels -> the same kernel on observation pixels: each camera
-    pixel's weight is shared among the observation pixels its footprint overlaps, in
-    proportion to the overlap (a box-filter resampling), so that no observation pixel
-    gathers one camera pixel and its neighbour two (a nearest-pixel sum leaves such
-    notches in a disk when the scale is not an integer). Each camera pixel's overlaps
-    add up to 1, so the kernel's sum is kept (not renormalised)."""
-    return _footprints(k.shape[0], sy) @ k @ _footprints(k.shape[1], sx).T
-
-
-def _footprints(n: int, scale: float) -> np.ndarray:
-    """(m, n): the fraction of camera pixel j (of n, centred on 0) that falls in
-    observation pixel i (of m, centred on 0) when camera pixels are `scale` wide."""
-    c = (n - 1) / 2
-    lo, hi = (np.arange(n) - c - 0.5) * scale, (np.arange(n) - c + 0.5) * scale
-    r = int(np.ceil(hi[-1] - 0.5))  # the outermost observation pixel the kernel reaches
-    centres = np.arange(-r, r + 1)[:, None]
-    overlap = np.clip(np.minimum(hi, centres + 0.5) - np.maximum(lo, centres - 0.5), 0.0, None)
-    return overlap / scale
-
-
-def gaussian_kernel_1d(sigma: float, truncate: float = 4.0) -> np.ndarray:
-    r = max(int(truncate * sigma + 0.5), 0)
-    x = np.arange(-r, r + 1)
-    g = np.exp(-0.5 * (x / max(sigma, 1e-6)) ** 2)
-    return g / g.sum()
-
-
-def defocus_kernel(radius: float, alias: float) -> np.ndarray:
-    """The disk of ImageNet-C's defocus blur, at camera resolution, as the original
-    builds it: the aliased disk on a 17x17 grid (radius <= 8; 2 radius + 1 wide above)
-    normalised to sum 1, then OpenCV's Gaussian blur of it (ksize 3, or 5 above radius
-    8; sigma `alias`; OpenCV's default border, reflect-101), not renormalised. Where the
-    disk reaches the grid's edge (radius 8 and 10, severities 4 and 5) the reflected
-    border adds mass: the kernel sums to 1.0130 and 1.0108 there, so the original
-    brightens the image by about 1%; severities 1-3 sum to 1."""
-    half = 8 if radius <= 8 else int(radius)
-    ksize = 3 if radius <= 8 else 5
-    lin = np.arange(-half, half + 1)
-    xx, yy = np.meshgrid(lin, lin)
-    disk = (xx**2 + yy**2 <= radius**2).astype(np.float64)
-    disk /= disk.sum()
-    # Gaussian anti-aliasing of the disk, a ksize x ksize kernel of sigma `alias`
-    g = np.exp(-0.5 * (np.arange(ksize) - ksize // 2) ** 2 / alias**2)
-    g /= g.sum()
-    padded = np.pad(disk, ksize // 2, mode="reflect")  # numpy's reflect is reflect-101
-    smooth = np.zeros_like(disk)
-    for i in range(ksize):
-        for j in range(ksize):
-            smooth += g[i] * g[j] * padded[i : i + disk.shape[0], j : j + disk.shape[1]]
-    return smooth
-
-
-def _conv2d(x: jax.Array, k: np.ndarray, mode: str) -> jax.Array:
-    """Per-channel 2-D correlation of x (H, W, C) with kernel k, padded by `mode`.
-
-    Small kernels as a sum of shifted copies (one fused loop; XLA's CPU depthwise
-    convolution is several times slower); large ones by `_conv2d_rows_fft`."""
-    if _takes_fft(k):
-        return _conv2d_rows_fft(x, k, mode)
-    ry, rx = k.shape[0] // 2, k.shape[1] // 2
-    h, w = x.shape[:2]
-    xp = _padded(x, ry, rx, mode)
-    out = jnp.zeros_like(x)
-    for (i, j), v in np.ndenumerate(k):
-        if v != 0:
-            out = out + float(v) * xp[i : i + h, j : j + w]
-    return out
-
-
-def _conv2d_rows_fft(x: jax.Array, k: np.ndarray, mode: str) -> jax.Array:
-    """`_conv2d` for large kernels: a 1-D FFT along each image row, the kernel's rows as
-    taps down the columns in that domain, and the inverse FFT.
-
-    Cheaper here than a 2-D FFT of the padded image (two 1-D transforms of the rows
-    instead of four). The image's top and bottom halves (each with the rows its outputs
-    read) travel as the real and imaginary parts of one complex image: the kernel is
-    real, so the correlation of a + ib is that of a plus i times that of b, and one
-    complex transform of n points does the work of two real ones without the real
-    transforms' packing passes (defocus at 224x224: 1.26-1.34x faster than rfft/irfft).
-    The kh taps cost a multiply-add per frequency each, half as many when the kernel is
-    symmetric top to bottom (rows i and kh-1-i share a spectrum, so their inputs are
-    added first), and real ones when it is symmetric left to right (each row is centred
-    on column 0 of the transform, so its spectrum is real; the defocus disks are
-    symmetric both ways)."""
-    kh, kw = k.shape
-    ry, rx = kh // 2, kw // 2
-    h, w = x.shape[:2]
-    n = _fft_size(w + 2 * rx)  # columns past w + 2 rx take the wrap-around, never read
-    half = (h + 1) // 2  # output rows of each half; they share the middle row when h is odd
-    # padding as one gather straight to the transform's length: a pad, then the FFT's
-    # own zero padding to n, cost as much again as the whole forward transform
-    rows = _pad_index(h, ry, h + 2 * ry, mode)
-    cols = _pad_index(w, rx, n, mode)
-    lines = jnp.swapaxes(x, 1, 2)  # (H, C, W): each image row's channels as lines
-    top, bottom = rows[: half + 2 * ry], rows[h - half :]
-    z = jax.lax.complex(lines[top][..., cols], lines[bottom][..., cols])  # (half + 2 ry, C, n)
-    # correlation with row k[i] = circular convolution with its mirror image, centred
-    # on column 0 (so a symmetric row has a real spectrum); the output then starts at rx
-    taps = np.zeros((kh, n))
-    taps[:, : rx + 1] = k[:, rx::-1]
-    taps[:, n - (kw - 1 - rx) :] = k[:, kw - 1 : rx : -1]
-    spec = np.fft.fft(taps, axis=-1)
-    real = np.allclose(spec.imag, 0.0, atol=1e-12)
-    spec = spec.real.astype(np.float32) if real else spec.astype(np.complex64)
-    f = jnp.fft.fft(z, axis=-1)
-    folded = np.array_equal(k, k[::-1])
-    out = 0.0
-    for i in range(ry + 1 if folded else kh):
-        a = f[i : i + half]
-        j = kh - 1 - i
-        if folded and j != i:
-            a = a + f[j : j + half]
-        out = out + spec[i] * a
-    both = jnp.fft.ifft(out, axis=-1)[..., rx : rx + w]  # (half, C, w)
-    full = jnp.concatenate([jnp.real(both), jnp.imag(both)[2 * half - h :]], axis=0)
-    return jnp.swapaxes(full, 1, 2)
-
-
-def _padded(x: jax.Array, ry: int, rx: int, mode: str) -> jax.Array:
-    """x (H, W, C) padded by ry rows and rx columns each side, by `mode` (see
-    `_pad_index`), as one gather computed once into memory.
-
-    jnp.pad's reflect and edge modes build the result from several reversed and
-    broadcast slices, one pass each (at 56x56 they cost 7x the shifted-window sum they
-    fed); a bare gather would be fused into, and recomputed by, every window that reads
-    it. The sum with a stacked zero keeps it (XLA does not fuse a reduction into its
-    consumers) and returns it exactly: defocus at 56x56 went 3x faster.
-    """
-    h, w = x.shape[:2]
-    g = x[_pad_index(h, ry, h + 2 * ry, mode)][:, _pad_index(w, rx, w + 2 * rx, mode)]
-    return jnp.sum(jnp.stack([g, jnp.zeros_like(g)]), axis=0)
-
-
-def _pad_index(size: int, r: int, length: int, mode: str) -> np.ndarray:
-    """Source indices of an axis of `size` padded by r before, to `length` in all, as
-    jnp.pad's "reflect" (mirror, edge not repeated) or "edge" mode would fill it."""
-    i = np.arange(length) - r
-    if mode == "reflect":
-        period = 2 * (size - 1)
-        i = np.abs((i + period) % period)
-        i = np.where(i >= size, period - i, i)
-    elif mode != "edge":
-        raise ValueError(f"mode must be 'reflect' or 'edge', got {mode!r}")
-    return np.clip(i, 0, size - 1)
-
-
-def _fft_size(n: int) -> int:
-    """The smallest m >= n whose prime factors are 2, 3 and 5 (fast FFT lengths)."""
-    m = n
-    while True:
-        r = m
-        for p in (2, 3, 5):
-            while r % p == 0:
-                r //= p
-        if r == 1:
-            return m
-        m += 1
-
-
-_SHIFT_ADD_TAPS = 49
-
-
-def _takes_fft(k: np.ndarray) -> bool:
-    """Whether `_conv2d` convolves with kernel k by `_conv2d_rows_fft`."""
-    return np.count_nonzero(k) > _SHIFT_ADD_TAPS
-
-
-def _gaussian_blur(x: jax.Array, sy: float, sx: float) -> jax.Array:
-    """Separable Gaussian blur of (H, W, C), edges replicated (skimage's 'nearest')."""
-    out = _conv2d(x, gaussian_kernel_1d(sy)[:, None], "edge")
-    return _conv2d(out, gaussian_kernel_1d(sx)[None, :], "edge")
-
-
 # --- the corruptions: (key, x float (H, W, 3) in [0, 1], severity, scene_id) -> float ---
-
-_NORMAL_QUANTILES = ndtri((np.arange(65536) + 0.5) / 65536).astype(np.float32)
-
-
-def _mix32(x: jax.Array) -> jax.Array:
-    """A bijective 32-bit integer hash with strong avalanche (xor-shift-multiply, the
-    "lowbias32" constants)."""
-    x = (x ^ (x >> 16)) * jnp.uint32(0x7FEB352D)
-    x = (x ^ (x >> 15)) * jnp.uint32(0x846CA68B)
-    return x ^ (x >> 16)
-
-
-def counter_bits(key, n: int) -> jax.Array:
-    """n pseudo-random uint32 words: a Weyl sequence offset by one word of the key,
-    hashed, xored with a second word, hashed again (a counter-based generator like
-    threefry, about ten times cheaper per word on XLA's CPU, where threefry's 20 rounds
-    were most of the noise corruptions' cost). Two 32-bit key words: frames never share
-    a stream, even shifted."""
-    a, b = jax.random.bits(key, (2,), jnp.uint32)
-    return _mix32(_mix32(jax.lax.iota(jnp.uint32, n) * jnp.uint32(0x9E3779B9) + a) ^ b)
-
-
-def fast_normal(key, shape) -> jax.Array:
-    """Standard normals by inverse CDF from 16-bit uniforms: one 32-bit random word
-    (`counter_bits`) per two values and a table lookup (the 65536 normal quantiles), no
-    transcendental per value. Exact up to the 16-bit grid; tails end at 4.3 sigma, beyond
-    what any corruption can show after clipping."""
-    n = int(np.prod(shape))
-    bits = counter_bits(key, (n + 1) // 2)
-    table = jnp.asarray(_NORMAL_QUANTILES)
-    z = jnp.concatenate([table[bits >> 16], table[bits & 0xFFFF]])
-    return z[:n].reshape(shape)
 
 
 def _speckle(key, x, severity, _):
-    return x + x * SPECKLE_C[severity - 1] * fast_normal(key, x.shape)
+    return x + x * SPECKLE_C[severity - 1] * noise.fast_normal(key, x.shape)
 
 
 def _defocus_taps(h: int, w: int, severity: int) -> np.ndarray:
     """The defocus kernel on the pixels of an h x w observation."""
-    return _resample_kernel(defocus_kernel(*DEFOCUS[severity - 1]), *_scales(h, w))
+    return filters.resample_kernel(filters.defocus_kernel(*DEFOCUS[severity - 1]), *_scales(h, w))
 
 
 def _defocus(key, x, severity, _):
-    return _conv2d(x, _defocus_taps(*x.shape[:2], severity), "reflect")
+    return filters.conv2d(x, _defocus_taps(*x.shape[:2], severity), "reflect")
 
 
 def motion_taps(radius: int, sigma: float, scale: float) -> np.ndarray:
@@ -437,14 +229,14 @@ def liquid_layer(key, h: int, w: int, loc: float, scale: float, sigma: float) ->
     scale * ||g_sigma||_2; we draw at (h, w), blur by the scaled sigmas and rescale to
     that standard deviation, so a threshold covers the same fraction of the view."""
     sy, sx = _scales(h, w)
-    z = _gaussian_blur(fast_normal(key, (h, w, 1)), sigma * sy, sigma * sx)
+    z = filters.gaussian_blur(noise.fast_normal(key, (h, w, 1)), sigma * sy, sigma * sx)
     target = scale * blurred_std(sigma, sigma)  # what the original's field has
     return loc + z[..., 0] * (target / blurred_std(sigma * sy, sigma * sx))
 
 
 def blurred_std(sy: float, sx: float) -> float:
     """Standard deviation of unit white noise after a separable Gaussian blur."""
-    g_y, g_x = gaussian_kernel_1d(sy), gaussian_kernel_1d(sx)
+    g_y, g_x = filters.gaussian_kernel_1d(sy), filters.gaussian_kernel_1d(sx)
     return float(np.sqrt(np.sum(g_y**2) * np.sum(g_x**2)))
 
 
@@ -454,17 +246,17 @@ def spatter_from_layer(x: jax.Array, layer: jax.Array, severity: int) -> jax.Arr
     sy, sx = _scales(*x.shape[:2])
     layer = jnp.where(layer < thr, 0.0, layer)
     if mud:
-        m = _gaussian_blur((layer > thr).astype(jnp.float32)[..., None], s2 * sy, s2 * sx)[..., 0]
+        m = filters.gaussian_blur((layer > thr).astype(jnp.float32)[..., None], s2 * sy, s2 * sx)[..., 0]
         m = jnp.where(m < 0.8, 0.0, m)[..., None]
         return x * (1 - m) + m * jnp.asarray(MUD_RGB)
     # Water: drop edges catch the light. The original's Canny edges, distance transform,
     # histogram equalisation and emboss become: distance-like ramp from each drop's
     # boundary (a blurred inside mask), embossed, positive part, normalised.
     inside = (layer > 0).astype(jnp.float32)[..., None]
-    ramp = _gaussian_blur(inside, max(2 * sy, 0.5), max(2 * sx, 0.5))
+    ramp = filters.gaussian_blur(inside, max(2 * sy, 0.5), max(2 * sx, 0.5))
     emboss = np.array([[-2, -1, 0], [-1, 1, 1], [0, 1, 2]], np.float64)
-    lit = jnp.maximum(_conv2d(ramp, emboss, "edge"), 0.0)
-    lit = _conv2d(lit, np.full((3, 3), 1 / 9), "edge")
+    lit = jnp.maximum(filters.conv2d(ramp, emboss, "edge"), 0.0)
+    lit = filters.conv2d(lit, np.full((3, 3), 1 / 9), "edge")
     m = layer[..., None] * lit
     m = m / jnp.maximum(jnp.max(m), 1e-6) * s2
     return x + m * jnp.asarray(WATER_RGB)

@@ -99,14 +99,19 @@ def train_agent(
     return Trained(agent_cfg, env_cfg, ppo_cfg, jax.device_get(result.state.params), frozen, result.curve, timings, fp)
 
 
+def blind_run_dir(task: str, preset: str, seed: int, ppo_overrides: dict) -> Path:
+    """Where the blind baseline of this budget trains: one per (task, preset, budget, seed)."""
+    probe = config.resolve("blind", task, preset)
+    budget = ppo.resolve(preset, task, **ppo_overrides)
+    fp = checkpoints.fingerprint(cli.to_jsonable(probe), ppo.identity(budget), seed)
+    return Path("runs") / "baselines" / f"blind_{task}_{preset}_{fp}"
+
+
 def blind_baseline(task: str, preset: str, seed: int, ppo_overrides: dict, eval_cfg, pool, key, log=print) -> dict:
     """The blind agent (goal sensor + GRU), trained with the same PPO budget once per
     (task, preset, budget, seed) in runs/baselines/ (a finished training is reloaded);
     returns its clean per-episode metrics on `pool` (cached per evaluation config)."""
-    probe = config.resolve("blind", task, preset)
-    budget = ppo.resolve(preset, task, **ppo_overrides)
-    fp = checkpoints.fingerprint(cli.to_jsonable(probe), ppo.identity(budget), seed)
-    run_dir = Path("runs") / "baselines" / f"blind_{task}_{preset}_{fp}"
+    run_dir = blind_run_dir(task, preset, seed, ppo_overrides)
     episodes = checkpoints.fingerprint(cli.to_jsonable(eval_cfg), np.asarray(pool.episode_id).tolist())
     cached = run_dir / f"episodes_{episodes}.json"
     if cached.exists():
@@ -194,6 +199,10 @@ def job(
     except training.TrainingDiverged as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(1) from None
+    if baselines and distributed.active():  # the group trains the blind baseline too; process 0 reloads it
+        train_agent(
+            task, "blind", preset, seed, blind_run_dir(task, preset, seed, over), True, log=log, ppo_overrides=over
+        )
     distributed.leave()  # a group trains together; process 0 alone evaluates and writes
     if not distributed.primary():
         log(f"process {jax.process_index()}: training done; process 0 evaluates and writes {out}")

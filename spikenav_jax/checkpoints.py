@@ -52,7 +52,7 @@ def complete(run_dir: Path) -> list[Path]:
 def checkpointer() -> ocp.StandardCheckpointer:
     """Orbax's checkpointer for this process alone: in a group, orbax would otherwise wait
     at barriers for processes that do not write (or read at other times)."""
-    if not distributed.active():
+    if jax.process_count() == 1:  # a group, even once left, still counts its processes
         return ocp.StandardCheckpointer()
     alone = ocp.options.MultiprocessingOptions(primary_host=jax.process_index(), active_processes={jax.process_index()})
     return ocp.StandardCheckpointer(multiprocessing_options=alone)

@@ -95,10 +95,28 @@ def leave() -> None:
         _group["left"] = True
 
 
+def agree(value: int, what: str) -> None:
+    """In a group, raises ConfigError unless every process holds the same `value` (a
+    collective: every process must call it)."""
+    if active():
+        try:
+            multihost_utils.assert_equal(np.int64(value), what)
+        except AssertionError:
+            raise ConfigError(f"the processes disagree on {what}") from None
+
+
+def from_primary(tree):
+    """In a group, process 0's copy of `tree` on every process (host numpy; a collective),
+    so that what each process loaded or computed on its own is the same bits."""
+    if not active():
+        return tree
+    return jax.tree.map(np.asarray, multihost_utils.broadcast_one_to_all(tree))
+
+
 def describe() -> str:
     """One line: this process's place in the group and its devices."""
     if not active():
-        return f"{len(jax.devices())} device(s)"
+        return f"{len(jax.local_devices())} device(s)"
     return (
         f"process {jax.process_index()} of {jax.process_count()}, {len(jax.local_devices())} local "
         f"of {len(jax.devices())} device(s)"

@@ -18,11 +18,12 @@ import dataclasses
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax import struct
 
 from envs import corruptions
 from envs.config import ConfigError, EnvConfig
@@ -171,6 +172,19 @@ def _stepper(act, env: NavEnv, severity: int):
     return step
 
 
+@struct.dataclass
+class Playing:
+    """The evaluation loop's state over E episodes at once."""
+
+    t: jax.Array  # () int32 steps taken
+    env: Any  # the batched env state (E, ...)
+    carry: Any  # the agents' recurrent state
+    first: jax.Array  # (E,) bool: the next step is an episode's first
+    ended: jax.Array  # (E,) bool: the episode has ended (its metrics are final)
+    result: dict  # per-episode metrics (E,), set when the episode ends
+    key: jax.Array
+
+
 @functools.lru_cache(maxsize=32)
 def _runner(init, act, cfg: EnvConfig, severity: int):
     env = NavEnv(cfg, pool=None)
@@ -181,22 +195,35 @@ def _runner(init, act, cfg: EnvConfig, severity: int):
         n = pool_size(pool)
         k_reset, k_loop = jax.random.split(key)
         state = jax.vmap(env.reset_to)(pool, jax.random.split(k_reset, n))
-        zero = jax.tree.map(jnp.zeros_like, state.metrics)
 
-        def cond(c):
-            t, _, _, _, ended, _, _ = c
-            return (t < cfg.task.max_steps) & ~jnp.all(ended)
+        def playing(p: Playing):
+            return (p.t < cfg.task.max_steps) & ~jnp.all(p.ended)
 
-        def body(c):
-            t, state, carry, first, ended, result, key = c
-            key, k_img, k_act = jax.random.split(key, 3)
-            state, carry, _, _ = step(args, state, carry, first, k_img, k_act, index)
-            newly = (state.done > 0) & ~ended
-            result = jax.tree.map(lambda r, m: jnp.where(newly, m, r), result, state.metrics)
-            return t + 1, state, carry, jnp.zeros_like(first), ended | newly, result, key
+        def body(p: Playing):
+            key, k_img, k_act = jax.random.split(p.key, 3)
+            state, carry, _, _ = step(args, p.env, p.carry, p.first, k_img, k_act, index)
+            newly = (state.done > 0) & ~p.ended
+            result = jax.tree.map(lambda r, m: jnp.where(newly, m, r), p.result, state.metrics)
+            return Playing(
+                t=p.t + 1,
+                env=state,
+                carry=carry,
+                first=jnp.zeros_like(p.first),
+                ended=p.ended | newly,
+                result=result,
+                key=key,
+            )
 
-        start = (jnp.int32(0), state, init(n), jnp.ones((n,), bool), jnp.zeros((n,), bool), zero, k_loop)
-        return jax.lax.while_loop(cond, body, start)[5]
+        start = Playing(
+            t=jnp.int32(0),
+            env=state,
+            carry=init(n),
+            first=jnp.ones((n,), bool),
+            ended=jnp.zeros((n,), bool),
+            result=jax.tree.map(jnp.zeros_like, state.metrics),
+            key=k_loop,
+        )
+        return jax.lax.while_loop(playing, body, start).result
 
     return run
 

@@ -7,12 +7,15 @@ divergence checks, resumption.
 Chunks are `cfg.chunk` updates (the last may be shorter); the chunk boundaries, the
 training pool of each chunk (refreshed every `pool_every` chunks with fresh train
 scenes) and every key follow from the update index alone, so a run resumed from a
-checkpoint ends bitwise equal to an uninterrupted one on the same machine.
+checkpoint ends bitwise equal to an uninterrupted one on the same machine. A run with a
+folder also writes its curve there as it goes (`curves`: curve.jsonl and TensorBoard
+events); in a terminal a progress bar with the ETA sits below the chunk lines.
 """
 
 from __future__ import annotations
 
 import functools
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,10 +23,11 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+import tqdm
 
 from envs import episodes
 from envs.config import EnvConfig
-from spikenav_jax import checkpoints, distributed, sharding
+from spikenav_jax import checkpoints, curves, distributed, sharding
 from spikenav_jax.ppo import PPO, TrainState
 
 
@@ -200,6 +204,12 @@ def run(
         log(f"resumed from update {resumed} ({checkpoints.latest(run_dir)})")
     if state is None:
         state = init(jax.random.PRNGKey(seed), pool0, frozen, leak, threshold)
+    # every process of a group must start from the same update, on the same backbone bits
+    distributed.agree(
+        int(np.max(np.asarray(state.update))),
+        "the update to start from (is the run folder on a filesystem every process sees?)",
+    )
+    frozen = distributed.from_primary(frozen)
     devices = distributed.devices() if devices is None else devices
     inputs = lambda tree: tree  # the pool and the frozen backbone, as the chunk takes them
     if len(devices) > 1:
@@ -210,71 +220,92 @@ def run(
     if grid and not curve:
         curve = [[] for _ in range(points)]
     timings = {"train_s": resumed_train_s}  # chunk time, first compile included, summed over resumes
-    steps_done = 0
-    for index, (first, length) in enumerate(plan):
-        if first + length <= int(np.max(np.asarray(state.update))):
-            continue  # done before the checkpoint we resumed from
-        pool = inputs(pool_for(algo.env_cfg, index, pool_every))
-        t0 = time.perf_counter()
-        new_state, logs = chunk(state, pool, frozen, length, c.epochs_at(first))
-        logs = distributed.to_host(logs)  # in a group of processes, gathered
-        dt = time.perf_counter() - t0
-        if grid:
-            for g in np.nonzero(~_finite_points(new_state, logs))[0]:
-                if diverged[g] is None:
-                    diverged[g] = first + 1
-                    log(
-                        f"grid point {g} (leak {float(leak[g]):g}, threshold {float(threshold[g]):g}) diverged "
-                        f"at update {first + 1}-{first + length}: kept at its last finite state; the others go on"
-                    )
-            stopped = np.array([d is not None for d in diverged])
-        if (grid and stopped.all()) or (not grid and not _finite(new_state, logs)):
-            raise TrainingDiverged(
-                f"training diverged at update {first + 1}-{first + length}: NaN or Inf "
-                f"in the loss, the gradient norm or the parameters; the last good checkpoint is kept"
-                + (f" in {run_dir}/checkpoints" if run_dir else "")
+    writer = curves.Writer(run_dir, curve) if run_dir is not None and not grid and distributed.primary() else None
+    # a bar with its ETA where a person watches (a terminal); the chunk lines go above it
+    progress = tqdm.tqdm(
+        total=c.num_updates,
+        initial=int(np.max(np.asarray(state.update))),
+        unit="update",
+        disable=not sys.stderr.isatty(),
+        leave=False,
+        dynamic_ncols=True,
+    )
+    say = progress.write if log is print and not progress.disable else log
+    session = {"updates": 0, "seconds": 0.0}  # this process's chunks: the ETA's rate
+    try:
+        for index, (first, length) in enumerate(plan):
+            if first + length <= int(np.max(np.asarray(state.update))):
+                continue  # done before the checkpoint we resumed from
+            pool = inputs(pool_for(algo.env_cfg, index, pool_every))
+            t0 = time.perf_counter()
+            new_state, logs = chunk(state, pool, frozen, length, c.epochs_at(first))
+            logs = distributed.to_host(logs)  # in a group of processes, gathered
+            dt = time.perf_counter() - t0
+            if grid:
+                for g in np.nonzero(~_finite_points(new_state, logs))[0]:
+                    if diverged[g] is None:
+                        diverged[g] = first + 1
+                        log(
+                            f"grid point {g} (leak {float(leak[g]):g}, threshold {float(threshold[g]):g}) diverged "
+                            f"at update {first + 1}-{first + length}: kept at its last finite state; the others go on"
+                        )
+                stopped = np.array([d is not None for d in diverged])
+            if (grid and stopped.all()) or (not grid and not _finite(new_state, logs)):
+                raise TrainingDiverged(
+                    f"training diverged at update {first + 1}-{first + length}: NaN or Inf "
+                    f"in the loss, the gradient norm or the parameters; the last good checkpoint is kept"
+                    + (f" in {run_dir}/checkpoints" if run_dir else "")
+                )
+            state = _keep(state, new_state, stopped) if grid and stopped.any() else new_state
+            rows = rows_of(logs, first)
+            if grid:  # a diverged point's curve ends where it diverged
+                rows = [[] if stopped[g] else r for g, r in enumerate(rows)]
+            wall = round(time.perf_counter() - t_start, 2)
+            for r in sum(rows, []) if grid else rows:
+                r["wall_s"] = wall
+            if grid:
+                curve = [old + new for old, new in zip(curve, rows)]
+            else:
+                curve += rows
+            if writer is not None:
+                writer.add(rows)
+            timings["train_s"] += dt
+            done = first + length
+            session["updates"] += length
+            session["seconds"] += dt
+            eta_min = (c.num_updates - done) * session["seconds"] / session["updates"] / 60
+            bar = "#" * int(20 * done / c.num_updates)
+            speed = length * c.steps_per_update * (points if grid else 1) / dt
+            say(
+                f"[{bar:<20}] update {done}/{c.num_updates}  steps {done * c.steps_per_update:,}"
+                f"{f' x {points} points' if grid else ''}  {speed:,.0f} steps/s  ETA {eta_min:.0f} min  "
+                f"{summary_line(sum(curve, []) if grid else curve)}"
             )
-        state = _keep(state, new_state, stopped) if grid and stopped.any() else new_state
-        rows = rows_of(logs, first)
-        if grid:  # a diverged point's curve ends where it diverged
-            rows = [[] if stopped[g] else r for g, r in enumerate(rows)]
-        wall = round(time.perf_counter() - t_start, 2)
-        for r in sum(rows, []) if grid else rows:
-            r["wall_s"] = wall
-        if grid:
-            curve = [old + new for old, new in zip(curve, rows)]
-        else:
-            curve += rows
-        steps_done += length * c.steps_per_update
-        timings["train_s"] += dt
-        done = first + length
-        bar = "#" * int(20 * done / c.num_updates)
-        speed = length * c.steps_per_update * (points if grid else 1) / dt
-        log(
-            f"[{bar:<20}] update {done}/{c.num_updates}  steps {done * c.steps_per_update:,}"
-            f"{f' x {points} points' if grid else ''}  {speed:,.0f} steps/s  "
-            f"{summary_line(sum(curve, []) if grid else curve)}"
-        )
-        last = index == len(plan) - 1
-        if run_dir is not None and milestone_every and not grid and ((index + 1) % milestone_every == 0 or last):
-            checkpoints.save_milestone(
-                run_dir,
-                state.params,
-                {"update": done, "steps": done * c.steps_per_update, "wall_s": wall, "train_s": timings["train_s"]},
-            )
-        if run_dir is not None and ((index + 1) % c.checkpoint_every == 0 or last):
-            checkpoints.save(
-                run_dir,
-                state,
-                {
-                    "fingerprint": fingerprint,
-                    "update": done,
-                    "curve": curve,
-                    "train_s": timings["train_s"],
-                    "diverged": diverged,
-                },
-            )
-        if stop_after is not None and index + 1 >= stop_after:
-            break
+            progress.update(length)
+            last = index == len(plan) - 1
+            if run_dir is not None and milestone_every and not grid and ((index + 1) % milestone_every == 0 or last):
+                checkpoints.save_milestone(
+                    run_dir,
+                    state.params,
+                    {"update": done, "steps": done * c.steps_per_update, "wall_s": wall, "train_s": timings["train_s"]},
+                )
+            if run_dir is not None and ((index + 1) % c.checkpoint_every == 0 or last):
+                checkpoints.save(
+                    run_dir,
+                    state,
+                    {
+                        "fingerprint": fingerprint,
+                        "update": done,
+                        "curve": curve,
+                        "train_s": timings["train_s"],
+                        "diverged": diverged,
+                    },
+                )
+            if stop_after is not None and index + 1 >= stop_after:
+                break
+    finally:  # a diverged or killed run leaves its curve files whole
+        progress.close()
+        if writer is not None:
+            writer.close()
     timings["wall_s"] = time.perf_counter() - t_start
     return Result(state=state, curve=curve, timings=timings, resumed_from=resumed, diverged=diverged)

@@ -9,7 +9,7 @@ import pytest
 from scipy import ndimage
 
 from envs import corruptions as C
-from envs import wrappers
+from envs import filters, noise, wrappers
 
 H = W = 40  # small, and not the camera's 400x300: the scaling is exercised too
 
@@ -40,20 +40,20 @@ def test_speckle_variance_law():
 
 def test_noise_generator_is_uniform_independent_and_keyed():
     n = 1 << 20
-    words = np.asarray(C.counter_bits(jax.random.PRNGKey(3), n))
+    words = np.asarray(noise.counter_bits(jax.random.PRNGKey(3), n))
     halves = np.concatenate([words >> 16, words & 0xFFFF])
     counts = np.bincount(halves >> 8, minlength=256)  # 256 equiprobable bins
     chi2 = np.sum((counts - 2 * n / 256) ** 2 / (2 * n / 256))
     assert chi2 < 255 + 6 * np.sqrt(2 * 255)  # df 255: mean 255, sd 22.6
-    z = np.asarray(C.fast_normal(jax.random.PRNGKey(3), (n,)))
-    other = np.asarray(C.fast_normal(jax.random.PRNGKey(4), (n,)))
+    z = np.asarray(noise.fast_normal(jax.random.PRNGKey(3), (n,)))
+    other = np.asarray(noise.fast_normal(jax.random.PRNGKey(4), (n,)))
     bound = 5 / np.sqrt(n)
     assert abs(z.mean()) < bound and abs(z.var() - 1) < 0.01
     assert np.mean(np.abs(z) > 2) == pytest.approx(0.0455, abs=0.002)  # normal tails
     assert abs(np.corrcoef(z[:-1], z[1:])[0, 1]) < bound  # neighbours (pixels) independent
     assert abs(np.corrcoef(z[: n // 2], z[n // 2 :])[0, 1]) < bound  # a word's two halves
     assert abs(np.corrcoef(z, other)[0, 1]) < bound  # two frames' keys
-    np.testing.assert_array_equal(z, np.asarray(C.fast_normal(jax.random.PRNGKey(3), (n,))))
+    np.testing.assert_array_equal(z, np.asarray(noise.fast_normal(jax.random.PRNGKey(3), (n,))))
 
 
 def camera_disk(r, alias):
@@ -118,7 +118,7 @@ def opencv_disk(radius, alias):
 def test_defocus_kernel_is_the_originals_unnormalised_disk():
     for s in C.SEVERITIES:
         radius, alias = C.DEFOCUS[s - 1]
-        got = C.defocus_kernel(radius, alias)
+        got = filters.defocus_kernel(radius, alias)
         want = opencv_disk(radius, alias)
         assert got.shape == want.shape == ((17, 17) if radius <= 8 else (2 * radius + 1,) * 2)
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
@@ -146,7 +146,7 @@ def test_defocus_kernel_is_the_camera_disk_over_observation_pixels():
     for size in (224, 56):
         sy, sx = size / 300, size / 400
         for s in (1, 3, 5):
-            got = C._resample_kernel(C.defocus_kernel(*C.DEFOCUS[s - 1]), sy, sx)
+            got = filters.resample_kernel(filters.defocus_kernel(*C.DEFOCUS[s - 1]), sy, sx)
             want = binned(camera_disk(*C.DEFOCUS[s - 1]), sy, sx)
             pad = [((a - b) // 2,) * 2 for a, b in zip(want.shape, got.shape)]
             assert min(p[0] for p in pad) >= 0
@@ -177,26 +177,27 @@ def test_large_kernels_by_row_fft_match_scipy(symmetry, mode, scipy_mode, rows):
         k = k + k[:, ::-1]
     k /= k.sum()
     want = np.stack([ndimage.correlate(x[..., c].astype(np.float64), k, mode=scipy_mode) for c in range(3)], -1)
-    got = np.asarray(C._conv2d_rows_fft(jnp.asarray(x), k, mode))
+    got = np.asarray(filters.conv2d_rows_fft(jnp.asarray(x), k, mode))
     np.testing.assert_allclose(got, want, atol=2e-6)
 
 
 @pytest.mark.parametrize("mode", ["reflect", "edge"])
 def test_pad_indices_fill_as_numpy_pads(mode):
     for size, r in ((10, 3), (5, 4), (224, 7)):
-        np.testing.assert_array_equal(C._pad_index(size, r, size + 2 * r, mode), np.pad(np.arange(size), r, mode=mode))
+        want = np.pad(np.arange(size), r, mode=mode)
+        np.testing.assert_array_equal(filters.pad_index(size, r, size + 2 * r, mode), want)
 
 
 @pytest.mark.parametrize("mode", ["reflect", "edge"])
 def test_padded_frames_equal_numpy_pads(mode):
     # the materialised gather the shifted-window sums read: exactly np.pad, under vmap
     x = np.random.default_rng(5).random((2, 9, 7, 3)).astype(np.float32)
-    got = np.asarray(jax.jit(jax.vmap(lambda a: C._padded(a, 3, 2, mode)))(jnp.asarray(x)))
+    got = np.asarray(jax.jit(jax.vmap(lambda a: filters.padded(a, 3, 2, mode)))(jnp.asarray(x)))
     np.testing.assert_array_equal(got, np.pad(x, ((0, 0), (3, 3), (2, 2), (0, 0)), mode=mode))
 
 
 def test_fft_sizes_have_small_factors():
-    assert [C._fft_size(n) for n in (236, 238, 241, 256, 7)] == [240, 240, 243, 256, 8]
+    assert [filters.fft_size(n) for n in (236, 238, 241, 256, 7)] == [240, 240, 243, 256, 8]
 
 
 def test_motion_blur_mass_lies_along_the_drawn_angle():
@@ -326,7 +327,7 @@ def test_chunked_batches_equal_the_whole_batch(name, fft, image, monkeypatch):
     # make two chunks and a remainder, with leading axes (5,) and (1, 5); on the FFT
     # path the defocus blur takes two chunks a pass: one pass of 4 frames, then 1
     if fft:
-        monkeypatch.setattr(C, "_SHIFT_ADD_TAPS", 0)
+        monkeypatch.setattr(filters, "SHIFT_ADD_TAPS", 0)
     assert C.streams_per_pass(name, image.shape, 2) == (2 if fft else 1)
     frames = jnp.stack([image, image[::-1], image[:, ::-1], 255 - image, image // 2])
     assert C.frames_per_pass(image.shape, len(frames)) is None  # one vmap by default

@@ -321,14 +321,15 @@ def test_the_replay_ring_holds_the_last_rollouts_and_each_is_replayed(tmp_path):
 
 
 def test_a_runs_identity_leaves_out_added_options_while_they_are_off():
-    """Runs kept before `replay` and `reach_coef` existed keep their fingerprint while
-    those are off; on, each is part of the identity (a checkpoint made with it is another
-    run's)."""
+    """Runs kept before `replay`, `reach_coef` and `pool_every` existed keep their
+    fingerprint while those are off; on, each is part of the identity (a checkpoint made
+    with it is another run's)."""
     cfg = ppo.resolve("smoke", "pointnav")
-    assert "replay" not in ppo.identity(cfg) and "reach_coef" not in ppo.identity(cfg)
-    assert {**ppo.identity(cfg), "replay": 0, "reach_coef": 0.0} == dataclasses.asdict(cfg)
-    assert ppo.identity(dataclasses.replace(cfg, replay=2))["replay"] == 2
-    assert ppo.identity(dataclasses.replace(cfg, reach_coef=0.5))["reach_coef"] == 0.5
+    off = {"replay": 0, "reach_coef": 0.0, "pool_every": 0}
+    assert not set(off) & set(ppo.identity(cfg))
+    assert {**ppo.identity(cfg), **off} == dataclasses.asdict(cfg)
+    for name, on in (("replay", 2), ("reach_coef", 0.5), ("pool_every", 1)):
+        assert ppo.identity(dataclasses.replace(cfg, **{name: on}))[name] == on
 
 
 def test_balanced_logistic_by_hand():

@@ -3,6 +3,8 @@ level 0 and with the chunk compiled at XLA's default level), determinism, refuse
 checkpoints, the divergence guard, grid runs against single runs, and data-parallel
 sharding over two devices."""
 
+import json
+import struct
 import subprocess
 import sys
 import textwrap
@@ -76,6 +78,26 @@ def run(algo, run_dir=None, frozen=None, **kw):
     )
 
 
+def jsonl(run_dir):
+    return [json.loads(line) for line in (run_dir / "curve.jsonl").read_text().splitlines()]
+
+
+def scalars(run_dir):
+    """(tag, step, value) of every scalar in a run's TensorBoard event files, read back
+    from the TFRecord framing (length, its CRC, the Event proto, its CRC)."""
+    from tensorboardX.proto import event_pb2
+
+    out = []
+    for path in sorted((run_dir / "tensorboard").glob("events.out.tfevents.*")):
+        data, i = path.read_bytes(), 0
+        while i < len(data):
+            (n,) = struct.unpack("<Q", data[i : i + 8])
+            event = event_pb2.Event.FromString(data[i + 12 : i + 12 + n])
+            out += [(v.tag, event.step, v.simple_value) for v in event.summary.value]
+            i += 12 + n + 4
+    return out
+
+
 def strip(curve):
     return [{k: v for k, v in r.items() if k != "wall_s"} for r in curve]
 
@@ -104,13 +126,20 @@ def test_same_seed_same_result_and_resume_equals_uninterrupted(recipe, opt_level
     for a, b in zip(leaves(final), leaves(whole.state.params)):
         np.testing.assert_array_equal(a, b)
 
+    assert strip(jsonl(tmp_path / "whole")) == strip(whole.curve)  # the curve, one line an update
+    loss = {step: value for tag, step, value in scalars(tmp_path / "whole") if tag == "train/loss"}
+    assert loss == pytest.approx({r["steps"]: r["loss"] for r in whole.curve}, rel=1e-6)  # float32 events
+
     killed = run(algo, tmp_path / "cut", stop_after=1)  # as if killed after the first chunk
     assert int(killed.state.update) == 2
+    with (tmp_path / "cut" / "curve.jsonl").open("a") as f:  # a chunk logged after the checkpoint, then the kill
+        f.write(json.dumps({**whole.curve[2], "loss": -1.0}) + "\n")
     resumed = run(algo, tmp_path / "cut", resume=True)
     assert resumed.resumed_from == 2
     for a, b in zip(leaves(whole.state), leaves(resumed.state)):
         np.testing.assert_array_equal(a, b)
     assert strip(resumed.curve) == strip(whole.curve)
+    assert strip(jsonl(tmp_path / "cut")) == strip(whole.curve)  # rewritten from the checkpoint: no row twice
     if recipe == "dagger":  # every phase ran, and the curve says which
         assert [(r["forcing"], r["imitation_weight"]) for r in whole.curve] == [(1, 1), (0.5, 1), (0, 1), (0, 1)]
         assert np.asarray(resumed.state.replay.filled).all()  # the ring came back from the checkpoint

@@ -40,13 +40,13 @@ def build(model: str, task: str, preset: str, recipe: str):
     """(algo, state, pool, frozen) of one training update of `model` under `recipe` at the
     preset (its agents, rollout, epochs); backbones with initial weights (the cost of dense
     compute does not depend on them)."""
-    from spikenav_jax import agents, config, ppo
+    from spikenav_jax import agents, config, ppo, training
 
     a_cfg = config.resolve(model, task, preset)
     size = a_cfg.backbone.input_size
     e_cfg = envs.resolve(task, preset, width=size, height=size, depth=False)
     algo = ppo.PPO(e_cfg, a_cfg, ppo.resolve(preset, task, recipe=recipe))
-    pool = envs.train_pool(e_cfg)
+    pool = training.pool_for(e_cfg, 0, 0)  # cached: one pool for every recipe (minutes at paper)
     _, frozen = agents.split_frozen(agents.init_params(a_cfg, jax.random.PRNGKey(0)))
     return algo, jax.jit(algo.init)(jax.random.PRNGKey(1), pool, frozen), pool, frozen
 
