@@ -38,6 +38,9 @@ def test_the_plan_reports_memory_fit_and_hours_for_each_recipe(report):
             row["total_steps"] * row["flop_per_env_step"] / (plan.H100_PEAK_TFLOPS["fp32"] * 1e12) / 3600, rel=1e-6
         )
     assert [r["batch"] for r in report["env"]] == [8] and report["env"][0]["total_mb"] > 0
+    cfg = envs.resolve("pointnav", "smoke")
+    assert report["eval"]["episodes"] == cfg.pool.eval_scenes * 2  # the smoke evaluation's 2 a scene
+    assert report["eval"]["total_mb"] > 0
 
 
 def test_the_plans_memory_is_a_direct_compiles(report):

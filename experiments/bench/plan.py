@@ -90,6 +90,23 @@ def compile_env_step(e_cfg, batch: int) -> tuple[object, float]:
     return compiled, time.perf_counter() - t0
 
 
+def compile_eval(e_cfg, a_cfg, episodes: int) -> tuple[object, float]:
+    """The evaluation program (`evaluate.episode_runner`: `episodes` episodes in one
+    while_loop, clean) compiled from shapes alone, the pool's taken from the training
+    pool's with the episode axis resized. Returns (compiled, seconds)."""
+    from spikenav_jax import agents, evaluate
+
+    pool = jax.tree.map(lambda x: jax.ShapeDtypeStruct((episodes,) + x.shape[1:], x.dtype), _pool(e_cfg))
+    trainable, frozen = jax.eval_shape(
+        lambda k: agents.split_frozen(agents.init_params(a_cfg, k)), jax.random.PRNGKey(0)
+    )
+    policy = evaluate.trained_policy(a_cfg, trainable, frozen)
+    t0 = time.perf_counter()
+    run = evaluate.episode_runner(policy, e_cfg)
+    compiled = run.lower(pool, jax.random.PRNGKey(0), jax.numpy.int32(0), policy.args).compile()
+    return compiled, time.perf_counter() - t0
+
+
 def fit(small: dict, large: dict, n_small: int, n_large: int, budget_mb: float) -> dict:
     """Memory linear in the agents from two compiles: fixed + per_agent x n; the largest
     n within budget_mb (0 if even the fixed part exceeds it)."""
@@ -168,6 +185,17 @@ def run(args, preset: str) -> dict:
             + ", ".join(f"{h:.1f} h at {k}" for k, h in hours.items()),
             flush=True,
         )
+    from spikenav_jax import evaluate
+
+    per_scene = evaluate.PRESETS[preset].episodes_per_scene or e_cfg.pool.eval_episodes_per_scene
+    episodes = e_cfg.pool.eval_scenes * per_scene
+    compiled, seconds = compile_eval(e_cfg, a_cfg, episodes)
+    results["eval"] = {"episodes": episodes, **memory(compiled), "compile_s": seconds}
+    print(
+        f"  evaluation, {episodes} episodes at once: XLA {results['eval']['total_mb']:9.1f} MB "
+        f"(compile {seconds:.0f} s)",
+        flush=True,
+    )
     for batch in args.batches:
         compiled, seconds = compile_env_step(e_cfg, batch)
         row = {"batch": batch, "camera": f"{size}x{size} RGB", **memory(compiled), "compile_s": seconds}
