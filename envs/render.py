@@ -20,6 +20,7 @@ vertical shear (see CameraConfig).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -133,6 +134,22 @@ def _silhouette_edges(knots: list[jax.Array], c: jax.Array) -> list[jax.Array]:
     return edges
 
 
+class _Ray(NamedTuple):
+    """The DDA state of W rays, carried by `_march`'s loop: each field (W,) but the step count."""
+
+    i: jax.Array | int  # cells stepped (the loop's count)
+    ix: jax.Array  # the current cell's column and row
+    iy: jax.Array
+    nx: jax.Array  # planar depth at which the ray crosses the next column / row boundary
+    ny: jax.Array
+    t: jax.Array  # planar depth of the last boundary crossed
+    face: jax.Array  # 0: that boundary was a column's (x), 1: a row's (y)
+    found: jax.Array  # bool: the ray has met its wall
+    z_in: jax.Array  # planar depth where the first furniture run opens (inf: none yet)
+    z_out: jax.Array  # ... and where it closes
+    f_code: jax.Array  # that run's first cell and face, (row * g + col) * 2 + face
+
+
 def _march(kind: jax.Array, pos_c: jax.Array, dx: jax.Array, dy: jax.Array, steps: int) -> Hits:
     """DDA over the grid for W rays, at most `steps` cells each. pos_c in cells; (dx, dy)
     per unit planar depth.
@@ -158,8 +175,8 @@ def _march(kind: jax.Array, pos_c: jax.Array, dx: jax.Array, dy: jax.Array, step
     zero, none = jnp.zeros_like(dx), jnp.full_like(dx, jnp.inf)
     no_cell = jnp.zeros_like(ix)
 
-    def step(carry):
-        i, ix, iy, nx, ny, t, face, found, z_in, z_out, f_code = carry
+    def step(ray: _Ray) -> _Ray:
+        i, ix, iy, nx, ny, t, face, found, z_in, z_out, f_code = ray
         go = ~found & (i < steps)
         cross_x = (nx < ny) & go
         cross_y = (nx >= ny) & go
@@ -177,14 +194,14 @@ def _march(kind: jax.Array, pos_c: jax.Array, dx: jax.Array, dy: jax.Array, step
         f_code = jnp.where(enter, (clip(iy) * g + clip(ix)) * 2 + face, f_code)
         z_in = jnp.where(enter, t, z_in)
         z_out = jnp.where(leave, t, z_out)
-        return (i + 1, ix, iy, nx, ny, t, face, found | isin(k, OPAQUE), z_in, z_out, f_code)
+        return _Ray(i + 1, ix, iy, nx, ny, t, face, found | isin(k, OPAQUE), z_in, z_out, f_code)
 
     # Every ray has met its wall (and closed its furniture run) long before the bound
     # in most frames: stop when all have.
-    more = lambda carry: (carry[0] < steps) & ~jnp.all(carry[7])
-    body = lambda carry: step(step(step(step(carry))))  # four cells a trip: a quarter of the kernel launches
-    carry = (0, ix, iy, nx, ny, zero, no_cell, inside, none, none, no_cell)
-    _, ix, iy, nx, ny, t, face, found, z_in, z_out, f_code = jax.lax.while_loop(more, body, carry)
+    more = lambda ray: (ray.i < steps) & ~jnp.all(ray.found)
+    body = lambda ray: step(step(step(step(ray))))  # four cells a trip: a quarter of the kernel launches
+    start_ray = _Ray(0, ix, iy, nx, ny, zero, no_cell, inside, none, none, no_cell)
+    _, ix, iy, nx, ny, t, face, found, z_in, z_out, f_code = jax.lax.while_loop(more, body, start_ray)
     cell = (clip(iy), clip(ix))
     before = (clip(iy - sy * face), clip(ix - sx * (1 - face)))
     # A ray that never met a wall (only in an unenclosed map) reports step 0, as the

@@ -18,18 +18,17 @@ import dataclasses
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from flax import struct
 
 from envs import corruptions
 from envs.config import ConfigError, EnvConfig
 from envs.episodes import Episode, pool_size, take
 from envs.tasks import NavEnv
-from spikenav_jax import agents, stats
+from spikenav_jax import agents, episode_loop, stats
 from spikenav_jax.config import AgentConfig
 
 CONDITIONS = ("clean",) + corruptions.ALL
@@ -160,29 +159,20 @@ def _seer(severity: int):
 
 
 def _stepper(act, env: NavEnv, severity: int):
-    """fn(args, state, carry, first, k_img, k_act, index) -> (state after, carry, seen obs,
-    action): the agent sees the (corrupted) view of the batched state, acts, the env steps."""
+    """fn(args, index) -> the episode loop's step (`episode_loop`): the agent sees the
+    (corrupted: condition `index`) view of the batched state, acts, the env steps; the
+    step's `out` is (seen obs, action)."""
     see = _seer(severity)
 
-    def step(args, state, carry, first, k_img, k_act, index):
-        obs = see(state, k_img, index)
-        carry, action = act(args, carry, obs, first, k_act)
-        return jax.vmap(env.step)(state, action), carry, obs, action
+    def bind(args, index):
+        def step(state, carry, first, k_img, k_act):
+            obs = see(state, k_img, index)
+            carry, action = act(args, carry, obs, first, k_act)
+            return jax.vmap(env.step)(state, action), carry, (obs, action)
 
-    return step
+        return step
 
-
-@struct.dataclass
-class Playing:
-    """The evaluation loop's state over E episodes at once."""
-
-    t: jax.Array  # () int32 steps taken
-    env: Any  # the batched env state (E, ...)
-    carry: Any  # the agents' recurrent state
-    first: jax.Array  # (E,) bool: the next step is an episode's first
-    ended: jax.Array  # (E,) bool: the episode has ended (its metrics are final)
-    result: dict  # per-episode metrics (E,), set when the episode ends
-    key: jax.Array
+    return bind
 
 
 @functools.lru_cache(maxsize=32)
@@ -192,38 +182,8 @@ def _runner(init, act, cfg: EnvConfig, severity: int):
 
     @jax.jit
     def run(pool: Episode, key, index, args):
-        n = pool_size(pool)
-        k_reset, k_loop = jax.random.split(key)
-        state = jax.vmap(env.reset_to)(pool, jax.random.split(k_reset, n))
-
-        def playing(p: Playing):
-            return (p.t < cfg.task.max_steps) & ~jnp.all(p.ended)
-
-        def body(p: Playing):
-            key, k_img, k_act = jax.random.split(p.key, 3)
-            state, carry, _, _ = step(args, p.env, p.carry, p.first, k_img, k_act, index)
-            newly = (state.done > 0) & ~p.ended
-            result = jax.tree.map(lambda r, m: jnp.where(newly, m, r), p.result, state.metrics)
-            return Playing(
-                t=p.t + 1,
-                env=state,
-                carry=carry,
-                first=jnp.zeros_like(p.first),
-                ended=p.ended | newly,
-                result=result,
-                key=key,
-            )
-
-        start = Playing(
-            t=jnp.int32(0),
-            env=state,
-            carry=init(n),
-            first=jnp.ones((n,), bool),
-            ended=jnp.zeros((n,), bool),
-            result=jax.tree.map(jnp.zeros_like, state.metrics),
-            key=k_loop,
-        )
-        return jax.lax.while_loop(playing, body, start).result
+        start = episode_loop.start(env, pool, key, init)
+        return episode_loop.until_ended(step(args, index), start, cfg.task.max_steps).result
 
     return run
 
@@ -271,30 +231,25 @@ def _tracer(init, act, cfg: EnvConfig, severity: int):
     env = NavEnv(cfg, pool=None)
     step = _stepper(act, env, severity)
 
+    def record(before, after, out):
+        obs, action = out
+        nav, nav_after = before.env.pipeline_state, after.env.pipeline_state
+        return {
+            "pos": nav.pos,
+            "yaw": nav.yaw,
+            "clean": before.env.obs["rgb"],
+            "seen": obs["rgb"],
+            "action": action,
+            "done": after.env.done > 0,
+            "metrics": after.env.metrics,
+            "pos_after": nav_after.pos,
+            "yaw_after": nav_after.yaw,
+        }
+
     @jax.jit
     def run(pool: Episode, key, index, args):
-        k_reset, k_loop = jax.random.split(key)
-        state = jax.vmap(env.reset_to)(pool, k_reset[None])
-
-        def body(c, key):
-            state, carry, first = c
-            after, carry, obs, action = step(args, state, carry, first, *jax.random.split(key), index)
-            rec = {
-                "pos": state.pipeline_state.pos,
-                "yaw": state.pipeline_state.yaw,
-                "clean": state.obs["rgb"],
-                "seen": obs["rgb"],
-                "action": action,
-                "done": after.done > 0,
-                "metrics": after.metrics,
-                "pos_after": after.pipeline_state.pos,
-                "yaw_after": after.pipeline_state.yaw,
-            }
-            return (after, carry, jnp.zeros_like(first)), rec
-
-        return jax.lax.scan(body, (state, init(1), jnp.ones((1,), bool)), jax.random.split(k_loop, cfg.task.max_steps))[
-            1
-        ]
+        start = episode_loop.start(env, pool, key, init)
+        return episode_loop.recorded(step(args, index), start, cfg.task.max_steps, record)[1]
 
     return run
 

@@ -86,7 +86,7 @@ def sensory_streams(
 @functools.lru_cache(maxsize=8)
 def _stream_runner(agent_cfg, env_cfg, lower_fov: bool, steps: int, severity: int):
     from envs.tasks import NavEnv
-    from spikenav_jax import agents, evaluate
+    from spikenav_jax import agents, episode_loop, evaluate
 
     agent = agents.make_agent(agent_cfg)
     env = NavEnv(evaluate.condition_env(env_cfg, "clean"), pool=None)
@@ -101,26 +101,22 @@ def _stream_runner(agent_cfg, env_cfg, lower_fov: bool, steps: int, severity: in
             goal,
             method=lambda m, f, g: m.encoder.fuse(f, g),
         )
-        n = pool.episode_id.shape[0]
-        k_reset, k_loop = jax.random.split(key)
-        state = jax.vmap(env.reset_to)(pool, jax.random.split(k_reset, n))
 
-        def body(c, key):
-            state, carry, ended = c
-            k_img, k_act = jax.random.split(key)
+        def step(state, carry, first, k_img, k_act):
             obs = state.obs
             if lower_fov:
                 rgb_hat = jax.vmap(lambda nav: other.observe(nav)[0]["rgb"])(state.pipeline_state)
             else:
                 rgb_hat = image(k_img, obs["rgb"], state.pipeline_state.episode.scene.scene_id, index)
             r, r_hat = encode(obs["rgb"], obs["goal"]), encode(rgb_hat, obs["goal"])
+            # the carry starts at rest and no episode restarts: no reset within the stream
             carry, (logits, _) = agent.apply(
-                {"params": params}, carry, r, jnp.zeros((n,), bool), None, None, method=agent._core_step
+                {"params": params}, carry, r, jnp.zeros_like(first), None, None, method=agent._core_step
             )
-            state = jax.vmap(env.step)(state, jax.random.categorical(k_act, logits))
-            return (state, carry, ended | (state.done > 0)), {"r": r, "r_hat": r_hat, "alive": ~ended}
+            return jax.vmap(env.step)(state, jax.random.categorical(k_act, logits)), carry, (r, r_hat)
 
-        start = (state, agents.initial_carry(agent_cfg, n), jnp.zeros((n,), bool))
-        return jax.lax.scan(body, start, jax.random.split(k_loop, steps))[1]
+        record = lambda before, after, out: {"r": out[0], "r_hat": out[1], "alive": ~before.ended}
+        start = episode_loop.start(env, pool, key, lambda n: agents.initial_carry(agent_cfg, n))
+        return episode_loop.recorded(step, start, steps, record)[1]
 
     return run
