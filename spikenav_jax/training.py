@@ -204,11 +204,9 @@ def run(
         log(f"resumed from update {resumed} ({checkpoints.latest(run_dir)})")
     if state is None:
         state = init(jax.random.PRNGKey(seed), pool0, frozen, leak, threshold)
+    start_update = int(np.max(np.asarray(state.update)))  # 0, or where the checkpoint left off
     # every process of a group must start from the same update, on the same backbone bits
-    distributed.agree(
-        int(np.max(np.asarray(state.update))),
-        "the update to start from (is the run folder on a filesystem every process sees?)",
-    )
+    distributed.agree(start_update, "the update to start from (is the run folder on a filesystem every process sees?)")
     frozen = distributed.from_primary(frozen)
     devices = distributed.devices() if devices is None else devices
     inputs = lambda tree: tree  # the pool and the frozen backbone, as the chunk takes them
@@ -224,7 +222,7 @@ def run(
     # a bar with its ETA where a person watches (a terminal); the chunk lines go above it
     progress = tqdm.tqdm(
         total=c.num_updates,
-        initial=int(np.max(np.asarray(state.update))),
+        initial=start_update,
         unit="update",
         disable=not sys.stderr.isatty(),
         leave=False,
@@ -234,7 +232,7 @@ def run(
     session = {"updates": 0, "seconds": 0.0}  # this process's chunks: the ETA's rate
     try:
         for index, (first, length) in enumerate(plan):
-            if first + length <= int(np.max(np.asarray(state.update))):
+            if first + length <= start_update:
                 continue  # done before the checkpoint we resumed from
             pool = inputs(pool_for(algo.env_cfg, index, pool_every))
             t0 = time.perf_counter()

@@ -13,3 +13,8 @@
 With several devices the agent batch is sharded across them (data parallel). `--out DIR`
 writes config.json and results.json there.
 """
+
+
+def batches(args, default) -> list[int]:
+    """`--batches` as the command line gave them, else the benchmark's own `default`."""
+    return list(args.batches) if args.batches is not None else list(default)

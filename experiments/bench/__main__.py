@@ -14,7 +14,7 @@ def main():
     p = cli.parser("bench", bench.__doc__.splitlines()[0])
     p.add_argument("what", choices=sorted(BENCHES))
     p.add_argument("--task", choices=envs.TASKS, default="objectnav")
-    p.add_argument("--batches", type=int, nargs="+", default=[1, 256, 1024, 4096])
+    p.add_argument("--batches", type=int, nargs="+", default=None, help="batch sizes (default: each benchmark's own)")
     p.add_argument("--steps", type=int, default=16, help="env steps per jitted call (at most 16k frames)")
     p.add_argument("--seconds", type=float, default=3.0, help="time each setting at least this long")
     p.add_argument("--points", type=int, default=4, help="sweep: grid points")
@@ -30,7 +30,7 @@ def main():
         help="plan: the two agent counts the update is compiled at (memory is fitted linearly)",
     )
     args = p.parse_args()
-    if any(b < 1 for b in args.batches) or args.steps < 1 or args.seconds <= 0:
+    if any(b < 1 for b in args.batches or ()) or args.steps < 1 or args.seconds <= 0:
         raise cli.UsageError("--batches and --steps must be >= 1, --seconds > 0")
     if args.points < 1 or args.updates < 1:
         raise cli.UsageError("--points and --updates must be >= 1")

@@ -8,6 +8,7 @@ import numpy as np
 from jax.sharding import PartitionSpec
 
 import envs
+from experiments import bench
 from experiments.bench import timing
 
 
@@ -20,7 +21,7 @@ def run(args, preset: str) -> dict:
     frames/s on two host devices and on one)."""
     from envs import corruptions, render
 
-    batch = args.batches[0] if args.batches != [1, 256, 1024, 4096] else 256
+    batch = bench.batches(args, [256])[0]
     split, _ = timing.shardings()
     mesh = split.mesh
     local = lambda fn, specs: (

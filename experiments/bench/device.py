@@ -16,6 +16,7 @@ import time
 
 import jax
 
+from experiments import bench
 from experiments.bench import env, models, timing, train
 
 DEVICE_BATCHES = [1024, 4096, 16384]
@@ -36,7 +37,7 @@ def run(args, preset: str) -> dict:
     from spikenav_jax import ppo
 
     t0 = time.perf_counter()
-    batches = args.batches if args.batches != [1, 256, 1024, 4096] else DEVICE_BATCHES
+    batches = bench.batches(args, DEVICE_BATCHES)
     dev = jax.devices()[0]
     results = {
         "preset": preset,

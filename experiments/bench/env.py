@@ -7,8 +7,10 @@ import jax.numpy as jnp
 
 import envs
 from envs import wrappers
-from experiments import cli
+from experiments import bench, cli
 from experiments.bench import timing
+
+BATCHES = [1, 256, 1024, 4096]  # the default --batches
 
 
 def time_env(cfg, batch: int, steps: int, min_seconds: float) -> dict:
@@ -71,13 +73,14 @@ def run(args, preset: str) -> dict:
         "rgbd_64": dict(width=64, height=64, depth=True),
         "rgb_224": dict(width=224, height=224, depth=False),
     }
-    for batch in args.batches:
+    sizes = bench.batches(args, BATCHES)
+    for batch in sizes:
         if batch % len(jax.devices()):
             raise cli.UsageError(f"--batches: {batch} is not divisible by {len(jax.devices())} devices")
     results = {"task": args.task, "preset": preset, "devices": len(jax.devices()), "runs": []}
     for name, over in settings.items():
         cfg = envs.resolve(args.task, preset, **over)
-        for batch in args.batches:
+        for batch in sizes:
             steps = max(1, min(args.steps, 16384 // batch))  # keep a call to ~16k frames
             row = {"setting": name, **time_env(cfg, batch, steps, args.seconds)}
             line = (

@@ -5,6 +5,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from experiments import bench
 from experiments.bench import timing
 
 
@@ -13,7 +14,7 @@ def run(args, preset: str) -> dict:
     the fraction of the measured peak it reaches (dense FLOPs / time / peak)."""
     from spikenav_jax import agents, complexity, config
 
-    batch = args.batches[0] if args.batches != [1, 256, 1024, 4096] else 256
+    batch = bench.batches(args, [256])[0]
     peak = timing.peak_gflops(args.seconds)
     print(f"  peak: matmul {peak['matmul_gflops']:.1f} GFLOP/s, conv {peak['conv_gflops']:.1f} GFLOP/s", flush=True)
     results = {"batch": batch, "preset": preset, "peak": peak, "encoders": {}}

@@ -27,7 +27,9 @@ import jax
 
 import envs
 from envs import wrappers
+from experiments import bench
 from experiments.bench import train as train_bench
+from experiments.bench.env import BATCHES as ENV_BATCHES
 
 # NVIDIA H100 SXM5, dense (without 2:4 sparsity), from NVIDIA's H100 Tensor Core GPU
 # datasheet: TFLOP/s per precision, and its memory
@@ -196,7 +198,7 @@ def run(args, preset: str) -> dict:
         f"(compile {seconds:.0f} s)",
         flush=True,
     )
-    for batch in args.batches:
+    for batch in bench.batches(args, ENV_BATCHES):
         compiled, seconds = compile_env_step(e_cfg, batch)
         row = {"batch": batch, "camera": f"{size}x{size} RGB", **memory(compiled), "compile_s": seconds}
         results["env"].append(row)
