@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 TASKS = ("pointnav", "objectnav")
 PRESETS = ("smoke", "cpu", "paper")
 EXPERTS = ("shortest", "search")
+# TaskConfig fields added after runs were kept, with the value that leaves the world as it was
+ADDED_OFF = {"expert_commit_turns": 0}
 SPLITS = ("train", "val", "test")
 
 # Disjoint scene-seed ranges per split: a scene's seed is its id.
@@ -113,6 +115,11 @@ class TaskConfig:
     # progress (metres of geodesic distance a step): fewer zigzag turns between two
     # near-equal headings (cpu PointNav val: 29.3 -> 26.3 steps an episode, SPL 0.993 -> 0.992)
     expert_slack_m: float = 0.02
+    # a turn under way goes on while the other way would be at most this many turns
+    # shorter (0: the shorter way always). The labels' one dependence on the past: a
+    # student that turned the "wrong" way round at a tie is told to go on, not to
+    # reverse (envs.wrappers.Expert passes the last action)
+    expert_commit_turns: int = 0
     search_range_m: float = 3.0
     search_coverage: float = 0.6
 
@@ -149,7 +156,13 @@ class EnvConfig:
     pool: PoolConfig = field(default_factory=PoolConfig)
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """The config as runs record and fingerprint it: fields added after runs were kept
+        are left out while they hold the value that leaves the world as it was."""
+        out = dataclasses.asdict(self)
+        for name, off in ADDED_OFF.items():
+            if out["task"][name] == off:
+                del out["task"][name]
+        return out
 
     @property
     def success_camera(self) -> CameraConfig:
@@ -204,7 +217,7 @@ _PRESETS = {
     "cpu": dict(
         scene=SceneConfig(size_m=6.0, min_rooms=3, max_rooms=4, max_objects=20, categories_per_scene=(5, 8)),
         camera=CameraConfig(width=56, height=56),
-        task=dict(success_view_px=56),
+        task=dict(success_view_px=56, expert_commit_turns=2),
         pool=PoolConfig(scenes=16, episodes_per_scene=8),
     ),
     "paper": dict(
@@ -241,6 +254,11 @@ def _check(cfg: EnvConfig) -> EnvConfig:
         ),
         (t.search_range_m > 0 and 0 < t.search_coverage <= 1, "search_range_m/search_coverage", "> 0 and in (0, 1]"),
         (0 <= t.expert_slack_m < t.step_m, "expert_slack_m", "in [0, step_m)"),
+        (
+            0 <= t.expert_commit_turns < round(360 / t.turn_deg) // 2,
+            "expert_commit_turns",
+            f"an integer in [0, {round(360 / t.turn_deg) // 2}) (turns)",
+        ),
     ]
     for ok, name, allowed in rules:
         if not ok:

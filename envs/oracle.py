@@ -27,10 +27,12 @@ def _turn_toward(dyaw: jax.Array, half_turn: jax.Array, aligned: jax.Array) -> j
     return jnp.where(jnp.abs(dyaw) <= half_turn, aligned, jnp.where(dyaw > 0, ROTATE_LEFT, ROTATE_RIGHT))
 
 
-def toward(env: NavEnv, nav: NavState, field: jax.Array) -> jax.Array:
+def toward(env: NavEnv, nav: NavState, field: jax.Array, turning: jax.Array | int = 0) -> jax.Array:
     """The greedy step down a geodesic `field` (n, n) metres: MoveAhead if the current
     heading's step gets within `task.expert_slack_m` of the best of the 12 headings',
-    else the turn that reaches the best soonest."""
+    else the turn that reaches the best soonest. `turning` () int: +1 if the agent's last
+    action was RotateLeft, -1 RotateRight, 0 otherwise; it keeps turning that way while
+    that costs at most `task.expert_commit_turns` turns more than the other way."""
     t, cell = env.cfg.task, env.cfg.scene.cell_m
     sub = cell / t.geodesic_subdiv
     turns = round(360 / t.turn_deg)
@@ -46,14 +48,23 @@ def toward(env: NavEnv, nav: NavState, field: jax.Array) -> jax.Array:
     geo = jax.vmap(lambda p: geodesic.distance_at(field, p, sub))(moved)
     best = jnp.argmin(geo)
     ahead = geo[0] <= geo[best] + t.expert_slack_m
-    # fewest turns to the best heading: k left turns, or turns - k right turns
-    return jnp.where(ahead, MOVE_AHEAD, jnp.where(best <= turns // 2, ROTATE_LEFT, ROTATE_RIGHT))
+    # fewest turns to the best heading: k left turns, or turns - k right turns; a turn
+    # under way goes on within the commitment (the student cannot tell a heading 30
+    # degrees either side of straight behind, so without it the labels of consecutive
+    # states reverse where the agent's own turns put it)
+    extra = (turns - best) - best  # right turns needed minus left turns needed
+    commit = t.expert_commit_turns
+    left = best <= turns // 2
+    if commit > 0:
+        left = jnp.where(turning > 0, extra >= -commit, jnp.where(turning < 0, extra > commit, left))
+    return jnp.where(ahead, MOVE_AHEAD, jnp.where(left, ROTATE_LEFT, ROTATE_RIGHT))
 
 
-def action(env: NavEnv, nav: NavState) -> jax.Array:
+def action(env: NavEnv, nav: NavState, turning: jax.Array | int = 0) -> jax.Array:
+    """The follower's action where `nav` stands (`turning`: see `toward`)."""
     t, cell = env.cfg.task, env.cfg.scene.cell_m
     sub = cell / t.geodesic_subdiv
-    turn = toward(env, nav, nav.episode.geo)
+    turn = toward(env, nav, nav.episode.geo, turning)
     if env.is_pointnav:
         at_goal = nav.geo <= t.pointnav_success_m
         return jnp.where(at_goal, END, turn).astype(jnp.int32)

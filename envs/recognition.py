@@ -19,6 +19,7 @@ from envs.config import EnvConfig, split_seed
 
 NONE = catalog.NUM_CATEGORIES  # the 13th class
 LABELS = catalog.CATEGORIES + ("none",)
+DEPTH_GRID = 7  # the backbones' output grid: each view's depth target, (7, 7) cells
 
 
 @dataclass(frozen=True)
@@ -48,8 +49,18 @@ def label_of(pixels: jax.Array, obj_kind: jax.Array, total: int, min_fraction: f
     return jnp.where(per_cat[best] >= min_fraction * total, best, NONE).astype(jnp.int32)
 
 
+def depth_cells(depth: jax.Array, grid: int = DEPTH_GRID) -> jax.Array:
+    """(..., H, W, 1) metres -> (..., grid, grid) the mean log(1 + depth) of each cell."""
+    *lead, h, w, _ = depth.shape
+    if h % grid or w % grid:
+        raise ValueError(f"camera width/height must be multiples of {grid} for the depth target, got {w}x{h}")
+    cells = jnp.log1p(depth[..., 0]).reshape(*lead, grid, h // grid, grid, w // grid)
+    return cells.mean((-3, -1))
+
+
 def build(env_cfg: EnvConfig, rec: RecognitionConfig, split: str, seed: int = 0) -> dict:
-    """{'rgb': (V, H, W, 3) uint8, 'label': (V,) int32, 'scene': (V,) int32} for `split`."""
+    """{'rgb': (V, H, W, 3) uint8, 'label': (V,) int32, 'scene': (V,) int32, 'depth':
+    (V, 7, 7) float32 (`depth_cells`)} for `split`."""
     cam, world = env_cfg.camera, env_cfg.scene
     sub = world.cell_m / env_cfg.task.geodesic_subdiv
     total = cam.width * cam.height
@@ -60,20 +71,26 @@ def build(env_cfg: EnvConfig, rec: RecognitionConfig, split: str, seed: int = 0)
         )
     )
     rng = np.random.default_rng([seed, ("train", "val", "test").index(split)])
-    rgbs, labels, scenes = [], [], []
+    rgbs, labels, scenes, depths = [], [], [], []
     for i in range(rec.scenes[split]):
         sc = scene_lib.generate(split_seed(split, i), world, env_cfg.task)
         pos, yaw = _poses(rng, sc, env_cfg, rec, sub)
         hor = rng.choice(rec.horizons_deg, rec.views_per_scene).astype(np.float32)
-        rgb, lab = draw(jax.tree.map(jnp.asarray, sc), pos, yaw, hor)
+        rgb, lab, depth = draw(jax.tree.map(jnp.asarray, sc), pos, yaw, hor)
         rgbs.append(np.asarray(rgb))
         labels.append(np.asarray(lab))
+        depths.append(np.asarray(depth))
         scenes.append(np.full(rec.views_per_scene, int(sc.scene_id), np.int32))
-    return {"rgb": np.concatenate(rgbs), "label": np.concatenate(labels), "scene": np.concatenate(scenes)}
+    return {
+        "rgb": np.concatenate(rgbs),
+        "label": np.concatenate(labels),
+        "scene": np.concatenate(scenes),
+        "depth": np.concatenate(depths),
+    }
 
 
 def _labelled(frame, sc, total, min_fraction):
-    return frame.rgb, label_of(frame.pixels, sc.obj_kind, total, min_fraction)
+    return frame.rgb, label_of(frame.pixels, sc.obj_kind, total, min_fraction), depth_cells(frame.depth)
 
 
 def _poses(rng, sc, env_cfg: EnvConfig, rec: RecognitionConfig, sub: float):

@@ -99,8 +99,9 @@ def coverage(sc: Scene, seen: jax.Array, rooms: int) -> tuple[jax.Array, jax.Arr
     return swept / jnp.maximum(total, 1), total > 0
 
 
-def action(env: NavEnv, nav: NavState, search: SearchState) -> jax.Array:
-    """The searching expert's action (int32) in `nav`, given what it has seen."""
+def action(env: NavEnv, nav: NavState, search: SearchState, turning: jax.Array | int = 0) -> jax.Array:
+    """The searching expert's action (int32) in `nav`, given what it has seen (`turning`:
+    see `envs.oracle.toward`)."""
     t = env.cfg.task
     fields = nav.episode.rooms  # (R, n, n)
     sub = env.cfg.scene.cell_m / t.geodesic_subdiv
@@ -110,6 +111,6 @@ def action(env: NavEnv, nav: NavState, search: SearchState) -> jax.Array:
     todo = has_floor & (swept < t.search_coverage) & (search.dwell < full_turn) & jnp.isfinite(dist)
     nearest = jnp.argmin(jnp.where(todo, dist, jnp.inf))
     at_centre = dist[nearest] <= sub
-    explore = jnp.where(at_centre, ROTATE_LEFT, oracle.toward(env, nav, fields[nearest]))
+    explore = jnp.where(at_centre, ROTATE_LEFT, oracle.toward(env, nav, fields[nearest], turning))
     searching = ~search.found & jnp.any(todo)
-    return jnp.where(searching, explore, oracle.action(env, nav)).astype(jnp.int32)
+    return jnp.where(searching, explore, oracle.action(env, nav, turning)).astype(jnp.int32)

@@ -85,28 +85,31 @@ class Expert(Wrapper):
                 "under a config with expert='search'"
             )
 
-    def _label(self, state: State, search: search_lib.SearchState | None) -> State:
+    def _label(self, state: State, search: search_lib.SearchState | None, turning: jax.Array) -> State:
         nav = state.pipeline_state
         if search is None:
-            state.info["expert"] = oracle.action(self.nav_env, nav)
+            state.info["expert"] = oracle.action(self.nav_env, nav, turning)
         else:
-            state.info.update(expert=search_lib.action(self.nav_env, nav, search), search=search)
+            state.info.update(expert=search_lib.action(self.nav_env, nav, search, turning), search=search)
         return state
 
     def reset(self, rng: jax.Array) -> State:
         state = self.env.reset(rng)
         search = search_lib.start(self.nav_env, state.pipeline_state) if self.searching else None
-        return self._label(state, search)
+        return self._label(state, search, jnp.int32(0))
 
     def step(self, state: State, action: jax.Array) -> State:
         new = self.env.step(state, action)
+        # the turn the agent has under way (+1 left, -1 right), none at an episode's start
+        turning = jnp.where(action == ROTATE_LEFT, 1, jnp.where(action == ROTATE_RIGHT, -1, 0))
+        turning = jnp.where(new.done > 0, 0, turning).astype(jnp.int32)
         search = None
         if self.searching:  # a new episode (after an auto-reset) starts with an empty map
             empty = search_lib.empty(new.pipeline_state)
             search = search_lib.update(
                 self.nav_env, new.pipeline_state, _where(new.done > 0, empty, state.info["search"])
             )
-        return self._label(new, search)
+        return self._label(new, search, turning)
 
 
 def _swap_turns(action: jax.Array) -> jax.Array:

@@ -61,7 +61,7 @@ def train_agent(
     variables, info = pretrain.obtain(agent_cfg, preset, seed=0, log=log)
     frozen = agents.frozen_from_pretrained(variables) if variables is not None else {}
     fp = checkpoints.fingerprint(
-        cli.to_jsonable(agent_cfg),
+        cli.to_jsonable(config.identity(agent_cfg)),
         env_cfg.to_dict(),
         ppo.identity(ppo_cfg),
         seed,
@@ -103,7 +103,8 @@ def blind_run_dir(task: str, preset: str, seed: int, ppo_overrides: dict) -> Pat
     """Where the blind baseline of this budget trains: one per (task, preset, budget, seed)."""
     probe = config.resolve("blind", task, preset)
     budget = ppo.resolve(preset, task, **ppo_overrides)
-    fp = checkpoints.fingerprint(cli.to_jsonable(probe), ppo.identity(budget), seed)
+    world = env_config(task, preset, probe).to_dict()  # the expert's labels and the episodes
+    fp = checkpoints.fingerprint(cli.to_jsonable(config.identity(probe)), world, ppo.identity(budget), seed)
     return Path("runs") / "baselines" / f"blind_{task}_{preset}_{fp}"
 
 

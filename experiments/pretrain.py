@@ -54,22 +54,32 @@ def main():
         )
         variables = pretrain.train(cfg, spiking, data["train"], pre, seed=args.seed, progress=log)
         timings["train_s"] = time.perf_counter() - t0
-        meta = {"backbone": args.backbone, "preset": preset, "key": key, "steps": pre.steps}
+        meta = {
+            "backbone": args.backbone,
+            "preset": preset,
+            "key": key,
+            "steps": pre.steps,
+            "depth_coef": pre.depth_coef,
+        }
     acc = {s: pretrain.accuracy(cfg, spiking, variables, d) for s, d in data.items()}
     chance = {s: float((d["label"] == recognition.NONE).mean()) for s, d in data.items()}
-    meta.update(accuracy=acc, none_fraction=chance)
+    r2 = {s: pretrain.depth_r2(cfg, spiking, variables, d) for s, d in data.items()}
+    meta.update(accuracy=acc, none_fraction=chance, depth_r2=r2)
     if trained:
         path.mkdir(parents=True, exist_ok=True)
         pretrain.save(path, variables, meta)
     print(
         f"{args.backbone} backbone: accuracy train {acc['train']:.3f}, val {acc['val']:.3f}, "
-        f"test {acc['test']:.3f} (always 'none': {chance['test']:.3f}); checkpoint {path}"
+        f"test {acc['test']:.3f} (always 'none': {chance['test']:.3f})"
+        + (f"; depth R^2 test {r2['test']:.3f}" if r2["test"] is not None else "")
+        + f"; checkpoint {path}"
     )
     results = {
         "backbone": args.backbone,
         "checkpoint": str(path),
         "accuracy": acc,
         "none_fraction": chance,
+        "depth_r2": r2,
         "timings": timings,
     }
     shipped = path.resolve().is_relative_to(pretrain.SHIPPED_ROOT.resolve())  # read-only

@@ -65,7 +65,12 @@ def train_group(
     variables, info = pretrain.obtain(agent_cfg, preset, seed=0, log=log)
     frozen = agents.frozen_from_pretrained(variables)
     fp = checkpoints.fingerprint(
-        cli.to_jsonable(agent_cfg), env_cfg.to_dict(), ppo.identity(ppo_cfg), seed, Path(info["path"]).name, points
+        cli.to_jsonable(config.identity(agent_cfg)),
+        env_cfg.to_dict(),
+        ppo.identity(ppo_cfg),
+        seed,
+        Path(info["path"]).name,
+        points,
     )
     leak, threshold = (np.array([p[i] for p in points], np.float32) for i in (0, 1))
     log(

@@ -19,9 +19,17 @@
 `reset` (B,) bool zeroes an agent's recurrent state before its step (an episode's first
 step). The SPN's leak and threshold default to the config's but may be passed as
 (traced) arrays, so training can be vmapped over them.
+
+With `cfg.prev_action` the carry is an `ActionCarry`: the core's state and the last
+executed action (one-hot), which the step embeds beside the encoder's output. The
+executed action is decided outside the agent (sampled, or the expert's under teacher
+forcing), so the caller writes it in with `noted(cfg, carry, action)` after each step,
+and `unroll` takes the executed actions of the sequence.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import flax.linen as nn
 import jax
@@ -31,6 +39,13 @@ from spikenav_jax.config import AgentConfig
 from spikenav_jax.lif_gru import LIFGRU
 from spikenav_jax.spn import SPN
 from spikenav_jax.sse import Encoder
+
+
+class ActionCarry(NamedTuple):
+    """The carry of an agent that sees its last action (`AgentConfig.prev_action`)."""
+
+    core: object  # the core's recurrent state
+    action: jax.Array  # (B, A) the last executed action, one-hot; zeros before the first
 
 
 class Heads(nn.Module):
@@ -58,6 +73,8 @@ class Agent(nn.Module):
         else:
             self.core = nn.GRUCell(c.hidden)
         self.heads = Heads(c.num_actions)
+        if c.prev_action:
+            self.action_embed = nn.Dense(c.action_dim)
         # an auxiliary head for training only (`PPOConfig.reach_coef`); its params exist
         # only in agents trained with it (`init_reach`), and acting never reads them
         self.reach_head = nn.Dense(1)
@@ -74,17 +91,30 @@ class Agent(nn.Module):
         leak = c.leak if leak is None else leak
         threshold = c.threshold if threshold is None else threshold
         carry = jax.tree.map(lambda x: jnp.where(reset[:, None], 0.0, x), carry)
+        r = self.core_input(carry, r)
+        if c.prev_action:
+            carry, last = carry
         if c.core == "gru":
             carry, h = self.core(carry, r)
         else:
             carry, out = self.core(carry, r, leak, threshold)
             h = out[2] if c.core == "spn" else out
+        if c.prev_action:
+            carry = ActionCarry(carry, last)
         return carry, self.heads(h)
 
-    def unroll(self, carry, feats, goal, reset, leak=None, threshold=None):
+    def core_input(self, carry, r):
+        """What the core reads: the encoder's output r (B, D_in), and with
+        `cfg.prev_action` the embedding of the carry's last action beside it."""
+        if not self.cfg.prev_action:
+            return r
+        return jnp.concatenate([r, self.action_embed(carry.action)], -1)
+
+    def unroll(self, carry, feats, goal, reset, leak=None, threshold=None, actions=None):
         """Steps over the leading (navigation time) axis of feats/goal/reset (L, ...),
-        resetting each agent's state where `reset`. Returns (carry, (logits, values))."""
-        return self.unroll_fused(carry, self.fused(feats, goal), reset, leak, threshold)
+        resetting each agent's state where `reset`; `actions` (L, B) the executed actions
+        (needed with `cfg.prev_action`). Returns (carry, (logits, values))."""
+        return self.unroll_fused(carry, self.fused(feats, goal), reset, leak, threshold, actions)
 
     def fused(self, feats, goal):
         """The encoder's trained part over (L, B, ...) sequences: r (L, B, D_in). It does
@@ -100,15 +130,19 @@ class Agent(nn.Module):
         r = self.encoder.fuse(f, merge(goal))
         return r.reshape((length, batch) + r.shape[1:])
 
-    def unroll_fused(self, carry, r, reset, leak=None, threshold=None):
+    def unroll_fused(self, carry, r, reset, leak=None, threshold=None, actions=None):
         """`unroll` from the fused input r (L, B, D_in)."""
+        c = self.cfg
+        if c.prev_action and actions is None:
+            raise ValueError("an agent with prev_action unrolls over the executed actions: pass actions")
 
         def body(mdl, carry, xs):
-            r_t, reset_t = xs
-            return mdl._core_step(carry, r_t, reset_t, leak, threshold)
+            r_t, reset_t, a_t = xs
+            carry, out = mdl._core_step(carry, r_t, reset_t, leak, threshold)
+            return (noted(c, carry, a_t) if c.prev_action else carry), out
 
         scan = nn.scan(body, variable_broadcast="params", split_rngs={"params": False})
-        return scan(self, carry, (r, reset))
+        return scan(self, carry, (r, reset, reset if actions is None else actions))
 
     def reach(self, r):
         """The auxiliary head: r (..., D_in) -> (...) the logit that End would succeed now
@@ -133,9 +167,19 @@ def dummy_inputs(cfg: AgentConfig, batch: int = 1):
 
 
 def initial_carry(cfg: AgentConfig, batch: int):
-    """The recurrent state at an episode's start: zeros (GRU h, SPN u, LIF+GRU (h, u_z, u_g))."""
+    """The recurrent state at an episode's start: zeros (GRU h, SPN u, LIF+GRU (h, u_z, u_g);
+    with `cfg.prev_action` an `ActionCarry` of that and no action)."""
     zero = jnp.zeros((batch, cfg.hidden))
-    return (zero, zero, zero) if cfg.core == "lif_gru" else zero
+    core = (zero, zero, zero) if cfg.core == "lif_gru" else zero
+    return ActionCarry(core, jnp.zeros((batch, cfg.num_actions))) if cfg.prev_action else core
+
+
+def noted(cfg: AgentConfig, carry, action: jax.Array):
+    """The carry after the agent executed `action` (B,) int: written into an
+    `ActionCarry`, for the next step to see; other carries are returned as they are."""
+    if not cfg.prev_action:
+        return carry
+    return carry._replace(action=jax.nn.one_hot(action, cfg.num_actions))
 
 
 def init_params(cfg: AgentConfig, key: jax.Array, batch: int = 1):
@@ -160,7 +204,7 @@ def count_params(cfg: AgentConfig) -> dict:
         "compressor": size(enc["compress_0"]) + size(enc["compress_1"]),
         "goal": size(enc["goal"]),
         "fusion": size(enc["fusion_0"]) + size(enc["fusion_1"]),
-        "core": size(shapes["core"]),
+        "core": size(shapes["core"]) + size(shapes.get("action_embed", {})),
         "heads": size(shapes["heads"]),
     }
     parts["total"] = sum(parts.values())

@@ -63,6 +63,12 @@ class AgentConfig:
     goal_dim: int = 32  # D_q
     fusion: tuple[int, int] = (128, 32)
     num_categories: int = 12
+    # the agent's last executed action as an input (as DD-PPO's agents have it): one-hot,
+    # zeros at an episode's start, embedded to `action_dim` features beside the encoder's
+    # output. With the expert's turn commitment the label of a turn under way depends on
+    # that action, which the agent then sees instead of inferring it
+    prev_action: bool = False
+    action_dim: int = 32
 
     @property
     def num_actions(self) -> int:
@@ -117,6 +123,7 @@ def check(cfg: AgentConfig) -> AgentConfig:
         (cfg.alpha > 0, "alpha", "> 0"),
         (cfg.time_steps >= 1, "time_steps", ">= 1"),
         (cfg.hidden >= 1, "hidden", ">= 1"),
+        (cfg.action_dim >= 1, "action_dim", ">= 1"),
         (cfg.backbone.stem in ("imagenet", "small"), "stem", "imagenet or small"),
         (
             len(cfg.backbone.widths) == len(cfg.backbone.blocks) == len(cfg.backbone.strides),
@@ -132,6 +139,19 @@ def check(cfg: AgentConfig) -> AgentConfig:
                 else f"{name} must be {allowed}"
             )
     return cfg
+
+
+# fields added after runs were kept, with the value that leaves the agent as it was: left
+# out of a run's identity while they hold it, so runs kept before them stay loadable
+ADDED_OFF = {"prev_action": False, "action_dim": 32}
+
+
+def identity(cfg: AgentConfig) -> dict:
+    """The config as it enters a run's fingerprint (`checkpoints.fingerprint`)."""
+    fields = dataclasses.asdict(cfg)
+    if not cfg.prev_action:
+        fields = {k: v for k, v in fields.items() if k not in ADDED_OFF}
+    return fields
 
 
 def resolve(model: str = "spikingnav", task: str = "objectnav", preset: str = "cpu", **overrides) -> AgentConfig:

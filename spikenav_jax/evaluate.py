@@ -82,7 +82,7 @@ def _agent_fns(cfg: AgentConfig, greedy: bool):
             method=agent.step,
         )
         action = jnp.argmax(logits, -1) if greedy else jax.random.categorical(key, logits)
-        return carry, action
+        return agents.noted(cfg, carry, action), action
 
     return (lambda b: agents.initial_carry(cfg, b)), act
 

@@ -264,7 +264,7 @@ class Transition:
 @struct.dataclass
 class Replay:
     """The last K rollouts' imitation data, a ring (`PPOConfig.replay`): feats, goal,
-    first, expert (K, L, B, ...) as in `Transition` (feats None for an agent without
+    first, expert, action (K, L, B, ...) as in `Transition` (feats None for an agent without
     features: orbax refuses zero-size arrays), carry0 (K, B, hidden) the carry each
     rollout started from, filled (K,) bool."""
 
@@ -274,6 +274,7 @@ class Replay:
     expert: jax.Array
     carry0: object
     filled: jax.Array
+    action: jax.Array  # the executed actions: an agent with `prev_action` sees them
 
 
 @struct.dataclass
@@ -436,6 +437,7 @@ class PPO:
             expert=ring(jnp.zeros(carry_batch(carry), jnp.int32)),
             carry0=jax.tree.map(lambda x: jnp.zeros((k,) + x.shape, x.dtype), carry),
             filled=jnp.zeros((k,), bool),
+            action=ring(jnp.zeros(carry_batch(carry), jnp.int32)),
         )
 
     def rollout(self, state: TrainState, pool, frozen):
@@ -463,6 +465,7 @@ class PPO:
                 expert = jnp.zeros_like(action)
                 agrees = jnp.zeros(action.shape, bool)
             logp = jnp.take_along_axis(jax.nn.log_softmax(logits), action[:, None], -1)[:, 0]
+            rec = agents.noted(self.agent_cfg, rec, action)
             reached = jax.vmap(self.base.reached)(env_state.pipeline_state)
             env_state = env.step(env_state, action)
             done = env_state.done > 0
@@ -501,7 +504,7 @@ class PPO:
         input r (L, b, D_in))."""
         r = self.agent.apply({"params": params}, self.unstore(seq.feats, 1), seq.goal, method=self.agent.fused)
         _, (logits, values) = self.agent.apply(
-            {"params": params}, carry0, r, seq.first, leak, threshold, method=self.agent.unroll_fused
+            {"params": params}, carry0, r, seq.first, leak, threshold, seq.action, method=self.agent.unroll_fused
         )
         return logits, values, r
 
@@ -597,6 +600,7 @@ class PPO:
                 expert=put(replay.expert, traj.expert),
                 carry0=jax.tree.map(put, replay.carry0, carry0),
                 filled=replay.filled.at[slot].set(True),
+                action=put(replay.action, traj.action),
             )
         state = state.replace(params=params, opt_state=opt_state, key=key, update=state.update + 1, replay=replay)
         episodes = traj.done.sum()
@@ -631,7 +635,7 @@ class PPO:
             feats = replay.feats if replay.feats is not None else jnp.zeros(replay.first.shape + (0,))
             seq = jax.tree.map(
                 lambda x: jnp.take(x[slot], idx, axis=1),
-                Replay(feats, replay.goal, replay.first, replay.expert, None, None),
+                Replay(feats, replay.goal, replay.first, replay.expert, None, None, replay.action),
             )
             carry0 = jax.tree.map(lambda x: x[slot][idx], replay.carry0)
 

@@ -2,9 +2,12 @@
 
 No ImageNet weights can be had here, so each backbone learns on `envs.recognition`
 views: backbone -> global average pool (and mean over T for the spiking one) ->
-linear classifier over the 12 categories + none. Adam, cross-entropy, BatchNorm in
-training mode; the checkpoint (orbax) holds the backbone's params and batch stats and
-is found again by the hash of everything that determines it (`checkpoint_dir`).
+linear classifier over the 12 categories + none. With `depth_coef` > 0 a second head,
+a 1x1 map of the backbone's 7x7 output, regresses each cell's mean log(1 + depth)
+(squared error, that weight): recognition alone leaves walls and free space out of
+the frozen features that navigation reads. Adam, BatchNorm in training mode; the
+checkpoint (orbax) holds the backbone's params and batch stats and is found again by
+the hash of everything that determines it (`checkpoint_dir`).
 """
 
 from __future__ import annotations
@@ -37,18 +40,27 @@ class PretrainConfig:
     batch: int = 64
     lr: float = 1e-3
     weight_decay: float = 1e-4
+    depth_coef: float = 0.0  # the depth head's loss weight (0: recognition alone)
+
+
+# fields added after backbones were shipped, with the value that leaves pretraining as it was
+ADDED_OFF = {"depth_coef": 0.0}
 
 
 PRESETS = {
     "smoke": PretrainConfig(steps=8, batch=16),
-    "cpu": PretrainConfig(),
+    "cpu": PretrainConfig(depth_coef=1.0),
     "paper": PretrainConfig(steps=20000, batch=128),
 }
 
 
 class Classifier(nn.Module):
+    """rgb (B, H, W, 3) uint8 -> (logits (B, 13), depth (B, 7, 7) log(1 + metres) or None
+    without the depth head)."""
+
     cfg: AgentConfig
     spiking: bool
+    depth: bool = False
 
     @nn.compact
     def __call__(self, rgb, train: bool = False):
@@ -61,7 +73,11 @@ class Classifier(nn.Module):
         else:
             feats = backbones.ResNet(c.backbone, name="backbone")(backbones.normalise(rgb), train)
             pooled = feats.mean(axis=(1, 2))
-        return nn.Dense(len(recognition.LABELS), name="head")(pooled)
+        logits = nn.Dense(len(recognition.LABELS), name="head")(pooled)
+        if not self.depth:
+            return logits, None
+        maps = feats.mean(0) if self.spiking else feats  # (B, 7, 7, C) rates or activations
+        return logits, nn.Dense(1, name="depth_head")(maps)[..., 0]
 
 
 def checkpoint_key(cfg: AgentConfig, spiking: bool, env_key: str, rec: str, pre: PretrainConfig) -> str:
@@ -70,7 +86,7 @@ def checkpoint_key(cfg: AgentConfig, spiking: bool, env_key: str, rec: str, pre:
         "spiking": spiking,
         "env": env_key,
         "rec": rec,
-        "pretrain": dataclasses.asdict(pre),
+        "pretrain": {k: v for k, v in dataclasses.asdict(pre).items() if ADDED_OFF.get(k, None) != v},
     }
     if spiking:
         what.update(
@@ -98,19 +114,24 @@ def find(key: str, spiking: bool, root: Path = DEFAULT_ROOT) -> Path | None:
 
 def train(cfg: AgentConfig, spiking: bool, data: dict, pre: PretrainConfig, seed: int = 0, progress=None) -> dict:
     """Trains the classifier; returns its variables (params, batch_stats)."""
-    model = Classifier(cfg, spiking)
-    rgb, label = data["rgb"], data["label"]
+    model = Classifier(cfg, spiking, pre.depth_coef > 0)
+    rgb, label, depth = data["rgb"], data["label"], data["depth"]
     variables = model.init(jax.random.PRNGKey(seed), jnp.asarray(rgb[:2]), train=False)
     opt = optax.adamw(optax.cosine_decay_schedule(pre.lr, pre.steps), weight_decay=pre.weight_decay)
     state = (variables["params"], variables["batch_stats"], opt.init(variables["params"]))
 
     @jax.jit
-    def update(state, x, y):
+    def update(state, x, y, d):
         params, stats, opt_state = state
 
         def loss_fn(p):
-            logits, new = model.apply({"params": p, "batch_stats": stats}, x, train=True, mutable=["batch_stats"])
-            return optax.softmax_cross_entropy_with_integer_labels(logits, y).mean(), new["batch_stats"]
+            (logits, pred), new = model.apply(
+                {"params": p, "batch_stats": stats}, x, train=True, mutable=["batch_stats"]
+            )
+            loss = optax.softmax_cross_entropy_with_integer_labels(logits, y).mean()
+            if pred is not None:
+                loss = loss + pre.depth_coef * jnp.square(pred - d).mean()
+            return loss, new["batch_stats"]
 
         (loss, stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
         updates, opt_state = opt.update(grads, opt_state, params)
@@ -119,25 +140,51 @@ def train(cfg: AgentConfig, spiking: bool, data: dict, pre: PretrainConfig, seed
     rng = np.random.default_rng(seed)
     for step in range(pre.steps):
         i = rng.integers(0, len(label), pre.batch)
-        x = rgb[i][:, :, ::-1] if rng.random() < 0.5 else rgb[i]  # left-right flips
-        state, loss = update(state, jnp.asarray(x), jnp.asarray(label[i]))
+        x, d = rgb[i], depth[i]
+        if rng.random() < 0.5:  # left-right flips, of the view and its depth target
+            x, d = x[:, :, ::-1], d[:, :, ::-1]
+        state, loss = update(state, jnp.asarray(x), jnp.asarray(label[i]), jnp.asarray(d))
         if progress is not None:
             progress(step, float(loss))
     return {"params": state[0], "batch_stats": state[1]}
 
 
 @functools.lru_cache(maxsize=8)
-def _predictor(cfg: AgentConfig, spiking: bool):
-    model = Classifier(cfg, spiking)
-    return jax.jit(lambda variables, x: jnp.argmax(model.apply(variables, x, train=False), -1))
+def _predictor(cfg: AgentConfig, spiking: bool, depth: bool):
+    model = Classifier(cfg, spiking, depth)
+
+    def predict(variables, x):
+        logits, depth = model.apply(variables, x, train=False)
+        return jnp.argmax(logits, -1), depth
+
+    return jax.jit(predict)
+
+
+def _has_depth_head(variables: dict) -> bool:
+    return "depth_head" in variables["params"]
+
+
+def outputs(cfg: AgentConfig, spiking: bool, variables: dict, rgb: np.ndarray, batch: int = 128):
+    """(predicted labels (V,) int, depth (V, 7, 7) or None) of uint8 views (V, H, W, 3)."""
+    depth = _has_depth_head(variables)
+    predict = _predictor(cfg, spiking, depth)
+    out = [jax.device_get(predict(variables, jnp.asarray(rgb[i : i + batch]))) for i in range(0, len(rgb), batch)]
+    labels = np.concatenate([label for label, _ in out])
+    return labels, (np.concatenate([d for _, d in out]) if depth else None)
 
 
 def predictions(cfg: AgentConfig, spiking: bool, variables: dict, rgb: np.ndarray, batch: int = 128) -> np.ndarray:
     """Predicted labels (V,) int of uint8 views (V, H, W, 3), in batches of `batch`."""
-    predict = _predictor(cfg, spiking)
-    return np.concatenate(
-        [np.asarray(predict(variables, jnp.asarray(rgb[i : i + batch]))) for i in range(0, len(rgb), batch)]
-    )
+    return outputs(cfg, spiking, variables, rgb, batch)[0]
+
+
+def depth_r2(cfg: AgentConfig, spiking: bool, variables: dict, data: dict, batch: int = 128) -> float | None:
+    """The depth head's R^2 on `data`'s (V, 7, 7) targets (None without the head)."""
+    _, pred = outputs(cfg, spiking, variables, data["rgb"], batch)
+    if pred is None:
+        return None
+    d = data["depth"]
+    return float(1 - np.square(pred - d).sum() / np.square(d - d.mean()).sum())
 
 
 def accuracy(cfg: AgentConfig, spiking: bool, variables: dict, data: dict, batch: int = 128) -> float:
@@ -162,7 +209,7 @@ def load(path: Path, cfg: AgentConfig, spiking: bool) -> tuple[dict, dict]:
     if not meta_file.exists():
         raise ConfigError(f"checkpoint {path}: missing or incomplete (no meta.json)")
     meta = json.loads(meta_file.read_text())
-    model = Classifier(cfg, spiking)
+    model = Classifier(cfg, spiking, meta.get("depth_coef", 0.0) > 0)
     size = cfg.backbone.input_size
     target = jax.eval_shape(lambda: model.init(jax.random.PRNGKey(0), jnp.zeros((1, size, size, 3), jnp.uint8)))
     try:
@@ -203,6 +250,7 @@ def obtain(cfg: AgentConfig, preset: str, seed: int = 0, log=print) -> tuple[dic
     data = {s: recognition.build(env_cfg, rec, s, seed=seed) for s in ("train", "test")}
     variables = train(cfg, spiking, data["train"], pre, seed=seed)
     acc = {s: accuracy(cfg, spiking, variables, d) for s, d in data.items()}
+    r2 = {s: depth_r2(cfg, spiking, variables, d) for s, d in data.items()}
     path = checkpoint_dir(key, spiking)
     if distributed.primary():  # in a group every process pretrains the same backbone; one writes it
         path.mkdir(parents=True, exist_ok=True)
@@ -214,9 +262,11 @@ def obtain(cfg: AgentConfig, preset: str, seed: int = 0, log=print) -> tuple[dic
                 "preset": preset,
                 "key": key,
                 "steps": pre.steps,
+                "depth_coef": pre.depth_coef,
                 "accuracy": acc,
+                "depth_r2": r2,
             },
         )
     seconds = time.perf_counter() - t0
-    log(f"pretrained in {seconds:.0f} s: accuracy {acc}; checkpoint {path}")
+    log(f"pretrained in {seconds:.0f} s: accuracy {acc}, depth R^2 {r2}; checkpoint {path}")
     return variables, {"path": str(path), "pretrain_s": seconds}

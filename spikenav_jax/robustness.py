@@ -110,10 +110,14 @@ def _stream_runner(agent_cfg, env_cfg, lower_fov: bool, steps: int, severity: in
                 rgb_hat = image(k_img, obs["rgb"], state.pipeline_state.episode.scene.scene_id, index)
             r, r_hat = encode(obs["rgb"], obs["goal"]), encode(rgb_hat, obs["goal"])
             # the carry starts at rest and no episode restarts: no reset within the stream
-            carry, (logits, _) = agent.apply(
+            carry_after, (logits, _) = agent.apply(
                 {"params": params}, carry, r, jnp.zeros_like(first), None, None, method=agent._core_step
             )
-            return jax.vmap(env.step)(state, jax.random.categorical(k_act, logits)), carry, (r, r_hat)
+            action = jax.random.categorical(k_act, logits)
+            # the core's whole input (the last action's embedding, the same in both streams)
+            full = lambda x: agent.apply({"params": params}, carry, x, method=agent.core_input)
+            after = agents.noted(agent_cfg, carry_after, action)
+            return jax.vmap(env.step)(state, action), after, (full(r), full(r_hat))
 
         record = lambda before, after, out: {"r": out[0], "r_hat": out[1], "alive": ~before.ended}
         start = episode_loop.start(env, pool, key, lambda n: agents.initial_carry(agent_cfg, n))

@@ -254,3 +254,42 @@ def test_pointwise_is_a_dense_over_the_last_axis():
     want = np.einsum("tbhwc,cd->tbhwd", np.asarray(x, np.float64), kernel) + np.asarray(p["bias"])
     np.testing.assert_allclose(np.asarray(y), want, rtol=1e-5, atol=1e-5)
     np.testing.assert_array_equal(np.asarray(y), np.asarray(dense.apply(params, x)))  # bitwise nn.Dense on (..., C)
+
+
+def test_an_agent_that_sees_its_last_action():
+    """With prev_action the carry holds the last executed action (zeros at an episode's
+    start); the step reads it (another action, other logits), `noted` writes it, and the
+    unroll over the executed actions equals stepping with `noted` after each step."""
+    cfg = config.resolve("blind", "pointnav", "smoke", prev_action=True, action_dim=4)
+    agent = agents.make_agent(cfg)
+    params = agents.init_params(cfg, jax.random.PRNGKey(0), batch=2)
+    goals = jnp.array([[[1.0, 0.3], [2.0, -1.0]]] * 4)
+    resets = jnp.array([[True, True], [False, False], [False, True], [False, False]])
+    actions = jnp.array([[2, 3], [1, 2], [3, 3], [0, 1]])
+    empty = jnp.zeros((2, 0))
+    step = lambda c, t: agent.apply(params, c, empty, goals[t], resets[t], method=agent.step)
+    c = agents.initial_carry(cfg, 2)
+    assert isinstance(c, agents.ActionCarry) and not np.asarray(c.action).any()
+    logits = []
+    for t in range(4):
+        c, (lg, _) = step(c, t)
+        logits.append(lg)
+        c = agents.noted(cfg, c, actions[t])
+        np.testing.assert_array_equal(np.asarray(c.action).argmax(-1), np.asarray(actions[t]))
+    seq = jnp.zeros((4, 2, 0))
+    carry, (unrolled, _) = agent.apply(
+        params, agents.initial_carry(cfg, 2), seq, goals, resets, None, None, actions, method=agent.unroll
+    )
+    np.testing.assert_allclose(np.asarray(unrolled), np.stack(logits), atol=1e-6)
+    for a, b in zip(jax.tree.leaves(carry), jax.tree.leaves(c)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-6)
+    # the same state and input, another last action: other logits
+    same = agents.initial_carry(cfg, 2)
+    left, right = (agents.noted(cfg, same, jnp.array([a, a])) for a in (2, 3))
+    reads = lambda c: agent.apply(params, c, empty, goals[0], jnp.zeros(2, bool), method=agent.step)[1][0]
+    assert not np.allclose(np.asarray(reads(left)), np.asarray(reads(right)))
+    # a reset forgets it
+    _, (after_reset, _) = agent.apply(params, left, empty, goals[0], jnp.ones(2, bool), method=agent.step)
+    np.testing.assert_allclose(np.asarray(after_reset), np.asarray(reads(same)), atol=1e-6)
+    with pytest.raises(ValueError, match="pass actions"):
+        agent.apply(params, agents.initial_carry(cfg, 2), seq, goals, resets, method=agent.unroll)

@@ -86,3 +86,56 @@ def test_follower_never_turns_back_and_forth_at_a_wall_contact():
     env = envs.make("pointnav", "cpu", split="test", pool=envs.stack(built), width=8, height=8, depth=False)
     played = oracle.solve(env, batch=1)
     assert played["success"][0] == 1.0 and played["spl"][0] > 0.9
+
+
+OPEN = """\
+yaw: 0
+##########
+#........#
+#........#
+#...S..G.#
+#........#
+#........#
+##########
+"""
+
+
+def test_a_turn_under_way_goes_on_within_the_commitment(tmp_path):
+    """The goal straight ahead of a heading turned round by 180 or 150 degrees: the
+    follower turns the shorter way, or the way it was turning while that costs at most
+    `expert_commit_turns` turns more; with the labels followed, the episode is won."""
+    from envs.tasks import MOVE_AHEAD, ROTATE_LEFT, ROTATE_RIGHT
+
+    def labels(commit, turned_deg):
+        env = map_env("pointnav", OPEN, tmp_path, expert_commit_turns=commit)
+        reset_to, _ = tasks.compiled(env.cfg)
+        nav = reset_to(jax.tree.map(lambda x: x[0], env.pool), jax.random.PRNGKey(0)).pipeline_state
+        assert int(oracle.action(env, nav)) == MOVE_AHEAD  # the goal straight ahead
+        nav = nav.replace(yaw=nav.yaw + np.deg2rad(turned_deg))
+        return [int(oracle.action(env, nav, turning)) for turning in (1, 0, -1)]
+
+    # straight behind: a tie, the shorter way is left; a turn under way goes on
+    assert labels(0, 180) == [ROTATE_LEFT] * 3
+    assert labels(1, 180) == [ROTATE_LEFT, ROTATE_LEFT, ROTATE_RIGHT]
+    # 150 degrees to the left of it: 5 right turns, or 7 left ones (2 more)
+    assert labels(1, 150) == [ROTATE_RIGHT] * 3
+    assert labels(2, 150) == [ROTATE_LEFT, ROTATE_RIGHT, ROTATE_RIGHT]
+
+
+def test_labels_with_a_commitment_win_from_any_start(tmp_path):
+    """Following its own labels, turns included, the committed expert still wins."""
+    env = map_env("pointnav", OPEN, tmp_path, expert_commit_turns=2)
+    reset_to, step = tasks.compiled(env.cfg)
+    act = jax.jit(lambda nav, turning: oracle.action(env, nav, turning))
+    for turned in (150.0, 180.0, 210.0):
+        state = reset_to(jax.tree.map(lambda x: x[0], env.pool), jax.random.PRNGKey(0))
+        nav = state.pipeline_state
+        state = state.replace(pipeline_state=nav.replace(yaw=nav.yaw + np.deg2rad(turned)))
+        turning, reversals, last = -1, 0, None  # as if a right turn had brought it there
+        while not state.done:
+            a = int(act(state.pipeline_state, turning))
+            reversals += last is not None and {a, last} == {tasks.ROTATE_LEFT, tasks.ROTATE_RIGHT}
+            turning = 1 if a == tasks.ROTATE_LEFT else -1 if a == tasks.ROTATE_RIGHT else 0
+            last = a
+            state = step(state, np.int32(a))
+        assert float(state.metrics["success"]) == 1.0 and reversals == 0

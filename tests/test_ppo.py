@@ -278,6 +278,31 @@ def test_teacher_forcing_at_one_executes_the_experts_actions(tmp_path):
     assert (np.asarray(traj.action) != np.asarray(traj.expert)).mean() > 0.3  # a near-uniform policy
 
 
+def test_an_agent_that_sees_its_last_action_sees_the_executed_one(tmp_path):
+    """prev_action under teacher forcing at p = 1: the action the agent sees at the next
+    step is the expert's it executed, not its own sample, so the epochs' unroll over the
+    stored actions reproduces every logged log-prob (and over other actions it does not)."""
+    a_cfg = config.resolve("blind", "pointnav", "smoke", hidden=16, prev_action=True, action_dim=8)
+    e_cfg, pool = room_pool(tmp_path)
+    p_cfg = dataclasses.replace(
+        ppo.resolve("smoke", "pointnav"), num_envs=8, rollout=16, total_steps=8 * 16 * 4, forcing_frac=0.25
+    )
+    algo = ppo.PPO(e_cfg, a_cfg, p_cfg)
+    state = jax.jit(algo.init)(jax.random.PRNGKey(0), pool, {})
+    state, _ = jax.jit(algo.update, static_argnums=3)(state, pool, {}, 1)  # a carry that is not zeros
+    state = state.replace(update=jnp.int32(0))  # p = 1 again
+    _, traj, carry0, _ = jax.jit(algo.rollout)(state, pool, {})
+    np.testing.assert_array_equal(np.asarray(traj.action), np.asarray(traj.expert))
+    assert np.asarray(carry0.action).any()  # the last rollout's final action is carried over
+
+    def logp(actions):
+        logits, _, _ = algo._unroll(state.params, carry0, traj.replace(action=actions), state.leak, state.threshold)
+        return jnp.take_along_axis(jax.nn.log_softmax(logits), traj.action[..., None], -1)[..., 0]
+
+    np.testing.assert_allclose(np.asarray(logp(traj.action)), np.asarray(traj.logp), atol=1e-5)
+    assert not np.allclose(np.asarray(logp((traj.action + 1) % 4)), np.asarray(traj.logp), atol=1e-3)
+
+
 def test_the_replay_ring_holds_the_last_rollouts_and_each_is_replayed(tmp_path):
     """PPOConfig.replay = 2: after an update, the ring's slot holds that update's rollout
     (labels, flags, goals and the carry it started from, as `rollout` gives them); each
@@ -311,6 +336,7 @@ def test_the_replay_ring_holds_the_last_rollouts_and_each_is_replayed(tmp_path):
             (state.replay.first[slot], traj.first),
             (state.replay.goal[slot], traj.goal),
             (state.replay.carry0[slot], carry0),
+            (state.replay.action[slot], traj.action),
         ):
             np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
         counts.append(steps(state))

@@ -63,6 +63,36 @@ def test_checkpoint_round_trip_reproduces_accuracy(data, tmp_path, spiking):
         pretrain.load(path, cfg, spiking)
 
 
+def test_depth_target_is_each_cells_mean_log_depth():
+    depth = np.random.default_rng(0).uniform(0.1, 5.0, (2, 14, 21, 1)).astype(np.float32)
+    cells = np.asarray(recognition.depth_cells(jnp.asarray(depth)))
+    assert cells.shape == (2, 7, 7)
+    block = np.log1p(depth[1, 4:6, 9:12, 0])  # row cell 2, column cell 3 (2 x 3 pixels)
+    assert cells[1, 2, 3] == pytest.approx(block.mean(), rel=1e-6)
+    with pytest.raises(ValueError, match="multiples of 7"):
+        recognition.depth_cells(jnp.zeros((10, 14, 1)))
+
+
+def test_depth_head_learns_and_its_checkpoint_round_trips(data, tmp_path):
+    """With depth_coef > 0 a depth head trains beside the classifier (its R^2 on the
+    training views rises from the untrained head's), and load rebuilds it from meta."""
+    cfg = config.resolve("spikingnav", "objectnav", "smoke")
+    assert data["train"]["depth"].shape == (len(data["train"]["label"]), 7, 7)
+    untrained = pretrain.train(cfg, True, data["train"], pretrain.PretrainConfig(steps=1, batch=8, depth_coef=1.0))
+    pre = pretrain.PretrainConfig(steps=200, batch=16, lr=3e-3, depth_coef=1.0)
+    variables = pretrain.train(cfg, True, data["train"], pre)
+    r2 = pretrain.depth_r2(cfg, True, variables, data["train"])
+    assert r2 > pretrain.depth_r2(cfg, True, untrained, data["train"]) + 0.2 and r2 > 0.2
+    path = tmp_path / "ckpt"
+    pretrain.save(path, variables, {"depth_coef": pre.depth_coef})
+    loaded, _ = pretrain.load(path, cfg, True)
+    assert pretrain.depth_r2(cfg, True, loaded, data["train"]) == r2
+    off = pretrain.PretrainConfig(steps=200, batch=16, lr=3e-3)
+    assert pretrain.checkpoint_key(cfg, True, "w", "smoke", off) != pretrain.checkpoint_key(
+        cfg, True, "w", "smoke", pre
+    )
+
+
 def test_checkpoint_key_changes_with_what_determines_it():
     cfg = config.resolve("spikingnav", "objectnav", "smoke")
     pre = pretrain.PRESETS["smoke"]
