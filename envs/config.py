@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 
 TASKS = ("pointnav", "objectnav")
 PRESETS = ("smoke", "cpu", "paper")
-EXPERTS = ("shortest", "search")
+# the experts whose actions label imitation, per task (`TaskConfig.expert`)
+EXPERTS = {"pointnav": ("shortest", "optimistic"), "objectnav": ("shortest", "search")}
 # TaskConfig fields added after runs were kept, with the value that leaves the world as it was
 ADDED_OFF = {"expert_commit_turns": 0}
 SPLITS = ("train", "val", "test")
@@ -30,6 +31,13 @@ DISTANCE_RULE = "any-angle-40, clear hops"
 
 class ConfigError(ValueError):
     """A configuration value is unknown or out of range (the message names it)."""
+
+
+def identity(fields: dict, added_off: dict) -> dict:
+    """A config's `fields` as they enter a run's fingerprint: a field added after runs were
+    kept is left out while it holds the value that leaves things as they were
+    (`added_off`: name -> that value), so the runs kept before it stay loadable."""
+    return {k: v for k, v in fields.items() if not (k in added_off and v == added_off[k])}
 
 
 @dataclass(frozen=True)
@@ -106,10 +114,12 @@ class TaskConfig:
     # its 8x8 camera included) is judged by the same test. The preset's camera size.
     success_view_px: int = 224
     # The expert whose actions label imitation (`envs.wrappers.Expert`): "shortest", the
-    # shortest-path follower (envs/oracle.py), or for ObjectNav "search", which knows
-    # only what it has seen (envs/search.py): it sweeps the rooms in turn, a room counted
-    # searched once `search_coverage` of its floor has been in view within
-    # `search_range_m`, until a target has been in view, then follows the shortest path.
+    # shortest-path follower (envs/oracle.py); for PointNav "optimistic", the shortest
+    # path on the map as seen, unseen cells free (envs/optimistic.py); for ObjectNav
+    # "search", which knows only what it has seen (envs/search.py): it sweeps the rooms in
+    # turn, a room counted searched once `search_coverage` of its floor has been in view
+    # within `search_range_m`, until a target has been in view, then follows the shortest
+    # path. Both map what the view sweeps within `search_range_m`.
     expert: str = "shortest"
     # the follower keeps moving ahead while that is within this of the best heading's
     # progress (metres of geodesic distance a step): fewer zigzag turns between two
@@ -159,10 +169,7 @@ class EnvConfig:
         """The config as runs record and fingerprint it: fields added after runs were kept
         are left out while they hold the value that leaves the world as it was."""
         out = dataclasses.asdict(self)
-        for name, off in ADDED_OFF.items():
-            if out["task"][name] == off:
-                del out["task"][name]
-        return out
+        return {**out, "task": identity(out["task"], ADDED_OFF)}
 
     @property
     def success_camera(self) -> CameraConfig:
@@ -247,11 +254,7 @@ def _check(cfg: EnvConfig) -> EnvConfig:
         (c.camera_height_m < s.wall_height_m, "camera_height_m", "below wall_height_m"),
         (c.sprites_per_column >= 1, "sprites_per_column", "an integer >= 1"),
         (p.scenes >= 1 and p.episodes_per_scene >= 1, "scenes/episodes_per_scene", ">= 1"),
-        (
-            t.expert in EXPERTS and (t.expert == "shortest" or t.task == "objectnav"),
-            "expert",
-            f"one of {EXPERTS} ('search' for ObjectNav only)",
-        ),
+        (t.expert in EXPERTS.get(t.task, ()), "expert", f"one of {EXPERTS.get(t.task, ())} for {t.task}"),
         (t.search_range_m > 0 and 0 < t.search_coverage <= 1, "search_range_m/search_coverage", "> 0 and in (0, 1]"),
         (0 <= t.expert_slack_m < t.step_m, "expert_slack_m", "in [0, step_m)"),
         (

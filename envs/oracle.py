@@ -27,14 +27,15 @@ def _turn_toward(dyaw: jax.Array, half_turn: jax.Array, aligned: jax.Array) -> j
     return jnp.where(jnp.abs(dyaw) <= half_turn, aligned, jnp.where(dyaw > 0, ROTATE_LEFT, ROTATE_RIGHT))
 
 
-def toward(env: NavEnv, nav: NavState, field: jax.Array, turning: jax.Array | int = 0) -> jax.Array:
-    """The greedy step down a geodesic `field` (n, n) metres: MoveAhead if the current
-    heading's step gets within `task.expert_slack_m` of the best of the 12 headings',
-    else the turn that reaches the best soonest. `turning` () int: +1 if the agent's last
-    action was RotateLeft, -1 RotateRight, 0 otherwise; it keeps turning that way while
-    that costs at most `task.expert_commit_turns` turns more than the other way."""
+def headings(
+    env: NavEnv, nav: NavState, field: jax.Array, sub_m: float | None = None, min_move_m: float = 0.0
+) -> jax.Array:
+    """(turns,) metres: the geodesic `field` (n, n) metres on cells of `sub_m` metres
+    (default: the navigation sub-grid's) where a MoveAhead would leave the agent after k
+    turns (k left for k <= turns / 2, else turns - k right), `inf` for a heading whose
+    step moves less than `min_move_m` (into a wall)."""
     t, cell = env.cfg.task, env.cfg.scene.cell_m
-    sub = cell / t.geodesic_subdiv
+    sub = cell / t.geodesic_subdiv if sub_m is None else sub_m
     turns = round(360 / t.turn_deg)
     k = jnp.arange(turns)
     # each heading as the turns would leave it (left for k <= turns / 2, else right, then
@@ -44,8 +45,29 @@ def toward(env: NavEnv, nav: NavState, field: jax.Array, turning: jax.Array | in
     turn = jnp.deg2rad(t.turn_deg)
     yaws = jnp.mod(jnp.where(k <= turns // 2, nav.yaw + k * turn, nav.yaw - (turns - k) * turn), 2 * jnp.pi)
     blocking = nav.episode.scene.blocking
-    moved = jax.vmap(lambda y: dynamics.move_ahead(blocking, nav.pos, y, t.step_m, t, cell)[0])(yaws)
+    moved, dist = jax.vmap(lambda y: dynamics.move_ahead(blocking, nav.pos, y, t.step_m, t, cell))(yaws)
     geo = jax.vmap(lambda p: geodesic.distance_at(field, p, sub))(moved)
+    if min_move_m > 0:
+        geo = jnp.where(dist >= min_move_m, geo, jnp.inf)
+    return geo
+
+
+def toward(
+    env: NavEnv,
+    nav: NavState,
+    field: jax.Array,
+    turning: jax.Array | int = 0,
+    sub_m: float | None = None,
+    min_move_m: float = 0.0,
+) -> jax.Array:
+    """The greedy step down a geodesic `field` (`headings`): MoveAhead if the current
+    heading's step gets within `task.expert_slack_m` of the best of the 12 headings',
+    else the turn that reaches the best soonest. `turning` () int: +1 if the agent's
+    last action was RotateLeft, -1 RotateRight, 0 otherwise; it keeps turning that way
+    while that costs at most `task.expert_commit_turns` turns more than the other way."""
+    t = env.cfg.task
+    turns = round(360 / t.turn_deg)
+    geo = headings(env, nav, field, sub_m, min_move_m)
     best = jnp.argmin(geo)
     ahead = geo[0] <= geo[best] + t.expert_slack_m
     # fewest turns to the best heading: k left turns, or turns - k right turns; a turn
@@ -88,7 +110,7 @@ def action(env: NavEnv, nav: NavState, turning: jax.Array | int = 0) -> jax.Arra
 
 def solve(env: NavEnv, batch: int = 256, key: jax.Array | None = None) -> dict:
     """Plays every episode of env.pool with the task's expert (`task.expert`: this
-    follower, or the searching expert of `envs.search`) for the config's `max_steps`:
+    follower, or one of `envs.experts`) for the config's `max_steps`:
     {metric: (E,) numpy} of each finished episode (see `envs.tasks.METRICS`), episodes
     run `batch` at a time (one compile for all batches)."""
     import numpy as np
@@ -107,23 +129,19 @@ def solve(env: NavEnv, batch: int = 256, key: jax.Array | None = None) -> dict:
 
 
 def _solver(env: NavEnv):
-    from envs import search  # it builds on this module
-
-    searching = env.cfg.task.expert == "search"
+    from envs import experts  # they build on this module
 
     def one(episode, key):
         state = env.reset_to(episode, key)
-        memory = search.start(env, state.pipeline_state) if searching else None
+        memory = experts.start(env, state.pipeline_state)
 
         def cond(carry):
             return ~carry[3]  # under vmap: until every episode of the batch has ended
 
         def body(carry):
             state, memory, final, _ = carry
-            nav = state.pipeline_state
-            state = env.step(state, search.action(env, nav, memory) if searching else action(env, nav))
-            if searching:
-                memory = search.update(env, state.pipeline_state, memory)
+            state = env.step(state, experts.action(env, state.pipeline_state, memory))
+            memory = experts.update(env, state.pipeline_state, memory)
             final = jax.tree.map(lambda f, m: jnp.where(state.done > 0, m, f), final, state.metrics)
             return state, memory, final, state.done > 0
 

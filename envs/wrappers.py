@@ -18,8 +18,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from envs import corruptions, oracle
-from envs import search as search_lib
+from envs import corruptions, experts
 from envs.brax_api import State, VmapWrapper, Wrapper
 from envs.episodes import Episode, pool_size, take
 from envs.tasks import ROTATE_LEFT, ROTATE_RIGHT, NavEnv
@@ -67,49 +66,44 @@ class PoolAutoReset(Wrapper):
 
 class Expert(Wrapper):
     """Labels every state with the expert's action for it, in `state.info["expert"]`
-    (int32): what the task's expert (`task.expert`) would do where the agent now stands:
-    the shortest-path follower (`envs.oracle`), or the searching expert (`envs.search`),
-    whose map of what the agent has seen this episode rides in `state.info["search"]`.
-    A label for imitation, never an input to the policy. Wraps a `PoolAutoReset` (or a
-    `NavEnv`), so a new episode's first state is labelled too."""
+    (int32): what the task's expert (`task.expert`, `envs.experts`) would do where the
+    agent now stands; an expert's memory of this episode (the map of what the agent has
+    seen) rides in `state.info["memory"]`. A label for imitation, never an input to the
+    policy. Wraps a `PoolAutoReset` (or a `NavEnv`), so a new episode's first state is
+    labelled too."""
 
     def __init__(self, env):
         super().__init__(env)
         self.nav_env = env.env if isinstance(env, PoolAutoReset) else env
         if not isinstance(self.nav_env, NavEnv):
             raise TypeError("Expert wraps a NavEnv or a PoolAutoReset over one")
-        self.searching = self.nav_env.cfg.task.expert == "search"
-        if self.searching and isinstance(env, PoolAutoReset) and env.pool.rooms is None:
+        if self.nav_env.cfg.task.expert == "search" and isinstance(env, PoolAutoReset) and env.pool.rooms is None:
             raise ValueError(
                 "the searching expert needs the episodes' room fields: build the pool "
                 "under a config with expert='search'"
             )
 
-    def _label(self, state: State, search: search_lib.SearchState | None, turning: jax.Array) -> State:
-        nav = state.pipeline_state
-        if search is None:
-            state.info["expert"] = oracle.action(self.nav_env, nav, turning)
-        else:
-            state.info.update(expert=search_lib.action(self.nav_env, nav, search, turning), search=search)
+    def _label(self, state: State, memory, turning: jax.Array) -> State:
+        state.info["expert"] = experts.action(self.nav_env, state.pipeline_state, memory, turning)
+        if memory is not None:
+            state.info["memory"] = memory
         return state
 
     def reset(self, rng: jax.Array) -> State:
         state = self.env.reset(rng)
-        search = search_lib.start(self.nav_env, state.pipeline_state) if self.searching else None
-        return self._label(state, search, jnp.int32(0))
+        return self._label(state, experts.start(self.nav_env, state.pipeline_state), jnp.int32(0))
 
     def step(self, state: State, action: jax.Array) -> State:
         new = self.env.step(state, action)
         # the turn the agent has under way (+1 left, -1 right), none at an episode's start
         turning = jnp.where(action == ROTATE_LEFT, 1, jnp.where(action == ROTATE_RIGHT, -1, 0))
         turning = jnp.where(new.done > 0, 0, turning).astype(jnp.int32)
-        search = None
-        if self.searching:  # a new episode (after an auto-reset) starts with an empty map
-            empty = search_lib.empty(new.pipeline_state)
-            search = search_lib.update(
-                self.nav_env, new.pipeline_state, _where(new.done > 0, empty, state.info["search"])
-            )
-        return self._label(new, search, turning)
+        nav = new.pipeline_state
+        memory = None
+        if "memory" in state.info:  # a new episode (after an auto-reset) starts with an empty map
+            memory = _where(new.done > 0, experts.empty(self.nav_env, nav), state.info["memory"])
+            memory = experts.update(self.nav_env, nav, memory)
+        return self._label(new, memory, turning)
 
 
 def _swap_turns(action: jax.Array) -> jax.Array:

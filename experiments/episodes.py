@@ -4,8 +4,9 @@
 
 Writes the sets to envs/data/episodes/ when missing (they ship with the package) and
 prints the shortest-path-length distribution of each, and how the experts do on it: the
-shortest-path follower (`envs.oracle`; an episode it cannot win is a world bug) and, on
-ObjectNav, the searching expert (`envs.search`), which knows only what it has seen.
+shortest-path follower (`envs.oracle`; an episode it cannot win is a world bug) and the
+expert that knows only what it has seen (`envs.experts`): on PointNav the planner on the
+map as seen, on ObjectNav the searching expert.
 """
 
 from __future__ import annotations
@@ -15,8 +16,6 @@ import numpy as np
 import envs
 from envs import episodes, oracle
 from experiments import cli
-
-EXPERTS = {"pointnav": ("shortest",), "objectnav": ("shortest", "search")}
 
 
 def summary(pool) -> dict:
@@ -49,13 +48,10 @@ def main():
             pool = episodes.eval_set(cfg, split)
             s = summary(pool)
             s["file"] = path.name
-            for name in EXPERTS[task]:
-                searching = name == "search"  # its episodes carry room fields: built again
-                env = (
-                    envs.make(task, preset, split=split, expert=name)
-                    if searching
-                    else envs.make(task, preset, split=split, pool=pool)
-                )
+            for name in envs.config.EXPERTS[task]:
+                # the searching expert's episodes carry room fields: built again
+                given = {} if name == "search" else {"pool": pool}
+                env = envs.make(task, preset, split=split, expert=name, **given)
                 played = oracle.solve(env)
                 s[name] = {
                     "sr": float(played["success"].mean()),
@@ -63,7 +59,9 @@ def main():
                     "failed": [int(i) for i in (played["success"] < 1).nonzero()[0]],
                 }
             results[f"{task}_{split}"] = s
-            experts = "; ".join(f"{n} expert SR {s[n]['sr']:.3f} SPL {s[n]['spl']:.3f}" for n in EXPERTS[task])
+            experts = "; ".join(
+                f"{n} expert SR {s[n]['sr']:.3f} SPL {s[n]['spl']:.3f}" for n in envs.config.EXPERTS[task]
+            )
             print(
                 f"{task:9s} {split:4s}: {s['episodes']} episodes in {s['scenes']} scenes; shortest path "
                 f"median {s['median_m']:.2f} m (IQR {s['q25_m']:.2f}-{s['q75_m']:.2f}, "

@@ -18,7 +18,8 @@ import envs
 from envs import corruptions
 from envs.episodes import eval_set
 from experiments import cli, figures, keep
-from spikenav_jax import agents, checkpoints, config, distributed, evaluate, ppo, pretrain, training
+from spikenav_jax import agents, checkpoints, config, distributed, evaluate, ppo, pretrain, run_config, training
+from spikenav_jax.run_config import RunConfig
 
 
 @dataclasses.dataclass
@@ -33,41 +34,24 @@ class Trained:
     fingerprint: str
 
 
-def env_config(task: str, preset: str, agent_cfg: config.AgentConfig) -> envs.EnvConfig:
-    """The world the agent sees: RGB at its backbone's input size (the blind baseline's
-    camera is the smallest allowed, since it never looks)."""
-    size = agent_cfg.backbone.input_size if agent_cfg.encoder != "none" else 8
-    return envs.resolve(task, preset, width=size, height=size, depth=False)
+def backbone(run: RunConfig, log=print) -> tuple[dict, str | None, float]:
+    """The run's frozen backbone (`pretrain.obtain`: found, or pretrained now): (frozen
+    variables, {} for the blind agent; the checkpoint's path, None for the blind agent;
+    seconds spent pretraining)."""
+    variables, info = pretrain.obtain(run.agent, run.preset, seed=0, log=log)
+    frozen = agents.frozen_from_pretrained(variables) if variables is not None else {}
+    return frozen, info["path"], info["pretrain_s"]
 
 
-def train_agent(
-    task: str,
-    model: str,
-    preset: str,
-    seed: int,
-    run_dir: Path,
-    resume: bool,
-    log=print,
-    ppo_overrides: dict | None = None,
-    **agent_overrides,
-) -> Trained:
-    """Trains (or resumes, or reloads a finished) `model`; checkpoints in run_dir. With
+def train_agent(run: RunConfig, run_dir: Path, resume: bool, log=print) -> Trained:
+    """Trains (or resumes, or reloads a finished) `run`; checkpoints in run_dir. With
     no checkpoint in run_dir, a kept run of the same fingerprint (`experiments.keep`)
     gives the trained weights without training."""
-    agent_cfg = config.resolve(model, task, preset, **agent_overrides)
-    env_cfg = env_config(task, preset, agent_cfg)
-    ppo_cfg = ppo.resolve(preset, task, **(ppo_overrides or {}))
+    task, model, preset, seed = run.task, run.model, run.preset, run.seed
+    agent_cfg, env_cfg, ppo_cfg = run.agent, run.env, run.ppo
     pool_every = ppo_cfg.pool_chunks
-    variables, info = pretrain.obtain(agent_cfg, preset, seed=0, log=log)
-    frozen = agents.frozen_from_pretrained(variables) if variables is not None else {}
-    fp = checkpoints.fingerprint(
-        cli.to_jsonable(config.identity(agent_cfg)),
-        env_cfg.to_dict(),
-        ppo.identity(ppo_cfg),
-        seed,
-        info["path"] and Path(info["path"]).name,
-        pool_every,
-    )
+    frozen, path, pretrain_s = backbone(run, log)
+    fp = run.fingerprint(path and Path(path).name, pool_every)
     kept_dir = keep.find(task, model, preset, seed)
     if resume and kept_dir is not None and checkpoints.latest(run_dir) is None:
         template, _ = agents.split_frozen(agents.init_params(agent_cfg, jax.random.PRNGKey(0)))
@@ -95,30 +79,28 @@ def train_agent(
         log=log,
         milestone_every=ppo_cfg.checkpoint_every,
     )
-    timings = {"pretrain_s": info["pretrain_s"], **result.timings}
+    timings = {"pretrain_s": pretrain_s, **result.timings}
     return Trained(agent_cfg, env_cfg, ppo_cfg, jax.device_get(result.state.params), frozen, result.curve, timings, fp)
 
 
-def blind_run_dir(task: str, preset: str, seed: int, ppo_overrides: dict) -> Path:
-    """Where the blind baseline of this budget trains: one per (task, preset, budget, seed)."""
-    probe = config.resolve("blind", task, preset)
-    budget = ppo.resolve(preset, task, **ppo_overrides)
-    world = env_config(task, preset, probe).to_dict()  # the expert's labels and the episodes
-    fp = checkpoints.fingerprint(cli.to_jsonable(config.identity(probe)), world, ppo.identity(budget), seed)
-    return Path("runs") / "baselines" / f"blind_{task}_{preset}_{fp}"
+def blind_run_dir(run: RunConfig) -> Path:
+    """Where the blind baseline of `run`'s world and budget trains: one per (task, preset,
+    world, budget, seed); the world names the expert's labels and the episodes."""
+    blind = run.for_model("blind")
+    return Path("runs") / "baselines" / f"blind_{run.task}_{run.preset}_{blind.fingerprint()}"
 
 
-def blind_baseline(task: str, preset: str, seed: int, ppo_overrides: dict, eval_cfg, pool, key, log=print) -> dict:
-    """The blind agent (goal sensor + GRU), trained with the same PPO budget once per
-    (task, preset, budget, seed) in runs/baselines/ (a finished training is reloaded);
-    returns its clean per-episode metrics on `pool` (cached per evaluation config)."""
-    run_dir = blind_run_dir(task, preset, seed, ppo_overrides)
+def blind_baseline(run: RunConfig, eval_cfg, pool, key, log=print) -> dict:
+    """The blind agent (goal sensor + GRU), trained with `run`'s world and PPO budget once
+    per (task, preset, world, budget, seed) in runs/baselines/ (a finished training is
+    reloaded); returns its clean per-episode metrics on `pool` (cached per evaluation config)."""
+    run_dir = blind_run_dir(run)
     episodes = checkpoints.fingerprint(cli.to_jsonable(eval_cfg), np.asarray(pool.episode_id).tolist())
     cached = run_dir / f"episodes_{episodes}.json"
     if cached.exists():
         log(f"blind baseline: cached in {run_dir}")
         return {k: np.asarray(v) for k, v in json.loads(cached.read_text()).items()}
-    trained = train_agent(task, "blind", preset, seed, run_dir, resume=True, log=log, ppo_overrides=ppo_overrides)
+    trained = train_agent(run.for_model("blind"), run_dir, resume=True, log=log)
     policy = evaluate.trained_policy(trained.agent_cfg, trained.params, {}, eval_cfg.greedy)
     runs = evaluate.run_conditions(policy, trained.env_cfg, pool, ("clean",), key, log=log)
     cli.write_json(cached, runs["clean"])
@@ -138,10 +120,11 @@ def add_arguments(p) -> None:
     )
     p.add_argument(
         "--expert",
-        choices=envs.config.EXPERTS,
+        choices=sorted({e for names in envs.config.EXPERTS.values() for e in names}),
         default=None,
-        help="dagger's teacher: shortest (the shortest-path follower) or search "
-        "(ObjectNav: knows only what it has seen); default: the preset's",
+        help="dagger's teacher: shortest (the shortest-path follower), optimistic (PointNav: "
+        "the shortest path on the map as seen) or search (ObjectNav: sweeps the rooms it has "
+        "not seen); default: the preset's",
     )
     p.add_argument(
         "--ppo",
@@ -172,38 +155,22 @@ def run_path(task: str, model: str, preset: str, seed: int) -> Path:
     return cli.default_out(task, model, preset, f"seed{seed}")
 
 
-def job(
-    task: str,
-    model: str,
-    preset: str,
-    seed: int,
-    out: Path,
-    *,
-    resume: bool = False,
-    ppo_overrides: dict | None = None,
-    spn: dict | None = None,
-    eval_cfg=None,
-    baselines: bool = True,
-    log=print,
-) -> dict:
-    """Train (or resume) `model`, evaluate it clean and under the corruptions (beside the
+def job(run: RunConfig, out: Path, *, resume: bool = False, eval_cfg=None, baselines: bool = True, log=print) -> dict:
+    """Train (or resume) `run`, evaluate it clean and under the corruptions (beside the
     random and blind agents unless `baselines` is off), write results.json, episodes.json
     (per-episode metrics of every condition, for paired comparisons) and the figures into
     `out`. Returns the results."""
     t_start = time.perf_counter()
     started = cli.provenance()
-    over, spn = dict(ppo_overrides or {}), dict(spn or {})
+    task, model, preset, seed, agent_cfg = run.task, run.model, run.preset, run.seed, run.agent
     eval_cfg = eval_cfg or evaluate.PRESETS[preset]
-    agent_cfg = config.resolve(model, task, preset, **spn)  # validates before any work
     try:
-        trained = train_agent(task, model, preset, seed, out, resume, log=log, ppo_overrides=over, **spn)
+        trained = train_agent(run, out, resume, log=log)
     except training.TrainingDiverged as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(1) from None
     if baselines and distributed.active():  # the group trains the blind baseline too; process 0 reloads it
-        train_agent(
-            task, "blind", preset, seed, blind_run_dir(task, preset, seed, over), True, log=log, ppo_overrides=over
-        )
+        train_agent(run.for_model("blind"), blind_run_dir(run), True, log=log)
     distributed.leave()  # a group trains together; process 0 alone evaluates and writes
     if not distributed.primary():
         log(f"process {jax.process_index()}: training done; process 0 evaluates and writes {out}")
@@ -231,7 +198,7 @@ def job(
         rand = evaluate.run_conditions(
             evaluate.random_policy(agent_cfg.num_actions), trained.env_cfg, pool, ("clean",), key, log=log
         )["clean"]
-        blind = blind_baseline(task, preset, seed, over, eval_cfg, pool, key, log=log)
+        blind = blind_baseline(run, eval_cfg, pool, key, log=log)
         found = {
             name: evaluate.summarise({"clean": m}, eval_cfg.bootstrap, eval_cfg.ci)["clean"]
             for name, m in (("random", rand), ("blind", blind))
@@ -305,7 +272,7 @@ def obtain(task: str, model: str, preset: str, seed: int, log=print) -> tuple[di
                 f"{out} was evaluated on split {results['split']!r} with greedy="
                 f"{results['greedy']}; the studies need {want.split!r}, greedy={want.greedy}"
             )
-        env_cfg = env_config(task, preset, config.resolve(model, task, preset))
+        env_cfg = run_config.resolve(task, model, preset, seed).env
         ids = np.asarray(evaluate.subset(eval_set(env_cfg, want.split), want.episodes_per_scene).episode_id)
         saved = np.asarray(json.loads((found / "episodes.json").read_text())["episode_id"])
         version = results.get("corruptions_version", 1)  # runs from before the version was stored: 1
@@ -317,15 +284,14 @@ def obtain(task: str, model: str, preset: str, seed: int, log=print) -> tuple[di
                 else f"on {len(saved)} episodes, the preset's are {len(ids)}"
             )
             log(f"{model} on {task}: {found} was evaluated {why}; evaluating it again")
-            results = job(
-                task, model, preset, seed, out, resume=True, baselines=bool(results.get("baselines")), log=log
-            )
+            run = run_config.resolve(task, model, preset, seed)
+            results = job(run, out, resume=True, baselines=bool(results.get("baselines")), log=log)
             found = out
         else:
             log(f"{model} on {task}: found {found}")
     else:
         log(f"{model} on {task}: no finished run in {out}; running it")
-        results = job(task, model, preset, seed, out, resume=True, baselines=False, log=log)
+        results = job(run_config.resolve(task, model, preset, seed), out, resume=True, baselines=False, log=log)
         found = out
     saved = json.loads((found / "episodes.json").read_text())
     runs = {c: {k: np.asarray(v) for k, v in m.items()} for c, m in saved["runs"].items()}
@@ -364,23 +330,12 @@ def _main(task: str, args) -> None:
             if v is not None
         },
     }
-    config.resolve(args.model, task, preset, **spn)  # bad values exit 2 before any work
-    ppo.resolve(preset, task, **over)
+    dotted = {**{f"agent.{k}": v for k, v in spn.items()}, **{f"ppo.{k}": v for k, v in over.items()}}
+    run = run_config.resolve(task, args.model, preset, args.seed, dotted)  # bad values exit 2 before any work
     eval_cfg = dataclasses.replace(evaluate.PRESETS[preset], split=args.split, greedy=args.greedy)
     out = args.out or run_path(task, args.model, preset, args.seed)
     if checkpoints.latest(out) is not None and not args.resume:
         raise cli.UsageError(f"--out {out} already holds a run; pass --resume to continue it, or choose another --out")
-    results = job(
-        task,
-        args.model,
-        preset,
-        args.seed,
-        out,
-        resume=args.resume,
-        ppo_overrides=over,
-        spn=spn,
-        eval_cfg=eval_cfg,
-        baselines=not args.no_baselines,
-    )
+    results = job(run, out, resume=args.resume, eval_cfg=eval_cfg, baselines=not args.no_baselines)
     if args.json and results:
         print(json.dumps(cli.to_jsonable(results), separators=(",", ":")))

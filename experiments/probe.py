@@ -34,7 +34,7 @@ import numpy as np
 import optax
 
 from experiments import cli, navigation
-from spikenav_jax import agents, config, ppo, pretrain, training
+from spikenav_jax import config, ppo, run_config, training
 from spikenav_jax.config import AgentConfig
 from spikenav_jax.sse import Encoder, GoalEncoder
 
@@ -171,13 +171,13 @@ def fit(
 
 
 def run(task: str, model: str, preset: str, probe: ProbeConfig, seed: int = 0, students=STUDENTS, log=print) -> dict:
-    cfg = config.resolve(model, task, preset)
+    run_cfg = run_config.resolve(task, model, preset, seed, {"ppo.recipe": "dagger"})  # its env labels every state
+    cfg = run_cfg.agent
     if cfg.encoder == "none":
         raise cli.UsageError("--model must have a backbone (not blind)")
-    env_cfg = navigation.env_config(task, preset, cfg)
-    algo = ppo.PPO(env_cfg, cfg, ppo.resolve(preset, task, recipe="dagger"))  # its env labels every state
-    variables, info = pretrain.obtain(cfg, preset, log=log)
-    frozen = agents.frozen_from_pretrained(variables)
+    algo = ppo.PPO(run_cfg.env, cfg, run_cfg.ppo)
+    env_cfg = run_cfg.env
+    frozen, backbone_path, _ = navigation.backbone(run_cfg, log)
     t0 = time.perf_counter()
     parts = [collect(algo, r, probe.rollouts, jax.random.PRNGKey(seed * 7919 + r)) for r in range(probe.rounds)]
     train = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
@@ -204,7 +204,7 @@ def run(task: str, model: str, preset: str, probe: ProbeConfig, seed: int = 0, s
         "preset": preset,
         "seed": seed,
         "probe": dataclasses.asdict(probe),
-        "backbone": info["path"],
+        "backbone": backbone_path,
         "steps": {"train": len(train["expert"]), "held_out": len(held_out["expert"])},
         "scenes": {"train": probe.rounds * env_cfg.pool.scenes, "held_out": env_cfg.pool.scenes},
         "label_mix": mix.tolist(),

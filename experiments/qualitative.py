@@ -16,7 +16,7 @@ import numpy as np
 from envs import catalog, tasks
 from envs.episodes import eval_set, take
 from experiments import cli, figures, navigation, show_env
-from spikenav_jax import evaluate
+from spikenav_jax import evaluate, run_config
 
 FRAMES = 8  # frames in the strip
 
@@ -64,14 +64,8 @@ def main():
     preset = cli.resolve_preset(args)
     eval_cfg = evaluate.PRESETS[preset]
     out = args.out or cli.default_out("qualitative", args.task, args.model, args.corruption, preset, f"seed{args.seed}")
-    trained = navigation.train_agent(
-        args.task,
-        args.model,
-        preset,
-        args.seed,
-        navigation.run_path(args.task, args.model, preset, args.seed),
-        resume=True,
-    )
+    run = run_config.resolve(args.task, args.model, preset, args.seed)
+    trained = navigation.train_agent(run, navigation.run_path(args.task, args.model, preset, args.seed), resume=True)
     pool = evaluate.subset(eval_set(trained.env_cfg, eval_cfg.split), eval_cfg.episodes_per_scene)
     n = int(pool.episode_id.shape[0])
     if not 0 <= args.episode < n:

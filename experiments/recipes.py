@@ -19,7 +19,7 @@ import jax
 
 from envs.episodes import eval_set
 from experiments import cli, figures, navigation
-from spikenav_jax import checkpoints, config, evaluate, ppo
+from spikenav_jax import checkpoints, config, evaluate, ppo, run_config
 
 
 def evaluate_milestones(trained: navigation.Trained, run_dir, pool, eval_cfg, key, log=print) -> list[dict]:
@@ -59,15 +59,9 @@ def main():
     rows, pool, timings = [], None, {}
     for recipe in dict.fromkeys(args.recipes):
         print(f"{recipe}: training {args.model} on {args.task} into {out / recipe}")
-        trained = navigation.train_agent(
-            args.task,
-            args.model,
-            preset,
-            args.seed,
-            out / recipe,
-            resume=True,
-            ppo_overrides={**over, "recipe": recipe},
-        )
+        dotted = {f"ppo.{k}": v for k, v in {**over, "recipe": recipe}.items()}
+        run = run_config.resolve(args.task, args.model, preset, args.seed, dotted)
+        trained = navigation.train_agent(run, out / recipe, resume=True)
         if pool is None:
             pool = evaluate.subset(eval_set(trained.env_cfg, eval_cfg.split), eval_cfg.episodes_per_scene)
         rows += [{"recipe": recipe, **r} for r in evaluate_milestones(trained, out / recipe, pool, eval_cfg, key)]

@@ -20,7 +20,7 @@ import numpy as np
 from envs import corruptions
 from envs.episodes import eval_set
 from experiments import cli, figures, navigation
-from spikenav_jax import evaluate, robustness
+from spikenav_jax import evaluate, robustness, run_config
 
 STEPS = {"smoke": 12, "cpu": 100, "paper": 300}  # steps followed per episode
 
@@ -37,7 +37,7 @@ def main():
     preset = cli.resolve_preset(args)
     out = args.out or cli.default_out("robustness", args.task, args.model, preset, f"seed{args.seed}")
     run_dir = cli.default_out(args.task, args.model, preset, f"seed{args.seed}")
-    trained = navigation.train_agent(args.task, args.model, preset, args.seed, run_dir, resume=True)
+    trained = navigation.train_agent(run_config.resolve(args.task, args.model, preset, args.seed), run_dir, resume=True)
     eval_cfg = evaluate.PRESETS[preset]
     pool = evaluate.subset(eval_set(trained.env_cfg, "val"), eval_cfg.episodes_per_scene)
     core, heads = trained.params["core"], trained.params["heads"]["actor"]["kernel"]

@@ -27,7 +27,8 @@ import numpy as np
 from envs import corruptions
 from envs.episodes import eval_set
 from experiments import cli, figures, navigation
-from spikenav_jax import agents, checkpoints, config, evaluate, ppo, pretrain, training
+from spikenav_jax import evaluate, ppo, run_config, training
+from spikenav_jax.run_config import RunConfig
 
 STEPS = {"smoke": None, "cpu": 100_000, "paper": None}  # env steps a point (None: the PPO preset's)
 METRICS = ("clean_sr", "corrupted_sr", "retention", "spike_rate")
@@ -54,24 +55,13 @@ def retention(clean: float, corrupted: float) -> float | None:
     return corrupted / clean if clean > 0 else None
 
 
-def train_group(
-    task: str, preset: str, seed: int, points: list[tuple[float, float]], out: Path, ppo_overrides: dict, log=print
-):
-    """Trains `points` in one vmapped program (checkpointed in out/groups/); returns
-    (agent config, env config, frozen backbone, training Result)."""
-    agent_cfg = config.resolve("spikingnav", task, preset)
-    env_cfg = navigation.env_config(task, preset, agent_cfg)
-    ppo_cfg = ppo.resolve(preset, task, **ppo_overrides)
-    variables, info = pretrain.obtain(agent_cfg, preset, seed=0, log=log)
-    frozen = agents.frozen_from_pretrained(variables)
-    fp = checkpoints.fingerprint(
-        cli.to_jsonable(config.identity(agent_cfg)),
-        env_cfg.to_dict(),
-        ppo.identity(ppo_cfg),
-        seed,
-        Path(info["path"]).name,
-        points,
-    )
+def train_group(run: RunConfig, points: list[tuple[float, float]], out: Path, log=print):
+    """Trains `run` (SpikingNav) at each of `points` (leak, threshold) in one vmapped
+    program (checkpointed in out/groups/); returns (agent config, env config, frozen
+    backbone, training Result)."""
+    agent_cfg, env_cfg, ppo_cfg, seed = run.agent, run.env, run.ppo, run.seed
+    frozen, path, _ = navigation.backbone(run, log)
+    fp = run.fingerprint(Path(path).name, points)
     leak, threshold = (np.array([p[i] for p in points], np.float32) for i in (0, 1))
     log(
         f"training {len(points)} SpikingNavs side by side: {ppo_cfg.num_updates} updates of "
@@ -147,16 +137,16 @@ def main():
     over = {} if steps is None else {"total_steps": steps}
     if args.recipe is not None:
         over["recipe"] = args.recipe
-    budget = ppo.resolve(preset, args.task, **over)  # bad values exit 2 before any work
+    # bad values exit 2 before any work
+    run = run_config.resolve(args.task, "spikingnav", preset, args.seed, {f"ppo.{k}": v for k, v in over.items()})
+    budget = run.ppo
     out = args.out or cli.default_out("sweep", args.task, preset, f"seed{args.seed}")
     eval_cfg = evaluate.PRESETS[preset]
     t_start = time.perf_counter()
 
-    agent_probe = config.resolve("spikingnav", args.task, preset)
-    # the corruptions' version too: a point evaluated under older corruptions is not mixed in
-    settings = checkpoints.fingerprint(
-        cli.to_jsonable(agent_probe), ppo.identity(budget), cli.to_jsonable(eval_cfg), args.seed, corruptions.VERSION
-    )
+    # the world, the agent, the budget, the evaluation and the corruptions' version: a point
+    # trained in another world or evaluated under older corruptions is not mixed in
+    settings = run.fingerprint(cli.to_jsonable(eval_cfg), corruptions.VERSION)
     pending = []
     for pt in grid:
         path = out / "points" / f"{point_name(*pt)}.json"
@@ -174,7 +164,7 @@ def main():
     for g0 in range(0, len(pending), group):
         points = pending[g0 : g0 + group]
         t0 = time.perf_counter()
-        agent_cfg, env_cfg, frozen, result = train_group(args.task, preset, args.seed, points, out, over)
+        agent_cfg, env_cfg, frozen, result = train_group(run, points, out)
         timings["train_s"] += time.perf_counter() - t0
         t0 = time.perf_counter()
         if pool is None:

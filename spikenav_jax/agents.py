@@ -136,13 +136,12 @@ class Agent(nn.Module):
         if c.prev_action and actions is None:
             raise ValueError("an agent with prev_action unrolls over the executed actions: pass actions")
 
-        def body(mdl, carry, xs):
-            r_t, reset_t, a_t = xs
-            carry, out = mdl._core_step(carry, r_t, reset_t, leak, threshold)
-            return (noted(c, carry, a_t) if c.prev_action else carry), out
+        def body(mdl, carry, xs):  # xs: (r_t, reset_t) and with prev_action a_t
+            carry, out = mdl._core_step(carry, xs[0], xs[1], leak, threshold)
+            return (noted(c, carry, xs[2]) if c.prev_action else carry), out
 
         scan = nn.scan(body, variable_broadcast="params", split_rngs={"params": False})
-        return scan(self, carry, (r, reset, reset if actions is None else actions))
+        return scan(self, carry, (r, reset, actions) if c.prev_action else (r, reset))
 
     def reach(self, r):
         """The auxiliary head: r (..., D_in) -> (...) the logit that End would succeed now

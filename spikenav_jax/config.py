@@ -6,6 +6,7 @@ import dataclasses
 from dataclasses import dataclass, field
 
 from envs.config import ConfigError
+from envs.config import identity as _identity
 from spikenav_jax.neurons import DEFAULT_ALPHA, SURROGATES
 
 MODELS = ("spikingnav", "annnav", "sse_only", "spn_only", "lif_gru")
@@ -148,10 +149,7 @@ ADDED_OFF = {"prev_action": False, "action_dim": 32}
 
 def identity(cfg: AgentConfig) -> dict:
     """The config as it enters a run's fingerprint (`checkpoints.fingerprint`)."""
-    fields = dataclasses.asdict(cfg)
-    if not cfg.prev_action:
-        fields = {k: v for k, v in fields.items() if k not in ADDED_OFF}
-    return fields
+    return _identity(dataclasses.asdict(cfg), ADDED_OFF)
 
 
 def resolve(model: str = "spikingnav", task: str = "objectnav", preset: str = "cpu", **overrides) -> AgentConfig:

@@ -44,6 +44,7 @@ from flax import struct
 
 from envs import wrappers
 from envs.config import EXPERTS, ConfigError, EnvConfig
+from envs.config import identity as _identity
 from envs.tasks import NavEnv
 from spikenav_jax import agents
 from spikenav_jax.config import AgentConfig
@@ -80,8 +81,9 @@ class PPOConfig:
     forcing_frac: float = 0.2  # teacher forcing anneals 1 -> 0 over this first part
     imitation_frac: float = 0.3  # imitation alone (PPO's terms off) up to here
     imitation_coef: float = 1.0  # the cross-entropy's weight, decaying to 0 after imitation_frac
-    # the teacher (envs.wrappers.Expert): "shortest" (the shortest-path follower) or, for
-    # ObjectNav, "search" (the searching expert, which knows only what it has seen)
+    # the teacher (envs.wrappers.Expert): "shortest" (the shortest-path follower), for
+    # PointNav "optimistic" (the shortest path on the map as seen), for ObjectNav "search"
+    # (the searching expert): the last two know only what the agent has seen
     expert: str = "shortest"
     # epochs of an update while imitating alone: the labels do not depend on the policy, so
     # a rollout bears more passes than PPO's clipped ratio allows
@@ -166,8 +168,7 @@ ADDED_OFF = {"replay": 0, "reach_coef": 0.0, "pool_every": 0}
 
 def identity(cfg: PPOConfig) -> dict:
     """The config as it enters a run's fingerprint (`checkpoints.fingerprint`)."""
-    fields = dataclasses.asdict(cfg)
-    return {k: v for k, v in fields.items() if not (k in ADDED_OFF and v == ADDED_OFF[k])}
+    return _identity(dataclasses.asdict(cfg), ADDED_OFF)
 
 
 def recipe_schedule(cfg: PPOConfig, update: jax.Array) -> dict:
@@ -224,11 +225,7 @@ def resolve(preset: str, task: str, **overrides) -> PPOConfig:
         (cfg.replay >= 0, "replay", "an integer >= 0"),
         (cfg.reach_coef >= 0, "reach_coef", ">= 0"),
         (cfg.pool_every >= 0, "pool_every", "an integer >= 0 (0: checkpoint_every)"),
-        (
-            cfg.expert in EXPERTS and (cfg.expert == "shortest" or task == "objectnav"),
-            "expert",
-            f"one of {EXPERTS} ('search' for ObjectNav only)",
-        ),
+        (cfg.expert in EXPERTS.get(task, ()), "expert", f"one of {EXPERTS.get(task, ())} for {task}"),
     ]
     for ok, name, allowed in rules:
         if not ok:

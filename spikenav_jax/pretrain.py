@@ -26,6 +26,7 @@ import numpy as np
 import optax
 
 from envs import recognition
+from envs.config import identity as _identity
 from spikenav_jax import backbones, checkpoints, distributed
 from spikenav_jax.config import AgentConfig
 
@@ -86,7 +87,7 @@ def checkpoint_key(cfg: AgentConfig, spiking: bool, env_key: str, rec: str, pre:
         "spiking": spiking,
         "env": env_key,
         "rec": rec,
-        "pretrain": {k: v for k, v in dataclasses.asdict(pre).items() if ADDED_OFF.get(k, None) != v},
+        "pretrain": _identity(dataclasses.asdict(pre), ADDED_OFF),
     }
     if spiking:
         what.update(

@@ -23,18 +23,18 @@ WORKER = textwrap.dedent("""
     from pathlib import Path
     import jax, numpy as np
     from experiments import navigation
-    from spikenav_jax import distributed
+    from spikenav_jax import distributed, run_config
     out, n, i, port = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
     if n > 1:
         distributed.initialize(f"localhost:{port}", n, i, timeout_s=120)
     assert len(jax.devices()) == n and len(jax.local_devices()) == 1
-    trained = navigation.train_agent("pointnav", "spikingnav", "smoke", 0, out, resume=False,
-                                     log=lambda *_: None)
+    run = run_config.resolve("pointnav", "spikingnav", "smoke", 0)
+    trained = navigation.train_agent(run, out, resume=False, log=lambda *_: None)
     distributed.leave()
     if distributed.primary():
         np.savez(out / "params.npz", *jax.tree.leaves(trained.params))
         # alone after the group, as for the blind baseline: the finished run reloads, not retrains
-        again = navigation.train_agent("pointnav", "spikingnav", "smoke", 0, out, resume=True, log=print)
+        again = navigation.train_agent(run, out, resume=True, log=print)
         for x, y in zip(jax.tree.leaves(again.params), jax.tree.leaves(trained.params)):
             np.testing.assert_array_equal(x, y)
     print("ok", jax.process_index())

@@ -221,7 +221,7 @@ def test_recipe_schedule_worked_by_hand():
         (dict(recipe="bc"), "recipe"),
         (dict(forcing_frac=0.6, imitation_frac=0.5), "forcing_frac"),
         (dict(imitation_coef=-1.0), "imitation_coef"),
-        (dict(expert="search"), "ObjectNav only"),
+        (dict(expert="search"), "expert must be one of .*optimistic.* for pointnav"),
         (dict(expert="oracle"), "expert"),
     ],
 )

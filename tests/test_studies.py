@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from spikenav_jax import run_config
 from tests.conftest import refused
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -122,7 +123,8 @@ def test_a_kept_run_gives_its_weights_without_training(work, main_job, monkeypat
     monkeypatch.setattr(keep, "ROOT", work / "kept")
     logs = []
     fresh = tmp_path / "fresh"
-    trained = navigation.train_agent("objectnav", "spikingnav", "smoke", 0, fresh, resume=True, log=logs.append)
+    run = run_config.resolve("objectnav", "spikingnav", "smoke", 0)
+    trained = navigation.train_agent(run, fresh, resume=True, log=logs.append)
     assert any("kept run" in line for line in logs) and not fresh.exists()  # nothing trained
     assert trained.fingerprint == meta["fingerprint"] and trained.curve == results["curve"]
     for a, b in zip(jax.tree.leaves(trained.params), jax.tree.leaves(state["params"])):
@@ -210,7 +212,6 @@ def test_robustness_study_writes_consistent_tables(work, main_job, monkeypatch):
     import jax
 
     from envs.episodes import eval_set
-    from experiments import navigation
     from experiments import robustness as study
     from spikenav_jax import agents, checkpoints, config, evaluate, pretrain, robustness
 
@@ -241,7 +242,7 @@ def test_robustness_study_writes_consistent_tables(work, main_job, monkeypatch):
     state, _ = checkpoints.load(last, None, json.loads((last / "meta.json").read_text())["fingerprint"])
     monkeypatch.chdir(work)  # where the studies find the pretrained backbone
     cfg = config.resolve("spikingnav", "objectnav", "smoke")
-    env_cfg = navigation.env_config("objectnav", "smoke", cfg)
+    env_cfg = run_config.resolve("objectnav", "spikingnav", "smoke").env
     frozen = agents.frozen_from_pretrained(pretrain.obtain(cfg, "smoke", log=lambda *_: None)[0])
     pool = evaluate.subset(eval_set(env_cfg, "val"), evaluate.PRESETS["smoke"].episodes_per_scene)
     streams = robustness.sensory_streams(
@@ -427,17 +428,18 @@ def test_studies_evaluate_again_a_run_made_on_other_episodes(tmp_path, monkeypat
     from envs import corruptions
     from envs.episodes import eval_set
     from experiments import navigation
-    from spikenav_jax import config, evaluate
+    from spikenav_jax import evaluate
 
     monkeypatch.chdir(tmp_path)
     want = evaluate.PRESETS["smoke"]
-    env_cfg = navigation.env_config("objectnav", "smoke", config.resolve("spikingnav", "objectnav", "smoke"))
+    env_cfg = run_config.resolve("objectnav", "spikingnav", "smoke").env
     ids = np.asarray(evaluate.subset(eval_set(env_cfg, want.split), want.episodes_per_scene).episode_id)
     out = navigation.run_path("objectnav", "spikingnav", "smoke", 0)
     out.mkdir(parents=True)
     calls = []
 
-    def fake_job(task, model, preset, seed, where, **kw):
+    def fake_job(run, where, **kw):
+        assert (run.task, run.model, run.preset, run.seed) == ("objectnav", "spikingnav", "smoke", 0)
         calls.append(kw)
         (where / "episodes.json").write_text(json.dumps({"episode_id": ids.tolist(), "runs": {}}))
         return {"split": want.split, "greedy": want.greedy, "baselines": {}}
@@ -475,7 +477,6 @@ def test_recipes_study_evaluates_every_milestone_of_both_recipes(work):
     import jax
 
     from envs.episodes import eval_set
-    from experiments import navigation
     from spikenav_jax import checkpoints, evaluate
 
     for recipe in ("ppo", "dagger"):
@@ -491,7 +492,7 @@ def test_recipes_study_evaluates_every_milestone_of_both_recipes(work):
     from spikenav_jax import agents, config, pretrain
 
     cfg = config.resolve("spikingnav", "pointnav", "smoke")
-    env_cfg = navigation.env_config("pointnav", "smoke", cfg)
+    env_cfg = run_config.resolve("pointnav", "spikingnav", "smoke").env
     frozen = agents.frozen_from_pretrained(pretrain.obtain(cfg, "smoke", log=lambda *_: None)[0])
     pool = evaluate.subset(eval_set(env_cfg, "val"), evaluate.PRESETS["smoke"].episodes_per_scene)
     policy = evaluate.trained_policy(cfg, kept, frozen, evaluate.PRESETS["smoke"].greedy)

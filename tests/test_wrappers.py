@@ -106,31 +106,33 @@ def test_gymnasium_checker_passes(task, request):
     assert terminated and not truncated and "spl" in info
 
 
-@pytest.mark.parametrize("expert", ["shortest", "search"])
-def test_expert_labels_are_mirrored_with_the_view_and_win(objectnav, expert):
+@pytest.mark.parametrize(
+    "task,expert", [("objectnav", "shortest"), ("objectnav", "search"), ("pointnav", "optimistic")]
+)
+def test_expert_labels_are_mirrored_with_the_view_and_win(objectnav, task, expert):
     """Executing the labels through the flipped, auto-reset batch wins every episode that
     ends (a label left unmirrored would turn the wrong way in a flipped episode), and each
-    label is the expert's action on the real world's state (the searching expert's with
+    label is the expert's action on the real world's state (an expert with a memory, with
     the map the wrapper carries, restarted at each new episode), its turns swapped where
     the view is flipped."""
-    from envs import oracle, search
+    from envs import experts
 
-    base = objectnav if expert == "shortest" else envs.make("objectnav", preset="smoke", expert="search")
+    base = objectnav if expert == "shortest" else envs.make(task, preset="smoke", expert=expert)
     env = wrappers.training_env(base, base.pool, flip=True, batch_size=BATCH, expert=True)
     reset, step = jax.jit(env.reset), jax.jit(env.step)
-    if expert == "shortest":
-        follow = jax.jit(jax.vmap(lambda nav, _: oracle.action(base, nav)))
-    else:
-        follow = jax.jit(jax.vmap(lambda nav, memory: search.action(base, nav, memory)))
+    follow = jax.jit(jax.vmap(lambda nav, memory: experts.action(base, nav, memory)))
+    start = jax.jit(jax.vmap(lambda nav: experts.start(base, nav)))
     state = reset(jax.random.PRNGKey(1))
+    assert ("memory" in state.info) == (expert != "shortest")
     ended, flipped = [], []
     for _ in range(3 * base.cfg.task.max_steps):
-        if expert == "search":  # a fresh map at every episode start: only the first view in it
+        memory = state.info.get("memory")
+        if memory is not None:  # a fresh map at every episode start: only the first view in it
             starts = np.asarray(state.pipeline_state.t) == 0
-            fresh = jax.vmap(lambda nav: search.start(base, nav))(state.pipeline_state)
-            np.testing.assert_array_equal(np.asarray(state.info["search"].seen)[starts], np.asarray(fresh.seen)[starts])
+            for kept, fresh in zip(jax.tree.leaves(memory), jax.tree.leaves(start(state.pipeline_state))):
+                np.testing.assert_array_equal(np.asarray(kept)[starts], np.asarray(fresh)[starts])
         label = np.asarray(state.info["expert"])
-        real = np.asarray(follow(state.pipeline_state, state.info.get("search")))
+        real = np.asarray(follow(state.pipeline_state, memory))
         flip = np.asarray(state.info["flip"])
         swapped = np.select([real == ROTATE_LEFT, real == ROTATE_RIGHT], [ROTATE_RIGHT, ROTATE_LEFT], real)
         np.testing.assert_array_equal(label, np.where(flip, swapped, real))

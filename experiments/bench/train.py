@@ -36,16 +36,17 @@ def compute_ceiling(a_cfg, p_cfg, peak: dict) -> dict:
     }
 
 
-def build(model: str, task: str, preset: str, recipe: str):
+def build(model: str, task: str, preset: str, recipe: str, expert: str | None = None):
     """(algo, state, pool, frozen) of one training update of `model` under `recipe` at the
-    preset (its agents, rollout, epochs); backbones with initial weights (the cost of dense
-    compute does not depend on them)."""
+    preset (its agents, rollout, epochs; `expert` the imitation's teacher, default the
+    preset's); backbones with initial weights (the cost of dense compute does not depend
+    on them)."""
     from spikenav_jax import agents, config, ppo, training
 
     a_cfg = config.resolve(model, task, preset)
     size = a_cfg.backbone.input_size
     e_cfg = envs.resolve(task, preset, width=size, height=size, depth=False)
-    algo = ppo.PPO(e_cfg, a_cfg, ppo.resolve(preset, task, recipe=recipe))
+    algo = ppo.PPO(e_cfg, a_cfg, ppo.resolve(preset, task, recipe=recipe, **({"expert": expert} if expert else {})))
     pool = training.pool_for(e_cfg, 0, 0)  # cached: one pool for every recipe (minutes at paper)
     _, frozen = agents.split_frozen(agents.init_params(a_cfg, jax.random.PRNGKey(0)))
     return algo, jax.jit(algo.init)(jax.random.PRNGKey(1), pool, frozen), pool, frozen
@@ -81,15 +82,18 @@ def run(args, preset: str) -> dict:
     preset's recipe) at the preset, end to end (`time_update`), and its parts timed apart on
     the same inputs: the env alone (random actions), the frozen backbone alone over the
     rollout's frames, and the epochs (loss, gradients, Adam) on the stored rollout. Rows are
-    named model/recipe."""
+    named model/recipe (model/dagger/EXPERT with `--expert`)."""
     from spikenav_jax import ppo
 
     peak = timing.peak_gflops(args.seconds)
     print(f"  peak: matmul {peak['matmul_gflops']:.1f} GFLOP/s, conv {peak['conv_gflops']:.1f} GFLOP/s", flush=True)
     results = {"preset": preset, "task": args.task, "peak": peak, "models": {}}
     default = ppo.resolve(preset, args.task).recipe
+    expert = getattr(args, "expert", None)
+    if expert is not None:
+        ppo.resolve(preset, args.task, expert=expert)  # a teacher the task lacks: exit 2 before any work
     for model, recipe in [("spikingnav", r) for r in ppo.RECIPES] + [("annnav", default)]:
-        algo, state, pool, frozen = build(model, args.task, preset, recipe)
+        algo, state, pool, frozen = build(model, args.task, preset, recipe, expert if recipe == "dagger" else None)
         a_cfg, p_cfg = algo.agent_cfg, algo.cfg
         size = a_cfg.backbone.input_size
         whole, state = time_update(algo, state, pool, frozen)
@@ -126,7 +130,7 @@ def run(args, preset: str) -> dict:
             "minibatches": p_cfg.minibatches,
             "ceiling": compute_ceiling(a_cfg, p_cfg, peak),
         }
-        model = f"{model}/{recipe}"
+        model = f"{model}/{recipe}" + (f"/{expert}" if expert and recipe == "dagger" else "")
         results["models"][model] = row
         split = ", ".join(f"{k} {v / total:.0%}" for k, v in row["split_s"].items())
         print(

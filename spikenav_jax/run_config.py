@@ -1,0 +1,88 @@
+"""One run's configuration: the world, the agent and the training, resolved together.
+
+    run = run_config.resolve("pointnav", "spikingnav", "cpu", seed=0,
+                             overrides={"ppo.lr": 1e-3, "agent.leak": 0.9, "env.expert_commit_turns": 0})
+
+Each part keeps its presets beside the code it configures (`envs.config`,
+`spikenav_jax.config`, `spikenav_jax.ppo`); this module resolves the three for one run,
+applies dotted overrides (`PART.FIELD`, the env's fields named flat as `envs.resolve`
+takes them) and sets, once, what one part decides for another: the camera is the agent's
+backbone input (8 x 8 for the blind agent, which never looks), RGB only. Each part is
+validated by its own `resolve` (one-line `ConfigError`s naming the field).
+`RunConfig.fingerprint` names a run's checkpoints and its kept weights.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any
+
+import envs
+from envs.config import ConfigError, EnvConfig
+from spikenav_jax import checkpoints, config, ppo
+from spikenav_jax.config import AgentConfig
+from spikenav_jax.ppo import PPOConfig
+
+PARTS = ("env", "agent", "ppo")
+# the env fields this module sets from the agent: not overridable
+_DERIVED = ("width", "height", "depth")
+BLIND_CAMERA_PX = 8  # the smallest camera the world allows: the blind agent never looks
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    task: str
+    model: str
+    preset: str
+    seed: int
+    env: EnvConfig
+    agent: AgentConfig
+    ppo: PPOConfig
+
+    def fingerprint(self, *extra) -> str:
+        """The run's identity (`checkpoints.fingerprint`): the three parts, each without the
+        fields added after runs were kept while they are off, the seed, and `extra` (what
+        else the caller's run depends on, such as the backbone checkpoint's name)."""
+        return checkpoints.fingerprint(
+            config.identity(self.agent), self.env.to_dict(), ppo.identity(self.ppo), self.seed, *extra
+        )
+
+    def for_model(self, model: str) -> RunConfig:
+        """The same world and training for another model (its preset agent; the camera
+        follows it): a baseline trained on the same budget."""
+        agent = config.resolve(model, self.task, self.preset)
+        return dataclasses.replace(self, model=model, agent=agent, env=_with_camera(self.env, agent))
+
+
+def split_overrides(overrides: Mapping[str, Any]) -> dict[str, dict]:
+    """{"ppo.lr": 1e-3, ...} -> {"env": {}, "agent": {}, "ppo": {"lr": 1e-3}}."""
+    out: dict[str, dict] = {part: {} for part in PARTS}
+    for key, value in overrides.items():
+        part, dot, name = key.partition(".")
+        if not dot or part not in out or not name:
+            raise ConfigError(f"override {key!r} must be PART.FIELD with PART one of {PARTS}")
+        if part == "env" and name in _DERIVED:
+            raise ConfigError(f"override {key!r}: the camera follows the agent's backbone input (not settable)")
+        out[part][name] = value
+    return out
+
+
+def _camera_px(agent: AgentConfig) -> int:
+    return agent.backbone.input_size if agent.encoder != "none" else BLIND_CAMERA_PX
+
+
+def _with_camera(env: EnvConfig, agent: AgentConfig) -> EnvConfig:
+    px = _camera_px(agent)
+    return dataclasses.replace(env, camera=dataclasses.replace(env.camera, width=px, height=px, depth=False))
+
+
+def resolve(
+    task: str, model: str = "spikingnav", preset: str = "cpu", seed: int = 0, overrides: Mapping[str, Any] | None = None
+) -> RunConfig:
+    """The run of `model` on `task` at `preset` with `overrides` ({"PART.FIELD": value})."""
+    parts = split_overrides(overrides or {})
+    agent = config.resolve(model, task, preset, **parts["agent"])
+    px = _camera_px(agent)
+    env = envs.resolve(task, preset, width=px, height=px, depth=False, **parts["env"])
+    return RunConfig(task, model, preset, seed, env, agent, ppo.resolve(preset, task, **parts["ppo"]))

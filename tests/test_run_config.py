@@ -1,0 +1,82 @@
+"""One run's configuration: dotted overrides reach their part, what one part sets for
+another is set once, bad names fail in one line, and the fingerprint tells runs apart."""
+
+import dataclasses
+
+import pytest
+
+from envs.config import ConfigError
+from spikenav_jax import run_config
+
+
+def test_dotted_overrides_reach_each_part():
+    run = run_config.resolve(
+        "pointnav",
+        "spikingnav",
+        "smoke",
+        seed=3,
+        overrides={"ppo.lr": 2e-3, "agent.leak": 0.8, "env.expert_commit_turns": 1, "env.scenes": 3},
+    )
+    assert (run.task, run.model, run.preset, run.seed) == ("pointnav", "spikingnav", "smoke", 3)
+    assert run.ppo.lr == 2e-3 and run.agent.leak == 0.8
+    assert run.env.task.expert_commit_turns == 1 and run.env.pool.scenes == 3
+    plain = run_config.resolve("pointnav", "spikingnav", "smoke")
+    assert plain.ppo.lr != 2e-3 and plain.agent.leak != 0.8
+
+
+def test_the_camera_is_the_backbones_input():
+    for model in ("spikingnav", "annnav"):
+        run = run_config.resolve("objectnav", model, "smoke")
+        size = run.agent.backbone.input_size
+        assert (run.env.camera.width, run.env.camera.height, run.env.camera.depth) == (size, size, False)
+    blind = run_config.resolve("objectnav", "blind", "smoke")
+    assert blind.env.camera.width == blind.env.camera.height == run_config.BLIND_CAMERA_PX
+    with pytest.raises(ConfigError, match="env.width"):
+        run_config.resolve("objectnav", "spikingnav", "smoke", overrides={"env.width": 64})
+
+
+@pytest.mark.parametrize(
+    "key,match",
+    [("lr", "PART.FIELD"), ("optim.lr", "PART.FIELD"), ("ppo.", "PART.FIELD"), ("ppo.nope", "nope"), ("agent.x", "x")],
+)
+def test_bad_override_names_fail_in_one_line(key, match):
+    with pytest.raises(ConfigError, match=match) as err:
+        run_config.resolve("pointnav", "spikingnav", "smoke", overrides={key: 1})
+    assert "\n" not in str(err.value)
+
+
+def test_bad_values_fail_in_their_part():
+    with pytest.raises(ConfigError, match="lr"):
+        run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"ppo.lr": -1.0})
+    with pytest.raises(ConfigError, match="expert"):
+        run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"ppo.expert": "search"})
+
+
+def test_the_fingerprint_names_every_part():
+    base = run_config.resolve("pointnav", "spikingnav", "smoke")
+    changed = [
+        dataclasses.replace(base, seed=1),
+        run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"ppo.lr": 3e-3}),
+        run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"agent.threshold": 0.7}),
+        run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"env.expert_slack_m": 0.05}),
+    ]
+    prints = {base.fingerprint()} | {run.fingerprint() for run in changed}
+    assert len(prints) == 1 + len(changed)
+    assert base.fingerprint() == run_config.resolve("pointnav", "spikingnav", "smoke").fingerprint()
+    assert base.fingerprint("backbone-a") != base.fingerprint("backbone-b")
+
+
+def test_a_baseline_shares_the_world_and_the_budget():
+    run = run_config.resolve(
+        "pointnav", "spikingnav", "smoke", overrides={"ppo.total_steps": 64, "env.expert_commit_turns": 1}
+    )
+    blind = run.for_model("blind")
+    assert blind.model == "blind" and blind.agent.encoder == "none"
+    assert blind.ppo == run.ppo and blind.env.task == run.env.task and blind.env.pool == run.env.pool
+    assert blind.env.camera.width == run_config.BLIND_CAMERA_PX
+    assert (
+        blind.fingerprint()
+        == run_config.resolve(
+            "pointnav", "blind", "smoke", overrides={"ppo.total_steps": 64, "env.expert_commit_turns": 1}
+        ).fingerprint()
+    )
