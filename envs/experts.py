@@ -1,7 +1,7 @@
 """The experts by name (`TaskConfig.expert`), behind one interface over what each
 remembers of its episode: "shortest", the shortest-path follower (`envs.oracle`: no
 memory, None); "optimistic", PointNav's planner on the map as seen (`envs.optimistic`:
-the (G, G) bool map of swept cells); "search", ObjectNav's searching expert
+a `PlanState`, the map of swept cells and the plan on it); "search", ObjectNav's searching expert
 (`envs.search`: a `SearchState`). A new episode's memory is `update(empty(...))`: the
 first view is seen. Pure and jittable, one agent; batch with vmap.
 """

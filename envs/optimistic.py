@@ -17,7 +17,8 @@ the headings whose step moves at least half a step. The coarse grid can leave op
 squeeze the disc cannot pass, where the greedy step finds no way down (a local minimum,
 or no way at all); from then on, for the rest of the episode, the expert is the
 shortest-path follower, which always arrives. The follower also takes the last steps,
-within two cells of the goal (the plan ends at the goal cell's centre). Pure and jittable, one agent; batch with vmap.
+within two cells of the goal (the plan ends at the goal cell's centre). The plan is made
+once a step, in `update`; `action` reads it. Pure and jittable, one agent; batch with vmap.
 """
 
 from __future__ import annotations
