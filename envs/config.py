@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 TASKS = ("pointnav", "objectnav")
 PRESETS = ("smoke", "cpu", "paper")
 # the experts whose actions label imitation, per task (`TaskConfig.expert`)
-EXPERTS = {"pointnav": ("shortest", "optimistic"), "objectnav": ("shortest", "search")}
+EXPERTS = {"pointnav": ("shortest", "optimistic", "bug"), "objectnav": ("shortest", "search")}
 # TaskConfig fields added after runs were kept, with the value that leaves the world as it was
 ADDED_OFF = {"expert_commit_turns": 0}
 SPLITS = ("train", "val", "test")
@@ -115,7 +115,9 @@ class TaskConfig:
     success_view_px: int = 224
     # The expert whose actions label imitation (`envs.wrappers.Expert`): "shortest", the
     # shortest-path follower (envs/oracle.py); for PointNav "optimistic", the shortest
-    # path on the map as seen, unseen cells free (envs/optimistic.py); for ObjectNav
+    # path on the map as seen, unseen cells free (envs/optimistic.py), and "bug", which
+    # heads for the goal and follows the walls it meets, deciding from the view and a few
+    # bits of memory (envs/bug.py); for ObjectNav
     # "search", which knows only what it has seen (envs/search.py): it sweeps the rooms in
     # turn, a room counted searched once `search_coverage` of its floor has been in view
     # within `search_range_m`, until a target has been in view, then follows the shortest

@@ -1,7 +1,8 @@
 """The experts by name (`TaskConfig.expert`), behind one interface over what each
 remembers of its episode: "shortest", the shortest-path follower (`envs.oracle`: no
 memory, None); "optimistic", PointNav's planner on the map as seen (`envs.optimistic`:
-a `PlanState`, the map of swept cells and the plan on it); "search", ObjectNav's searching expert
+a `PlanState`, the map of swept cells and the plan on it); "bug", PointNav's wall
+follower (`envs.bug`: a `BugState`, its mode and the wall's side); "search", ObjectNav's searching expert
 (`envs.search`: a `SearchState`). A new episode's memory is `update(empty(...))`: the
 first view is seen. Pure and jittable, one agent; batch with vmap.
 """
@@ -10,10 +11,10 @@ from __future__ import annotations
 
 import jax
 
-from envs import optimistic, oracle, search
+from envs import bug, optimistic, oracle, search
 from envs.tasks import NavEnv, NavState
 
-_MODULES = {"optimistic": optimistic, "search": search}
+_MODULES = {"bug": bug, "optimistic": optimistic, "search": search}
 
 
 def empty(env: NavEnv, nav: NavState):

@@ -45,6 +45,13 @@ class NavState:
     key: jax.Array  # actuation noise
 
 
+def goal_polar(nav: NavState) -> tuple[jax.Array, jax.Array]:
+    """PointNav's goal sensor: (rho metres, phi radians in [-pi, pi], > 0 to the left)."""
+    rel = nav.episode.goal_pos - nav.pos
+    phi = jnp.arctan2(rel[1], rel[0]) - nav.yaw
+    return jnp.linalg.norm(rel), jnp.arctan2(jnp.sin(phi), jnp.cos(phi))
+
+
 class NavEnv(Env):
     """A navigation task over a pool of episodes (reset draws one uniformly)."""
 
@@ -172,11 +179,7 @@ class NavEnv(Env):
         if cam.depth:
             obs["depth"] = frame.depth
         if self.is_pointnav:
-            rel = ep.goal_pos - nav.pos
-            rho = jnp.linalg.norm(rel)
-            phi = jnp.arctan2(rel[1], rel[0]) - nav.yaw
-            phi = jnp.arctan2(jnp.sin(phi), jnp.cos(phi))
-            obs["goal"] = jnp.stack([rho, phi]).astype(jnp.float32)
+            obs["goal"] = jnp.stack(goal_polar(nav)).astype(jnp.float32)
             return obs, nav
         obs["goal"] = ep.goal_cat
         sc, judge = ep.scene, self.cfg.success_camera

@@ -2,6 +2,7 @@
 
     python -m experiments.probe --task pointnav                  # SpikingNav's backbone, cpu
     python -m experiments.probe --task objectnav --model annnav --rounds 4
+    python -m experiments.probe --task pointnav --expert bug     # another teacher's labels
 
 Expert-driven rollouts (every executed action the expert's, as teacher forcing at p = 1)
 of the PPO preset's agents on `rounds` training pools (the pools a training run meets
@@ -17,7 +18,8 @@ by Adam on the same minibatches:
 Each reports its agreement with the expert on its own steps and on rollouts of an unseen
 pool (held out), along the fit. `features` above `goal` on held-out steps means the
 backbone carries something transferable; `features` far above on its own steps but not
-held out means the student memorises the scenes (more rounds: more scenes).
+held out means the student memorises the scenes (more rounds: more scenes). `--expert`
+judges another teacher the same way: how much of its labels one frame predicts.
 Writes results.json.
 """
 
@@ -170,8 +172,19 @@ def fit(
     }
 
 
-def run(task: str, model: str, preset: str, probe: ProbeConfig, seed: int = 0, students=STUDENTS, log=print) -> dict:
-    run_cfg = run_config.resolve(task, model, preset, seed, {"ppo.recipe": "dagger"})  # its env labels every state
+def run(
+    task: str,
+    model: str,
+    preset: str,
+    probe: ProbeConfig,
+    seed: int = 0,
+    students=STUDENTS,
+    expert: str | None = None,
+    log=print,
+) -> dict:
+    """The probe of `model`'s backbone against the labels of `expert` (None: the preset's)."""
+    over = {"ppo.recipe": "dagger"} | ({"ppo.expert": expert} if expert else {})  # its env labels every state
+    run_cfg = run_config.resolve(task, model, preset, seed, over)
     cfg = run_cfg.agent
     if cfg.encoder == "none":
         raise cli.UsageError("--model must have a backbone (not blind)")
@@ -203,6 +216,7 @@ def run(task: str, model: str, preset: str, probe: ProbeConfig, seed: int = 0, s
         "model": model,
         "preset": preset,
         "seed": seed,
+        "expert": run_cfg.ppo.expert,
         "probe": dataclasses.asdict(probe),
         "backbone": backbone_path,
         "steps": {"train": len(train["expert"]), "held_out": len(held_out["expert"])},
@@ -219,6 +233,7 @@ def main():
     p.add_argument("--task", choices=("objectnav", "pointnav"), default="pointnav")
     p.add_argument("--model", choices=[m for m in config.MODELS if m != "blind"], default="spikingnav")
     p.add_argument("--students", nargs="+", choices=STUDENTS, default=list(STUDENTS))
+    p.add_argument("--expert", choices=navigation.EXPERT_NAMES, default=None, help="the teacher; default: the preset's")
     for f in ("rounds", "rollouts", "iters"):
         p.add_argument(f"--{f}", type=int, default=None, help=f"default: the preset's {f}")
     args = p.parse_args()
@@ -229,14 +244,14 @@ def main():
             raise cli.UsageError(f"--{name} must be an integer >= 1, got {value}")
     probe = dataclasses.replace(PRESETS[preset], **over)
     out = args.out or cli.default_out("probe", args.task, args.model, preset, f"seed{args.seed}")
-    results = run(args.task, args.model, preset, probe, args.seed, tuple(dict.fromkeys(args.students)))
+    results = run(args.task, args.model, preset, probe, args.seed, tuple(dict.fromkeys(args.students)), args.expert)
     print(f"\nagreement with the expert (majority label {results['majority']:.3f}):")
     for reads, row in results["students"].items():
         print(
             f"  {reads:<8} {row['held_out']:.3f} held out (best {row['best_held_out']:.3f}), "
             f"{row['train']:.3f} on its own steps"
         )
-    cli.finish(args, out, {"probe": probe, "task": args.task, "model": args.model}, results)
+    cli.finish(args, out, {"probe": probe, "task": args.task, "model": args.model, "expert": args.expert}, results)
 
 
 if __name__ == "__main__":

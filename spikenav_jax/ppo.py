@@ -82,8 +82,9 @@ class PPOConfig:
     imitation_frac: float = 0.3  # imitation alone (PPO's terms off) up to here
     imitation_coef: float = 1.0  # the cross-entropy's weight, decaying to 0 after imitation_frac
     # the teacher (envs.wrappers.Expert): "shortest" (the shortest-path follower), for
-    # PointNav "optimistic" (the shortest path on the map as seen), for ObjectNav "search"
-    # (the searching expert): the last two know only what the agent has seen
+    # PointNav "optimistic" (the shortest path on the map as seen) and "bug" (wall
+    # following, from the view), for ObjectNav "search" (the searching expert): all but
+    # the first know only what the agent has seen
     expert: str = "shortest"
     # epochs of an update while imitating alone: the labels do not depend on the policy, so
     # a rollout bears more passes than PPO's clipped ratio allows

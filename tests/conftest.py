@@ -36,6 +36,27 @@ def objectnav():
     return envs.make("objectnav", preset="smoke")
 
 
+def play_expert(env, watch=lambda state, memory: None):
+    """The env's expert (`task.expert`) through the env's first episode, driven as the
+    `Expert` wrapper drives it (the turn under way passed on): (actions, [watch(state,
+    memory) before each action], final state, final memory)."""
+    from envs import experts
+
+    reset_to, step = tasks.compiled(env.cfg)
+    act = jax.jit(lambda nav, m, turning: experts.action(env, nav, m, turning))
+    update = jax.jit(lambda nav, m: experts.update(env, nav, m))
+    state = reset_to(jax.tree.map(lambda x: x[0], env.pool), jax.random.PRNGKey(0))
+    memory = jax.jit(lambda nav: experts.start(env, nav))(state.pipeline_state)
+    actions, watched, turning = [], [], 0
+    while not state.done:
+        watched.append(watch(state, memory))
+        actions.append(int(act(state.pipeline_state, memory, turning)))
+        turning = {tasks.ROTATE_LEFT: 1, tasks.ROTATE_RIGHT: -1}.get(actions[-1], 0)
+        state = step(state, np.int32(actions[-1]))
+        memory = update(state.pipeline_state, memory)
+    return actions, watched, state, memory
+
+
 def run_actions(env, actions, state=None, key=0):
     """Plays `actions` from a reset (or `state`) with the config's shared compiled step."""
     reset_to, step = tasks.compiled(env.cfg)

@@ -7,7 +7,7 @@ import pytest
 
 import envs
 from envs import experts, optimistic, oracle, tasks
-from tests.conftest import map_env
+from tests.conftest import map_env, play_expert
 
 # Two rooms; the goal in the east one, straight behind the start (which faces west), the
 # doorway in the wall between them at its north end (N) or its south end (X).
@@ -35,22 +35,15 @@ DOORS = {
 }
 
 
+def seen_walls(state, memory):
+    """The walls the expert has seen (G, G) bool (None for the follower, which sees all)."""
+    return None if memory is None else np.asarray(state.pipeline_state.episode.scene.blocking) & np.asarray(memory.seen)
+
+
 def play(env):
     """The env's expert through its first episode: (actions, the seen walls before each
-    action (G, G) bool, final state)."""
-    reset_to, step = tasks.compiled(env.cfg)
-    act = jax.jit(lambda nav, m, turning: experts.action(env, nav, m, turning))
-    update = jax.jit(lambda nav, m: experts.update(env, nav, m))
-    state = reset_to(jax.tree.map(lambda x: x[0], env.pool), jax.random.PRNGKey(0))
-    memory = jax.jit(lambda nav: experts.start(env, nav))(state.pipeline_state)
-    blocking = np.asarray(state.pipeline_state.episode.scene.blocking)
-    actions, walls, turning = [], [], 0
-    while not state.done:
-        walls.append(blocking & np.asarray(memory.seen) if memory is not None else None)
-        actions.append(int(act(state.pipeline_state, memory, turning)))
-        turning = {tasks.ROTATE_LEFT: 1, tasks.ROTATE_RIGHT: -1}.get(actions[-1], 0)
-        state = step(state, np.int32(actions[-1]))
-        memory = update(state.pipeline_state, memory)
+    action, final state)."""
+    actions, walls, state, _ = play_expert(env, seen_walls)
     return actions, walls, state
 
 

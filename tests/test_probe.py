@@ -42,8 +42,10 @@ def test_the_goal_student_learns_what_the_goal_decides_and_no_more(random_labels
 
 
 def test_the_smoke_probe_collects_expert_rollouts_and_fits_each_student():
+    """(Under another teacher than the preset's: the wall follower's labels.)"""
     p = probe.PRESETS["smoke"]
-    res = probe.run("pointnav", "spikingnav", "smoke", p, log=lambda *_: None)
+    res = probe.run("pointnav", "spikingnav", "smoke", p, expert="bug", log=lambda *_: None)
+    assert res["expert"] == "bug"
     c = ppo.resolve("smoke", "pointnav")
     assert res["steps"] == {
         "train": p.rounds * p.rollouts * c.num_envs * c.rollout,
@@ -55,3 +57,17 @@ def test_the_smoke_probe_collects_expert_rollouts_and_fits_each_student():
     for row in res["students"].values():
         assert all(0 <= r[k] <= 1 for r in row["curve"] for k in ("train", "held_out"))
         assert [r["iter"] for r in row["curve"]] == [0, p.iters]
+
+
+def test_a_teacher_the_task_lacks_exits_2_with_one_line(tmp_path, monkeypatch, capsys):
+    from tests.conftest import refused
+
+    code, lines = refused(
+        probe.main,
+        ["--preset", "smoke", "--task", "pointnav", "--expert", "search", "--out", "x"],
+        tmp_path,
+        monkeypatch,
+        capsys,
+    )
+    assert code == 2 and len(lines) == 1 and "expert" in lines[0], lines
+    assert not (tmp_path / "x").exists()

@@ -7,7 +7,7 @@ import pytest
 
 from envs import oracle, search, tasks
 from envs.scene import OPAQUE
-from tests.conftest import map_env
+from tests.conftest import map_env, play_expert
 
 # Three rooms in a row; the ball in the far one (C), in one of two places out of sight
 # of the start (facing west, into room A's wall).
@@ -28,21 +28,9 @@ PLACES = {"north": ROOMS.replace("X", "k").replace("Y", "."), "south": ROOMS.rep
 
 
 def play(env):
-    """The searching expert through env's first episode: (actions, found per step, final state)."""
-    reset_to, step = tasks.compiled(env.cfg)
-    act = jax.jit(lambda nav, s: search.action(env, nav, s))
-    update = jax.jit(lambda nav, s: search.update(env, nav, s))
-    state = reset_to(jax.tree.map(lambda x: x[0], env.pool), jax.random.PRNGKey(0))
-    memory = jax.jit(lambda nav: search.start(env, nav))(state.pipeline_state)
-    actions, found = [], []
-    for _ in range(env.cfg.task.max_steps):
-        actions.append(int(act(state.pipeline_state, memory)))
-        found.append(bool(memory.found))
-        state = step(state, np.int32(actions[-1]))
-        memory = update(state.pipeline_state, memory)
-        if state.done:
-            break
-    return actions, found, state, memory
+    """The searching expert through env's first episode: (actions, found per step, final
+    state, final memory)."""
+    return play_expert(env, lambda state, memory: bool(memory.found))
 
 
 @pytest.fixture(scope="module")

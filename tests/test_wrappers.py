@@ -107,7 +107,8 @@ def test_gymnasium_checker_passes(task, request):
 
 
 @pytest.mark.parametrize(
-    "task,expert", [("objectnav", "shortest"), ("objectnav", "search"), ("pointnav", "optimistic")]
+    "task,expert",
+    [("objectnav", "shortest"), ("objectnav", "search"), ("pointnav", "optimistic"), ("pointnav", "bug")],
 )
 def test_expert_labels_are_mirrored_with_the_view_and_win(objectnav, task, expert):
     """Executing the labels through the flipped, auto-reset batch wins every episode that
