@@ -90,7 +90,7 @@ def update(env: NavEnv, nav: NavState, memory: BugState) -> BugState:
     toward_goal = jnp.where(phi >= 0, 1, -1).astype(jnp.int32)
     side = jnp.where(left & ~right, 1, jnp.where(right & ~left, -1, toward_goal)).astype(jnp.int32)
     way = _open(env, nav, _turns_to(env, phi)[None])[0]
-    to_wall, _ = _open(env, nav, jnp.stack([-memory.side, jnp.int32(0)]))
+    to_wall = jnp.where(memory.side > 0, right, left)
     since = jnp.where(~to_wall | ~ahead, 0, memory.since + 1)
     lost = since > LOST_STEPS
     leave = memory.following & ((way & (rho <= memory.hit_rho - t.step_m)) | lost)

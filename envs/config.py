@@ -18,6 +18,7 @@ TASKS = ("pointnav", "objectnav")
 PRESETS = ("smoke", "cpu", "paper")
 # the experts whose actions label imitation, per task (`TaskConfig.expert`)
 EXPERTS = {"pointnav": ("shortest", "optimistic", "bug"), "objectnav": ("shortest", "search")}
+EXPERT_NAMES = sorted({e for names in EXPERTS.values() for e in names})  # every task's, for CLI choices
 # TaskConfig fields added after runs were kept, with the value that leaves the world as it was
 ADDED_OFF = {"expert_commit_turns": 0}
 SPLITS = ("train", "val", "test")
@@ -121,7 +122,8 @@ class TaskConfig:
     # "search", which knows only what it has seen (envs/search.py): it sweeps the rooms in
     # turn, a room counted searched once `search_coverage` of its floor has been in view
     # within `search_range_m`, until a target has been in view, then follows the shortest
-    # path. Both map what the view sweeps within `search_range_m`.
+    # path. The optimistic and searching experts map what the view sweeps within
+    # `search_range_m`.
     expert: str = "shortest"
     # the follower keeps moving ahead while that is within this of the best heading's
     # progress (metres of geodesic distance a step): fewer zigzag turns between two

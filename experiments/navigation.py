@@ -21,9 +21,6 @@ from experiments import cli, figures, keep
 from spikenav_jax import agents, checkpoints, config, distributed, evaluate, ppo, pretrain, run_config, training
 from spikenav_jax.run_config import RunConfig
 
-# every task's teachers, for the commands' --expert (the task decides which are allowed)
-EXPERT_NAMES = sorted({e for names in envs.config.EXPERTS.values() for e in names})
-
 
 @dataclasses.dataclass
 class Trained:
@@ -123,7 +120,7 @@ def add_arguments(p) -> None:
     )
     p.add_argument(
         "--expert",
-        choices=EXPERT_NAMES,
+        choices=envs.config.EXPERT_NAMES,
         default=None,
         help="dagger's teacher: shortest (the shortest-path follower), optimistic (PointNav: "
         "the shortest path on the map as seen), bug (PointNav: heads for the goal, follows the "

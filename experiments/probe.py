@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+import envs
 from experiments import cli, navigation
 from spikenav_jax import config, ppo, run_config, training
 from spikenav_jax.config import AgentConfig
@@ -233,7 +234,9 @@ def main():
     p.add_argument("--task", choices=("objectnav", "pointnav"), default="pointnav")
     p.add_argument("--model", choices=[m for m in config.MODELS if m != "blind"], default="spikingnav")
     p.add_argument("--students", nargs="+", choices=STUDENTS, default=list(STUDENTS))
-    p.add_argument("--expert", choices=navigation.EXPERT_NAMES, default=None, help="the teacher; default: the preset's")
+    p.add_argument(
+        "--expert", choices=envs.config.EXPERT_NAMES, default=None, help="the teacher (default: the preset's)"
+    )
     for f in ("rounds", "rollouts", "iters"):
         p.add_argument(f"--{f}", type=int, default=None, help=f"default: the preset's {f}")
     args = p.parse_args()

@@ -20,7 +20,12 @@ def main():
     p.add_argument("--points", type=int, default=4, help="sweep: grid points")
     p.add_argument("--updates", type=int, default=2, help="sweep: PPO updates a point")
     p.add_argument("--parts", action="store_true", help="env: also time the render alone")
-    p.add_argument("--expert", default=None, help="train: the imitation recipe's teacher (default: the preset's)")
+    p.add_argument(
+        "--expert",
+        choices=envs.config.EXPERT_NAMES,
+        default=None,
+        help="train: the imitation recipe's teacher (default: the preset's; the task decides which are allowed)",
+    )
     p.add_argument("--memory-gb", type=float, default=80.0, help="plan: the device memory to fit (default an H100's)")
     p.add_argument(
         "--plan-envs",

@@ -7,7 +7,6 @@ import time
 import jax
 import jax.numpy as jnp
 
-import envs
 from experiments.bench import timing
 
 
@@ -41,14 +40,13 @@ def build(model: str, task: str, preset: str, recipe: str, expert: str | None = 
     preset (its agents, rollout, epochs; `expert` the imitation's teacher, default the
     preset's); backbones with initial weights (the cost of dense compute does not depend
     on them)."""
-    from spikenav_jax import agents, config, ppo, training
+    from spikenav_jax import agents, ppo, run_config, training
 
-    a_cfg = config.resolve(model, task, preset)
-    size = a_cfg.backbone.input_size
-    e_cfg = envs.resolve(task, preset, width=size, height=size, depth=False)
-    algo = ppo.PPO(e_cfg, a_cfg, ppo.resolve(preset, task, recipe=recipe, **({"expert": expert} if expert else {})))
-    pool = training.pool_for(e_cfg, 0, 0)  # cached: one pool for every recipe (minutes at paper)
-    _, frozen = agents.split_frozen(agents.init_params(a_cfg, jax.random.PRNGKey(0)))
+    overrides = {"ppo.recipe": recipe} | ({"ppo.expert": expert} if expert else {})
+    run = run_config.resolve(task, model, preset, overrides=overrides)
+    algo = ppo.PPO(run.env, run.agent, run.ppo)
+    pool = training.pool_for(run.env, 0, 0)  # cached: one pool for every recipe (minutes at paper)
+    _, frozen = agents.split_frozen(agents.init_params(run.agent, jax.random.PRNGKey(0)))
     return algo, jax.jit(algo.init)(jax.random.PRNGKey(1), pool, frozen), pool, frozen
 
 
