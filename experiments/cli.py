@@ -55,8 +55,8 @@ def parser(name: str, description: str, out: bool = True) -> Parser:
 
 def field_overrides(pairs: list[str], cls, flag: str) -> dict:
     """["name=value", ...] -> {name: value} for the fields of dataclass `cls`, each value
-    parsed as its field's default is typed (bool: true/false). A bad name or value raises
-    UsageError naming `flag`."""
+    parsed as its field's default is typed (bool: true/false; a tuple of numbers: comma
+    separated). A bad name or value raises UsageError naming `flag`."""
     fields = {f.name: f for f in dataclasses.fields(cls)}
     out = {}
     for pair in pairs:
@@ -64,17 +64,21 @@ def field_overrides(pairs: list[str], cls, flag: str) -> dict:
         if not sep or name not in fields:
             raise UsageError(f"{flag} takes NAME=VALUE with NAME one of {sorted(fields)}, got {pair!r}")
         default = fields[name].default
+        numbers = isinstance(default, tuple) and default and all(isinstance(x, (int, float)) for x in default)
+        if not (isinstance(default, (bool, int, float, str)) or numbers):
+            raise UsageError(f"{flag} {name}: not settable from the command line")
         try:
             if isinstance(default, bool):
                 if text.lower() not in ("true", "false"):
                     raise ValueError
                 value = text.lower() == "true"
-            elif isinstance(default, (int, float, str)):
-                value = type(default)(text)
+            elif numbers:
+                value = tuple(type(default[0])(x) for x in text.split(","))
             else:
-                raise UsageError(f"{flag} {name}: not settable from the command line")
+                value = type(default)(text)
         except ValueError:
-            raise UsageError(f"{flag} {name} must be a {type(default).__name__}, got {text!r}") from None
+            kind = f"comma-separated list of {type(default[0]).__name__}" if numbers else type(default).__name__
+            raise UsageError(f"{flag} {name} must be a {kind}, got {text!r}") from None
         out[name] = value
     return out
 

@@ -133,6 +133,14 @@ def add_arguments(p) -> None:
         metavar="NAME=VALUE",
         help="any other PPO option (a field of spikenav_jax.ppo.PPOConfig), e.g. reach_coef=1.0 or lr=3e-4; repeatable",
     )
+    p.add_argument(
+        "--agent",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="any agent option (a field of spikenav_jax.config.AgentConfig), e.g. depth=true (RGB-D) "
+        "or prev_action=true; repeatable",
+    )
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
     p.add_argument("--leak", type=float, default=None, help="the SPN's leak, in (0, 1)")
     p.add_argument("--threshold", type=float, default=None, help="the SPN's threshold, > 0")
@@ -316,7 +324,10 @@ def _main(task: str, args) -> None:
         value = getattr(args, name)
         if value is not None and value < 1:
             raise cli.UsageError(f"--{name.replace('_', '-')} must be an integer >= 1, got {value}")
-    spn = {k: v for k, v in (("leak", args.leak), ("threshold", args.threshold)) if v is not None}
+    agent_over = {
+        **cli.field_overrides(args.agent, config.AgentConfig, "--agent"),
+        **{k: v for k, v in (("leak", args.leak), ("threshold", args.threshold)) if v is not None},
+    }
     over = {
         **cli.field_overrides(args.ppo, ppo.PPOConfig, "--ppo"),
         **{
@@ -330,7 +341,7 @@ def _main(task: str, args) -> None:
             if v is not None
         },
     }
-    dotted = {**{f"agent.{k}": v for k, v in spn.items()}, **{f"ppo.{k}": v for k, v in over.items()}}
+    dotted = {**{f"agent.{k}": v for k, v in agent_over.items()}, **{f"ppo.{k}": v for k, v in over.items()}}
     run = run_config.resolve(task, args.model, preset, args.seed, dotted)  # bad values exit 2 before any work
     eval_cfg = dataclasses.replace(evaluate.PRESETS[preset], split=args.split, greedy=args.greedy)
     out = args.out or run_path(task, args.model, preset, args.seed)

@@ -91,15 +91,16 @@ class Student(nn.Module):
 
 def collect(algo: ppo.PPO, round_: int, rollouts: int, key) -> dict:
     """`rollouts` expert-driven rollouts of the agents on pool `round_`: {"rgb", "goal",
-    "expert"} with the steps of all agents flattened to one leading axis."""
+    "expert"} (and "depth" where the camera renders it) with the steps of all agents
+    flattened to one leading axis."""
     env = algo.env(training.pool_for(algo.env_cfg, round_, 1))
     c = algo.cfg
 
     @jax.jit
     def run(state):
         def step(state, _):
-            obs, label = state.obs, state.info["expert"]
-            return env.step(state, label), (obs["rgb"], obs["goal"], label)
+            label = state.info["expert"]
+            return env.step(state, label), {**state.obs, "expert": label}
 
         return jax.lax.scan(step, state, None, c.rollout)
 
@@ -108,15 +109,16 @@ def collect(algo: ppo.PPO, round_: int, rollouts: int, key) -> dict:
     for _ in range(rollouts):
         state, part = run(state)
         parts.append(jax.tree.map(lambda x: np.asarray(x).reshape((-1,) + x.shape[2:]), part))
-    rgb, goal, label = (np.concatenate(x) for x in zip(*parts))
-    return {"rgb": rgb, "goal": goal, "expert": label}
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
 def add_features(algo: ppo.PPO, frozen: dict, data: dict, batch: int = 512) -> dict:
     """data with "features": the frozen backbone's output of every frame, stored batch
     first (`PPO.features`: SSE spikes as bool)."""
     f = jax.jit(algo.features)
-    feats = [np.asarray(f(frozen, data["rgb"][i : i + batch])) for i in range(0, len(data["expert"]), batch)]
+    seen = {k: v for k, v in data.items() if k in ("rgb", "depth")}
+    chunk = lambda i: {k: v[i : i + batch] for k, v in seen.items()}
+    feats = [np.asarray(f(frozen, chunk(i))) for i in range(0, len(data["expert"]), batch)]
     return {**data, "features": np.concatenate(feats)}
 
 
@@ -181,10 +183,13 @@ def run(
     seed: int = 0,
     students=STUDENTS,
     expert: str | None = None,
+    agent: dict | None = None,
     log=print,
 ) -> dict:
-    """The probe of `model`'s backbone against the labels of `expert` (None: the preset's)."""
+    """The probe of `model`'s backbone against the labels of `expert` (None: the preset's);
+    `agent` overrides agent options (e.g. {"depth": True}: the features with the depth code)."""
     over = {"ppo.recipe": "dagger"} | ({"ppo.expert": expert} if expert else {})  # its env labels every state
+    over |= {f"agent.{k}": v for k, v in (agent or {}).items()}
     run_cfg = run_config.resolve(task, model, preset, seed, over)
     cfg = run_cfg.agent
     if cfg.encoder == "none":
@@ -237,6 +242,9 @@ def main():
     p.add_argument(
         "--expert", choices=envs.config.EXPERT_NAMES, default=None, help="the teacher (default: the preset's)"
     )
+    p.add_argument(
+        "--agent", action="append", default=[], metavar="NAME=VALUE", help="agent option, e.g. depth=true; repeatable"
+    )
     for f in ("rounds", "rollouts", "iters"):
         p.add_argument(f"--{f}", type=int, default=None, help=f"default: the preset's {f}")
     args = p.parse_args()
@@ -247,14 +255,17 @@ def main():
             raise cli.UsageError(f"--{name} must be an integer >= 1, got {value}")
     probe = dataclasses.replace(PRESETS[preset], **over)
     out = args.out or cli.default_out("probe", args.task, args.model, preset, f"seed{args.seed}")
-    results = run(args.task, args.model, preset, probe, args.seed, tuple(dict.fromkeys(args.students)), args.expert)
+    agent = cli.field_overrides(args.agent, config.AgentConfig, "--agent")
+    students = tuple(dict.fromkeys(args.students))
+    results = run(args.task, args.model, preset, probe, args.seed, students, args.expert, agent)
     print(f"\nagreement with the expert (majority label {results['majority']:.3f}):")
     for reads, row in results["students"].items():
         print(
             f"  {reads:<8} {row['held_out']:.3f} held out (best {row['best_held_out']:.3f}), "
             f"{row['train']:.3f} on its own steps"
         )
-    cli.finish(args, out, {"probe": probe, "task": args.task, "model": args.model, "expert": args.expert}, results)
+    config_out = {"probe": probe, "task": args.task, "model": args.model, "expert": args.expert, "agent": agent}
+    cli.finish(args, out, config_out, results)
 
 
 if __name__ == "__main__":

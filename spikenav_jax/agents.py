@@ -79,8 +79,8 @@ class Agent(nn.Module):
         # only in agents trained with it (`init_reach`), and acting never reads them
         self.reach_head = nn.Dense(1)
 
-    def features(self, rgb, train: bool = False):
-        return self.encoder.features(rgb, train)
+    def features(self, rgb, depth=None, train: bool = False):
+        return self.encoder.features(rgb, depth, train)
 
     def step(self, carry, feats, goal, reset, leak=None, threshold=None):
         """One navigation step for B agents. Returns (carry, (logits (B, A), value (B,)))."""
@@ -150,8 +150,8 @@ class Agent(nn.Module):
         only at the one step an episode ends."""
         return self.reach_head(r)[..., 0]
 
-    def __call__(self, rgb, goal, carry, reset):
-        return self.step(carry, self.features(rgb), goal, reset)
+    def __call__(self, rgb, goal, carry, reset, depth=None):
+        return self.step(carry, self.features(rgb, depth), goal, reset)
 
 
 def make_agent(cfg: AgentConfig) -> Agent:
@@ -181,10 +181,22 @@ def noted(cfg: AgentConfig, carry, action: jax.Array):
     return carry._replace(action=jax.nn.one_hot(action, cfg.num_actions))
 
 
+def dummy_depth(cfg: AgentConfig, batch: int = 1):
+    """A depth observation (batch, H, W, 1) for an agent with `cfg.depth`, else None."""
+    size = cfg.backbone.input_size
+    return jnp.ones((batch, size, size, 1)) if cfg.depth else None
+
+
+def sensed(obs: dict) -> tuple:
+    """What the backbone reads of an observation: (rgb, depth or None without it)."""
+    return obs["rgb"], obs.get("depth")
+
+
 def init_params(cfg: AgentConfig, key: jax.Array, batch: int = 1):
     agent = make_agent(cfg)
     rgb, goal = dummy_inputs(cfg, batch)
-    return agent.init(key, rgb, goal, initial_carry(cfg, batch), jnp.zeros((batch,), bool))
+    reset = jnp.zeros((batch,), bool)
+    return agent.init(key, rgb, goal, initial_carry(cfg, batch), reset, dummy_depth(cfg, batch))
 
 
 def init_reach(cfg: AgentConfig, key: jax.Array) -> dict:

@@ -70,6 +70,15 @@ class AgentConfig:
     # that action, which the agent then sees instead of inferring it
     prev_action: bool = False
     action_dim: int = 32
+    # RGB-D (the paper's input "depends on the enabled sensor configuration"): the camera
+    # renders depth too, and each cell of the backbone's 7x7 map gains one binary channel
+    # per bin, set where the nearest surface the cell sees is nearer than the bin (metres;
+    # a thermometer code, so the spiking features stay spikes). At 56x56 and 0.88 m up the
+    # frame hides the floor for any wall nearer than 1.4 m, so RGB alone cannot tell a wall
+    # in the way from one a few steps off (docs/results.md); the bins resolve the 0.43 m of
+    # a blocked step
+    depth: bool = False
+    depth_bins: tuple[float, ...] = (0.3, 0.45, 0.6, 0.8, 1.0, 1.5, 2.0, 3.0)
 
     @property
     def num_actions(self) -> int:
@@ -111,6 +120,10 @@ _PRESETS = {
 }
 
 
+def _increasing_positive(xs: tuple[float, ...]) -> bool:
+    return len(xs) >= 1 and xs[0] > 0 and all(a < b for a, b in zip(xs, xs[1:]))
+
+
 def check(cfg: AgentConfig) -> AgentConfig:
     rules = [
         (cfg.model in MODELS + BASELINES, "model", f"one of {MODELS}"),
@@ -125,6 +138,8 @@ def check(cfg: AgentConfig) -> AgentConfig:
         (cfg.time_steps >= 1, "time_steps", ">= 1"),
         (cfg.hidden >= 1, "hidden", ">= 1"),
         (cfg.action_dim >= 1, "action_dim", ">= 1"),
+        (_increasing_positive(cfg.depth_bins), "depth_bins", "one or more increasing distances > 0 (metres)"),
+        (not (cfg.depth and cfg.encoder == "none"), "depth", "false for the blind baseline (it has no camera)"),
         (cfg.backbone.stem in ("imagenet", "small"), "stem", "imagenet or small"),
         (
             len(cfg.backbone.widths) == len(cfg.backbone.blocks) == len(cfg.backbone.strides),
@@ -144,7 +159,7 @@ def check(cfg: AgentConfig) -> AgentConfig:
 
 # fields added after runs were kept, with the value that leaves the agent as it was: left
 # out of a run's identity while they hold it, so runs kept before them stay loadable
-ADDED_OFF = {"prev_action": False, "action_dim": 32}
+ADDED_OFF = {"prev_action": False, "action_dim": 32, "depth": False, "depth_bins": AgentConfig.depth_bins}
 
 
 def identity(cfg: AgentConfig) -> dict:
@@ -162,4 +177,6 @@ def resolve(model: str = "spikingnav", task: str = "objectnav", preset: str = "c
         raise AgentConfigError(f"unknown agent option {bad[0]!r}; allowed: {sorted(names)}")
     if "surrogate" in overrides and "alpha" not in overrides:
         overrides["alpha"] = DEFAULT_ALPHA.get(overrides["surrogate"], 1.0)
+    if "depth_bins" in overrides:  # a list from the command line or a run's config.json
+        overrides["depth_bins"] = tuple(float(b) for b in overrides["depth_bins"])
     return check(dataclasses.replace(base, **overrides))

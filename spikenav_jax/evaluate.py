@@ -70,7 +70,7 @@ def _agent_fns(cfg: AgentConfig, greedy: bool):
     agent = agents.make_agent(cfg)
 
     def act(args, carry, obs, first, key):
-        feats = agent.apply(args["frozen"], obs["rgb"], method=agent.features)
+        feats = agent.apply(args["frozen"], *agents.sensed(obs), method=agent.features)
         carry, (logits, _) = agent.apply(
             {"params": args["params"]},
             carry,

@@ -337,6 +337,8 @@ class PPO:
         size = agent_cfg.backbone.input_size
         if agent_cfg.encoder != "none" and (cam.width, cam.height) != (size, size):
             raise ConfigError(f"camera {cam.width}x{cam.height} must match the backbone's input {size}x{size}")
+        if agent_cfg.depth and not cam.depth:
+            raise ConfigError("the agent reads depth (agent.depth): the camera must render it (camera depth)")
         if env_cfg.task.task != agent_cfg.task:
             raise ConfigError(f"env task {env_cfg.task.task!r} != agent task {agent_cfg.task!r}")
         if cfg.recipe == "dagger":  # the env labels states with the teacher's actions
@@ -366,9 +368,10 @@ class PPO:
     def _spiking_feats(self) -> bool:
         return self.agent_cfg.encoder == "sse"
 
-    def features(self, frozen, rgb):
-        """Frozen backbone -> stored form (B, ...): SSE spikes (T, B, ...) -> (B, T, ...) bool."""
-        f = jax.lax.stop_gradient(self.agent.apply(frozen, rgb, method=self.agent.features))
+    def features(self, frozen, obs):
+        """Frozen backbone over an observation (`agents.sensed`) -> stored form (B, ...):
+        SSE spikes (T, B, ...) -> (B, T, ...) bool."""
+        f = jax.lax.stop_gradient(self.agent.apply(frozen, *agents.sensed(obs), method=self.agent.features))
         return jnp.moveaxis(f, 0, 1).astype(bool) if self._spiking_feats else f
 
     def unstore(self, feats, batch_axis: int):
@@ -426,7 +429,7 @@ class PPO:
         k, length = self.cfg.replay, self.cfg.rollout
         if not (k and self.imitating):
             return None
-        feats = jax.eval_shape(lambda rgb: self.features(frozen, rgb), obs["rgb"])
+        feats = jax.eval_shape(lambda o: self.features(frozen, o), obs)
         ring = lambda x: jnp.zeros((k, length) + x.shape, x.dtype)
         return Replay(
             feats=ring(feats) if feats.size else None,
@@ -447,7 +450,7 @@ class PPO:
         def step(carry, _):
             env_state, rec, first, ep_return, key = carry
             obs = env_state.obs
-            feats = self.features(frozen, obs["rgb"])
+            feats = self.features(frozen, obs)
             rec, logits, value, stats = self.policy(
                 state.params, rec, feats, obs["goal"], first, state.leak, state.threshold
             )
@@ -492,7 +495,7 @@ class PPO:
         (env_state, rec, first, ep_return, key), traj = jax.lax.scan(step, start, None, self.cfg.rollout)
         obs = env_state.obs
         _, _, last_value, _ = self.policy(
-            state.params, rec, self.features(frozen, obs["rgb"]), obs["goal"], first, state.leak, state.threshold
+            state.params, rec, self.features(frozen, obs), obs["goal"], first, state.leak, state.threshold
         )
         after = state.replace(env_state=env_state, carry=rec, first=first, ep_return=ep_return, key=key)
         return after, traj, state.carry, last_value

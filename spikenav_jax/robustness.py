@@ -95,20 +95,20 @@ def _stream_runner(agent_cfg, env_cfg, lower_fov: bool, steps: int, severity: in
 
     @jax.jit
     def run(params, frozen, pool, key, index):
-        encode = lambda rgb, goal: agent.apply(
+        encode = lambda obs: agent.apply(
             {"params": params},
-            agent.apply(frozen, rgb, method=agent.features),
-            goal,
+            agent.apply(frozen, *agents.sensed(obs), method=agent.features),
+            obs["goal"],
             method=lambda m, f, g: m.encoder.fuse(f, g),
         )
 
         def step(state, carry, first, k_img, k_act):
             obs = state.obs
-            if lower_fov:
-                rgb_hat = jax.vmap(lambda nav: other.observe(nav)[0]["rgb"])(state.pipeline_state)
-            else:
-                rgb_hat = image(k_img, obs["rgb"], state.pipeline_state.episode.scene.scene_id, index)
-            r, r_hat = encode(obs["rgb"], obs["goal"]), encode(rgb_hat, obs["goal"])
+            if lower_fov:  # the narrower camera's whole view (its depth too)
+                seen = jax.vmap(lambda nav: other.observe(nav)[0])(state.pipeline_state)
+            else:  # corruptions change the RGB only
+                seen = {**obs, "rgb": image(k_img, obs["rgb"], state.pipeline_state.episode.scene.scene_id, index)}
+            r, r_hat = encode(obs), encode(seen)
             # the carry starts at rest and no episode restarts: no reset within the stream
             carry_after, (logits, _) = agent.apply(
                 {"params": params}, carry, r, jnp.zeros_like(first), None, None, method=agent._core_step

@@ -73,8 +73,9 @@ def _camera_px(agent: AgentConfig) -> int:
 
 
 def _with_camera(env: EnvConfig, agent: AgentConfig) -> EnvConfig:
+    """The camera the agent reads: the backbone's input size, depth only where it reads it."""
     px = _camera_px(agent)
-    return dataclasses.replace(env, camera=dataclasses.replace(env.camera, width=px, height=px, depth=False))
+    return dataclasses.replace(env, camera=dataclasses.replace(env.camera, width=px, height=px, depth=agent.depth))
 
 
 def resolve(
@@ -83,6 +84,5 @@ def resolve(
     """The run of `model` on `task` at `preset` with `overrides` ({"PART.FIELD": value})."""
     parts = split_overrides(overrides or {})
     agent = config.resolve(model, task, preset, **parts["agent"])
-    px = _camera_px(agent)
-    env = envs.resolve(task, preset, width=px, height=px, depth=False, **parts["env"])
+    env = _with_camera(envs.resolve(task, preset, **parts["env"]), agent)
     return RunConfig(task, model, preset, seed, env, agent, ppo.resolve(preset, task, **parts["ppo"]))

@@ -5,6 +5,8 @@
 
 (1x1 convolutions are per-position Dense layers: the same map, faster on XLA's CPU.)
 The blind baseline (encoder "none") has no backbone: r is the goal feature alone.
+With `cfg.depth` (RGB-D) the features gain the depth code (`depth_code`) as extra
+channels of the 7x7 map, which the compressor reads beside the backbone's.
 
 `features` is the (frozen) backbone alone, so PPO can store its output and never rerun
 it; `fuse` is the trained rest. In the SSE the compressor and fusion stay spiking over
@@ -47,6 +49,17 @@ def pointwise(dense: nn.Dense, x):
     return dense(x.reshape(-1, x.shape[-1])).reshape(x.shape[:-1] + (dense.features,))
 
 
+def depth_code(depth, bins: tuple[float, ...], cells: int):
+    """depth (B, H, W, 1) metres -> (B, cells, cells, len(bins)) float 0/1: channel j is
+    1 where the nearest surface of the cell's (H / cells, W / cells) pixel block is nearer
+    than bins[j] (a thermometer code: binary, so the SSE's features stay spikes)."""
+    b, h, w, _ = depth.shape
+    if h % cells or w % cells:
+        raise ValueError(f"depth of {h}x{w} pixels does not split into {cells}x{cells} cells")
+    nearest = depth[..., 0].reshape(b, cells, h // cells, cells, w // cells).min((2, 4))
+    return (nearest[..., None] < jnp.asarray(bins, jnp.float32)).astype(jnp.float32)
+
+
 class Encoder(nn.Module):
     """The SSE when cfg.encoder == "sse", else RobustNav's ANN encoder: the same layers,
     with LIF neurons over T steps in place of ReLUs."""
@@ -83,12 +96,21 @@ class Encoder(nn.Module):
             return neurons.lif_run(x, c.backbone_leak, c.backbone_threshold, c.surrogate, c.alpha)
         return nn.relu(x)
 
-    def features(self, rgb, train: bool = False):
-        """(B, H, W, 3) uint8 -> backbone output: (T, B, 7, 7, C) binary spikes (SSE) or
-        (B, 7, 7, C) ReLU features (ANN); (B, 0) for the blind baseline."""
+    def features(self, rgb, depth=None, train: bool = False):
+        """rgb (B, H, W, 3) uint8 (and with `cfg.depth` depth (B, H, W, 1) metres) ->
+        backbone output: (T, B, 7, 7, C) binary spikes (SSE) or (B, 7, 7, C) ReLU
+        features (ANN), C the backbone's channels plus len(depth_bins) with depth;
+        (B, 0) for the blind baseline."""
         if self.blind:
             return jnp.zeros((rgb.shape[0], 0))
-        return self.backbone(backbones.normalise(rgb), train)
+        feats = self.backbone(backbones.normalise(rgb), train)
+        if not self.cfg.depth:
+            return feats
+        if depth is None:
+            raise ValueError("this agent reads depth (cfg.depth): pass the observation's depth")
+        code = depth_code(depth, self.cfg.depth_bins, feats.shape[-2])
+        code = jnp.broadcast_to(code, feats.shape[:-1] + code.shape[-1:])  # the same code each of T
+        return jnp.concatenate([feats, code.astype(feats.dtype)], -1)
 
     def fuse(self, feats, goal):
         """Backbone output, goal (B,) category or (B, 2) (rho, phi) -> r (B, D_in)
@@ -102,5 +124,5 @@ class Encoder(nn.Module):
             x = x.mean(0)  # collapse T: rate readout of the last (non-spiking) layer
         return x.reshape(x.shape[0], -1)
 
-    def __call__(self, rgb, goal, train: bool = False):
-        return self.fuse(self.features(rgb, train), goal)
+    def __call__(self, rgb, goal, depth=None, train: bool = False):
+        return self.fuse(self.features(rgb, depth, train), goal)

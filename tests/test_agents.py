@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from spikenav_jax import agents, config, neurons
+from spikenav_jax import agents, config, neurons, sse
 from spikenav_jax.spn import spn_cell
 
 
@@ -293,3 +293,52 @@ def test_an_agent_that_sees_its_last_action():
     np.testing.assert_allclose(np.asarray(after_reset), np.asarray(reads(same)), atol=1e-6)
     with pytest.raises(ValueError, match="pass actions"):
         agent.apply(params, agents.initial_carry(cfg, 2), seq, goals, resets, method=agent.unroll)
+
+
+def test_the_depth_code_is_a_thermometer_of_each_cells_nearest_surface():
+    """Against a numpy reference on a hand-made depth map: each 2x2 block's minimum,
+    compared with every bin."""
+    rng = np.random.default_rng(0)
+    depth = rng.uniform(0.1, 5.0, (3, 14, 14, 1)).astype(np.float32)
+    depth[0, 2:4, 2:4, 0] = [[1.2, 0.35], [4.0, 2.5]]  # cell (1, 1) of the first map: nearest 0.35 m
+    bins = (0.3, 0.45, 1.0, 2.0)
+    code = np.asarray(sse.depth_code(jnp.asarray(depth), bins, 7))
+    nearest = depth[..., 0].reshape(3, 7, 2, 7, 2).min((2, 4))
+    want = np.stack([nearest < b for b in bins], -1).astype(np.float32)
+    np.testing.assert_array_equal(code, want)
+    assert code.shape == (3, 7, 7, 4)
+    np.testing.assert_array_equal(code[0, 1, 1], [0, 1, 1, 1])
+    assert (np.diff(code, axis=-1) >= 0).all()  # nearer than one bin: nearer than every wider one
+    with pytest.raises(ValueError, match="13x13"):
+        sse.depth_code(jnp.ones((1, 13, 13, 1)), bins, 7)
+
+
+@pytest.mark.parametrize("model", ["spikingnav", "annnav"])
+def test_an_rgbd_agent_reads_the_depth_code_beside_the_backbone(model):
+    """With `depth` the features gain len(depth_bins) channels, the code of the depth map
+    (the same at each of the SSE's T steps, so its features stay binary), and a nearer
+    wall changes what the compressor reads; without the depth observation it refuses."""
+    cfg = config.resolve(model, "pointnav", "smoke", depth=True)
+    agent = agents.make_agent(cfg)
+    params = agents.init_params(cfg, jax.random.PRNGKey(0), 2)
+    rgb = jax.random.randint(jax.random.PRNGKey(1), (2, 28, 28, 3), 0, 256).astype(jnp.uint8)
+    far, near = jnp.full((2, 28, 28, 1), 4.0), jnp.full((2, 28, 28, 1), 0.35)
+    feats_far, feats_near = (agent.apply(params, rgb, d, method=agent.features) for d in (far, near))
+    c, k = cfg.backbone.out_channels, len(cfg.depth_bins)
+    assert feats_far.shape[-1] == c + k
+    np.testing.assert_array_equal(np.asarray(feats_far[..., :c]), np.asarray(feats_near[..., :c]))
+    want = (0.35 < np.asarray(cfg.depth_bins)).astype(np.float32)
+    np.testing.assert_array_equal(np.asarray(feats_near[..., c:]), np.broadcast_to(want, feats_near.shape[:-1] + (k,)))
+    assert not np.asarray(feats_far[..., c:]).any()  # 4 m: beyond every bin
+    if cfg.encoder == "sse":
+        assert set(np.unique(np.asarray(feats_near))) <= {0.0, 1.0}
+    # the compressor reads the code: its input current differs (an untrained SSE's second
+    # compressor layer is still silent, so r itself may not differ before training)
+    current = lambda f: agent.apply(params, f, method=lambda m, f: sse.pointwise(m.encoder.compress[0], f))
+    assert not np.allclose(np.asarray(current(feats_far)), np.asarray(current(feats_near)))
+    with pytest.raises(ValueError, match="depth"):
+        agent.apply(params, rgb, method=agent.features)
+    with pytest.raises(config.AgentConfigError, match="depth_bins"):
+        config.resolve(model, "pointnav", "smoke", depth=True, depth_bins=(0.5, 0.4))
+    with pytest.raises(config.AgentConfigError, match="blind"):
+        config.resolve("blind", "pointnav", "smoke", depth=True)

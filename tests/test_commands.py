@@ -98,6 +98,11 @@ def test_bench_refuses_a_batch_the_devices_cannot_split_before_timing_any(root):
         (("--ppo", "reach_coef=lots"), "--ppo reach_coef must be a float, got 'lots'"),
         (("--ppo", "flip=maybe"), "--ppo flip must be a bool"),
         (("--ppo", "reach_coef=-1"), "reach_coef must be >= 0"),
+        (("--agent", "depth=maybe"), "--agent depth must be a bool"),
+        (("--agent", "eyes=2"), "--agent takes NAME=VALUE with NAME one of"),
+        (("--agent", "depth_bins=0.5,near"), "--agent depth_bins must be a comma-separated list of float"),
+        (("--agent", "depth_bins=0.5,0.4"), "depth_bins must be one or more increasing distances"),
+        (("--agent", "backbone=big"), "--agent backbone: not settable from the command line"),
         (("--num-processes", "2"), "--num-processes and --process-id go with --coordinator"),
         (
             ("--coordinator", "localhost", "--num-processes", "2", "--process-id", "0"),

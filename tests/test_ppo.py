@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import envs
-from spikenav_jax import agents, config, ppo, training
+from spikenav_jax import agents, config, ppo, sse, training
 
 ROOM = """yaw: 0
 #######
@@ -301,6 +301,34 @@ def test_an_agent_that_sees_its_last_action_sees_the_executed_one(tmp_path):
 
     np.testing.assert_allclose(np.asarray(logp(traj.action)), np.asarray(traj.logp), atol=1e-5)
     assert not np.allclose(np.asarray(logp((traj.action + 1) % 4)), np.asarray(traj.logp), atol=1e-3)
+
+
+def test_an_rgbd_agent_stores_the_depth_code_of_what_its_camera_saw(tmp_path):
+    """RGB-D SpikingNav (agent.depth) in the room: its camera renders depth, the rollout
+    stores the depth code of each observation beside the backbone's spikes (recomputed
+    here from the env's own depth), and the epochs' unroll over the stored features
+    reproduces every logged log-prob."""
+    a_cfg = config.resolve("spikingnav", "pointnav", "smoke", depth=True)
+    e_cfg, pool = room_pool(tmp_path)
+    px = a_cfg.backbone.input_size
+    e_cfg = dataclasses.replace(e_cfg, camera=dataclasses.replace(e_cfg.camera, width=px, height=px, depth=True))
+    p_cfg = dataclasses.replace(ppo.resolve("smoke", "pointnav"), num_envs=4, rollout=8)
+    algo = ppo.PPO(e_cfg, a_cfg, p_cfg)
+    _, frozen = agents.split_frozen(agents.init_params(a_cfg, jax.random.PRNGKey(0)))
+    state = jax.jit(algo.init)(jax.random.PRNGKey(0), pool, frozen)
+    _, traj, carry0, _ = jax.jit(algo.rollout)(state, pool, frozen)
+    depth = jax.jit(lambda s: algo.env(pool).step(s, jnp.zeros(4, jnp.int32)).obs["depth"])(state.env_state)
+    assert depth.shape == (4, px, px, 1) and float(depth.min()) > 0
+    code = np.asarray(traj.feats[..., -len(a_cfg.depth_bins) :])  # (L, B, T, 7, 7, bins)
+    first = np.asarray(sse.depth_code(state.env_state.obs["depth"], a_cfg.depth_bins, 7))
+    for t in range(a_cfg.time_steps):
+        np.testing.assert_array_equal(code[0, :, t], first)
+    assert code.any() and not code.all()  # walls near and far in a room 5 cells wide
+    logits, _, _ = algo._unroll(state.params, carry0, traj, state.leak, state.threshold)
+    logp = jnp.take_along_axis(jax.nn.log_softmax(logits), traj.action[..., None], -1)[..., 0]
+    np.testing.assert_allclose(np.asarray(logp), np.asarray(traj.logp), atol=1e-5)
+    with pytest.raises(envs.ConfigError, match="depth"):
+        ppo.PPO(dataclasses.replace(e_cfg, camera=dataclasses.replace(e_cfg.camera, depth=False)), a_cfg, p_cfg)
 
 
 def test_the_replay_ring_holds_the_last_rollouts_and_each_is_replayed(tmp_path):

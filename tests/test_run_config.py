@@ -6,7 +6,7 @@ import dataclasses
 import pytest
 
 from envs.config import ConfigError
-from spikenav_jax import run_config
+from spikenav_jax import config, run_config
 
 
 def test_dotted_overrides_reach_each_part():
@@ -29,6 +29,11 @@ def test_the_camera_is_the_backbones_input():
         run = run_config.resolve("objectnav", model, "smoke")
         size = run.agent.backbone.input_size
         assert (run.env.camera.width, run.env.camera.height, run.env.camera.depth) == (size, size, False)
+    rgbd = run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"agent.depth": True})
+    assert rgbd.env.camera.depth and rgbd.env.camera.width == rgbd.agent.backbone.input_size
+    plain = run_config.resolve("pointnav", "spikingnav", "smoke")
+    assert rgbd.fingerprint() != plain.fingerprint()
+    assert "depth" not in config.identity(plain.agent)  # off: runs kept before it keep their hash
     blind = run_config.resolve("objectnav", "blind", "smoke")
     assert blind.env.camera.width == blind.env.camera.height == run_config.BLIND_CAMERA_PX
     with pytest.raises(ConfigError, match="env.width"):

@@ -106,7 +106,7 @@ def run(args, preset: str) -> dict:
 
         env_s = timing.best_seconds(jax.jit(env_only), (state.env_state, jax.random.PRNGKey(2)))
         frames = jax.random.randint(jax.random.PRNGKey(3), (L, n, size, size, 3), 0, 256).astype(jnp.uint8)
-        backbone = jax.jit(lambda fr: jax.lax.map(lambda x: algo.features(frozen, x), fr))
+        backbone = jax.jit(lambda fr: jax.lax.map(lambda x: algo.features(frozen, {"rgb": x}), fr))
         jax.block_until_ready(backbone(frames))
         backbone_s = timing.best_seconds(backbone, (frames,))
         rollout = jax.jit(algo.rollout)
