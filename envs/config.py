@@ -14,8 +14,10 @@ import json
 import math
 from dataclasses import dataclass, field
 
+from spikenav_jax import presets as _presets
+
 TASKS = ("pointnav", "objectnav")
-PRESETS = ("smoke", "cpu", "paper")
+PRESETS = _presets.NAMES
 # the experts whose actions label imitation, per task (`TaskConfig.expert`)
 EXPERTS = {"pointnav": ("shortest", "optimistic", "bug"), "objectnav": ("shortest", "search")}
 EXPERT_NAMES = sorted({e for names in EXPERTS.values() for e in names})  # every task's, for CLI choices
@@ -209,37 +211,6 @@ class EnvConfig:
         return hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
 
 
-_PRESETS = {
-    "smoke": dict(
-        scene=SceneConfig(
-            size_m=4.0,
-            min_rooms=2,
-            max_rooms=3,
-            min_room_m=1.5,
-            max_objects=12,
-            furniture_per_room=(0, 1),
-            categories_per_scene=(3, 5),
-            distractors=(1, 2),
-        ),
-        camera=CameraConfig(width=28, height=28),  # the smoke backbone's input
-        task=dict(success_view_px=28),
-        pool=PoolConfig(scenes=2, episodes_per_scene=4, min_geodesic_m=0.75, eval_scenes=2, eval_episodes_per_scene=4),
-    ),
-    "cpu": dict(
-        scene=SceneConfig(size_m=6.0, min_rooms=3, max_rooms=4, max_objects=20, categories_per_scene=(5, 8)),
-        camera=CameraConfig(width=56, height=56),
-        task=dict(success_view_px=56, expert_commit_turns=2),
-        pool=PoolConfig(scenes=16, episodes_per_scene=8),
-    ),
-    "paper": dict(
-        scene=SceneConfig(),
-        camera=CameraConfig(width=224, height=224),
-        task=dict(success_view_px=224),
-        pool=PoolConfig(scenes=64, episodes_per_scene=16),
-    ),
-}
-
-
 def _check(cfg: EnvConfig) -> EnvConfig:
     t, s, c, p = cfg.task, cfg.scene, cfg.camera, cfg.pool
     rules = [
@@ -279,8 +250,13 @@ def resolve(task: str = "objectnav", preset: str = "cpu", **overrides) -> EnvCon
         raise ConfigError(f"task must be one of {TASKS}, got {task!r}")
     if preset not in PRESETS:
         raise ConfigError(f"preset must be one of {PRESETS}, got {preset!r}")
-    parts = dict(_PRESETS[preset])
-    parts["task"] = TaskConfig(task=task, **parts["task"])
+    table = _presets.ENV[preset]
+    parts = {
+        "scene": SceneConfig(**table["scene"]),
+        "camera": CameraConfig(**table["camera"]),
+        "task": TaskConfig(task=task, **table["task"]),
+        "pool": PoolConfig(**table["pool"]),
+    }
     names = {f.name: key for key in ("task", "scene", "camera", "pool") for f in dataclasses.fields(type(parts[key]))}
     grouped: dict[str, dict] = {}
     for name, value in overrides.items():

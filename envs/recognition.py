@@ -16,6 +16,7 @@ import numpy as np
 from envs import catalog, render
 from envs import scene as scene_lib
 from envs.config import EnvConfig, split_seed
+from spikenav_jax import presets
 
 NONE = catalog.NUM_CATEGORIES  # the 13th class
 LABELS = catalog.CATEGORIES + ("none",)
@@ -31,11 +32,7 @@ class RecognitionConfig:
     aimed: float = 0.7  # fraction of views aimed at a target instance 0.4-2.5 m away
 
 
-PRESETS = {
-    "smoke": RecognitionConfig(scenes={"train": 2, "val": 1, "test": 1}, views_per_scene=16),
-    "cpu": RecognitionConfig(scenes={"train": 48, "val": 8, "test": 15}, views_per_scene=64),
-    "paper": RecognitionConfig(scenes={"train": 400, "val": 15, "test": 15}, views_per_scene=64),
-}
+PRESETS = {name: RecognitionConfig(**presets.RECOGNITION[name]) for name in presets.NAMES}
 
 
 def label_of(pixels: jax.Array, obj_kind: jax.Array, total: int, min_fraction: float) -> jax.Array:

@@ -43,6 +43,26 @@ def backbone(run: RunConfig, log=print) -> tuple[dict, str | None, float]:
     return frozen, info["path"], info["pretrain_s"]
 
 
+def fit(run: RunConfig, frozen: dict, run_dir: Path, fingerprint: str, resume: bool, log=print, **grid):
+    """`training.run` of `run` over its frozen backbone, the one trainer of the main job
+    and the sweep: checkpoints in run_dir under `fingerprint`, a new training pool every
+    `ppo.pool_chunks` chunks, the params kept every `ppo.checkpoint_every` chunks (single
+    runs); `grid` (leak=, threshold=: (G,) arrays) trains G points in one vmapped program."""
+    c = run.ppo
+    return training.run(
+        ppo.PPO(run.env, run.agent, c),
+        frozen,
+        seed=run.seed,
+        run_dir=run_dir,
+        resume=resume,
+        fingerprint=fingerprint,
+        pool_every=c.pool_chunks,
+        log=log,
+        milestone_every=c.checkpoint_every,
+        **grid,
+    )
+
+
 def train_agent(run: RunConfig, run_dir: Path, resume: bool, log=print) -> Trained:
     """Trains (or resumes, or reloads a finished) `run`; checkpoints in run_dir. With
     no checkpoint in run_dir, a kept run of the same fingerprint (`experiments.keep`)
@@ -63,22 +83,11 @@ def train_agent(run: RunConfig, run_dir: Path, resume: bool, log=print) -> Train
                 agent_cfg, env_cfg, ppo_cfg, params, frozen, results["curve"], {"pretrain_s": 0.0, "train_s": 0.0}, fp
             )
         log(f"{model} on {task}: the kept run {kept_dir} was made by other code or configs; training")
-    algo = ppo.PPO(env_cfg, agent_cfg, ppo_cfg)
     log(
         f"training {model} on {task}: {ppo_cfg.num_updates} updates of {ppo_cfg.num_envs} agents x "
         f"{ppo_cfg.rollout} steps ({ppo_cfg.num_updates * ppo_cfg.steps_per_update:,} env steps)"
     )
-    result = training.run(
-        algo,
-        frozen,
-        seed=seed,
-        run_dir=run_dir,
-        resume=resume,
-        fingerprint=fp,
-        pool_every=pool_every,
-        log=log,
-        milestone_every=ppo_cfg.checkpoint_every,
-    )
+    result = fit(run, frozen, run_dir, fp, resume, log)
     timings = {"pretrain_s": pretrain_s, **result.timings}
     return Trained(agent_cfg, env_cfg, ppo_cfg, jax.device_get(result.state.params), frozen, result.curve, timings, fp)
 

@@ -37,7 +37,7 @@ import optax
 
 import envs
 from experiments import cli, navigation
-from spikenav_jax import config, ppo, run_config, training
+from spikenav_jax import config, ppo, presets, run_config, training
 from spikenav_jax.config import AgentConfig
 from spikenav_jax.sse import Encoder, GoalEncoder
 
@@ -57,11 +57,7 @@ class ProbeConfig:
     evals: int = 3  # agreements measured this many times along the fit (and at its start)
 
 
-PRESETS = {
-    "smoke": ProbeConfig(rounds=2, rollouts=1, held_out_rollouts=1, iters=20, batch=16, evals=1),
-    "cpu": ProbeConfig(),
-    "paper": ProbeConfig(rounds=64, iters=10_000, batch=256),
-}
+PRESETS = {name: ProbeConfig(**presets.PROBE[name]) for name in presets.NAMES}
 
 
 class Student(nn.Module):

@@ -20,9 +20,9 @@ import numpy as np
 from envs import corruptions
 from envs.episodes import eval_set
 from experiments import cli, figures, navigation
-from spikenav_jax import evaluate, robustness, run_config
+from spikenav_jax import evaluate, presets, robustness, run_config
 
-STEPS = {"smoke": 12, "cpu": 100, "paper": 300}  # steps followed per episode
+STEPS = presets.ROBUSTNESS_STEPS  # steps followed per episode
 
 
 def main():

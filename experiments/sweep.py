@@ -27,10 +27,10 @@ import numpy as np
 from envs import corruptions
 from envs.episodes import eval_set
 from experiments import cli, figures, navigation
-from spikenav_jax import evaluate, ppo, run_config, training
+from spikenav_jax import evaluate, ppo, presets, run_config
 from spikenav_jax.run_config import RunConfig
 
-STEPS = {"smoke": None, "cpu": 100_000, "paper": None}  # env steps a point (None: the PPO preset's)
+STEPS = presets.SWEEP_STEPS  # env steps a point (None: the PPO preset's)
 METRICS = ("clean_sr", "corrupted_sr", "retention", "spike_rate")
 TITLES = {
     "clean_sr": "clean SR",
@@ -59,7 +59,7 @@ def train_group(run: RunConfig, points: list[tuple[float, float]], out: Path, lo
     """Trains `run` (SpikingNav) at each of `points` (leak, threshold) in one vmapped
     program (checkpointed in out/groups/); returns (agent config, env config, frozen
     backbone, training Result)."""
-    agent_cfg, env_cfg, ppo_cfg, seed = run.agent, run.env, run.ppo, run.seed
+    agent_cfg, env_cfg, ppo_cfg = run.agent, run.env, run.ppo
     frozen, path, _ = navigation.backbone(run, log)
     fp = run.fingerprint(Path(path).name, points)
     leak, threshold = (np.array([p[i] for p in points], np.float32) for i in (0, 1))
@@ -67,18 +67,7 @@ def train_group(run: RunConfig, points: list[tuple[float, float]], out: Path, lo
         f"training {len(points)} SpikingNavs side by side: {ppo_cfg.num_updates} updates of "
         f"{ppo_cfg.num_envs} agents x {ppo_cfg.rollout} steps each"
     )
-    result = training.run(
-        ppo.PPO(env_cfg, agent_cfg, ppo_cfg),
-        frozen,
-        seed=seed,
-        run_dir=out / "groups" / fp,
-        resume=True,
-        fingerprint=fp,
-        pool_every=ppo_cfg.pool_chunks,
-        log=log,
-        leak=leak,
-        threshold=threshold,
-    )
+    result = navigation.fit(run, frozen, out / "groups" / fp, fp, True, log, leak=leak, threshold=threshold)
     return agent_cfg, env_cfg, frozen, result
 
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 from envs.config import ConfigError
 from envs.config import identity as _identity
+from spikenav_jax import presets
 from spikenav_jax.neurons import DEFAULT_ALPHA, SURROGATES
 
 MODELS = ("spikingnav", "annnav", "sse_only", "spn_only", "lif_gru")
@@ -97,29 +98,6 @@ class AgentConfig:
         return 7 * 7 * self.fusion[-1]
 
 
-_PRESETS = {
-    "smoke": dict(
-        backbone=BackboneConfig(
-            stem="small", stem_width=8, widths=(8, 16), blocks=(1, 1), strides=(1, 2), input_size=28
-        ),
-        time_steps=2,
-        hidden=32,
-        compress=(16, 8),
-        goal_dim=8,
-        fusion=(16, 8),
-    ),
-    "cpu": dict(
-        backbone=BackboneConfig(
-            stem="small", stem_width=16, widths=(16, 32, 64), blocks=(1, 1, 1), strides=(1, 2, 2), input_size=56
-        ),
-        hidden=256,
-        compress=(64, 32),
-        fusion=(64, 32),
-    ),
-    "paper": dict(),
-}
-
-
 def _increasing_positive(xs: tuple[float, ...]) -> bool:
     return len(xs) >= 1 and xs[0] > 0 and all(a < b for a, b in zip(xs, xs[1:]))
 
@@ -168,9 +146,12 @@ def identity(cfg: AgentConfig) -> dict:
 
 
 def resolve(model: str = "spikingnav", task: str = "objectnav", preset: str = "cpu", **overrides) -> AgentConfig:
-    if preset not in _PRESETS:
-        raise AgentConfigError(f"preset must be one of {tuple(_PRESETS)}, got {preset!r}")
-    base = AgentConfig(model=model, task=task, **_PRESETS[preset])
+    if preset not in presets.AGENT:
+        raise AgentConfigError(f"preset must be one of {presets.NAMES}, got {preset!r}")
+    table = dict(presets.AGENT[preset])
+    if "backbone" in table:
+        table["backbone"] = BackboneConfig(**table["backbone"])
+    base = AgentConfig(model=model, task=task, **table)
     names = {f.name for f in dataclasses.fields(AgentConfig)}
     bad = sorted(set(overrides) - names)
     if bad:

@@ -28,7 +28,7 @@ from envs import corruptions
 from envs.config import ConfigError, EnvConfig
 from envs.episodes import Episode, pool_size, take
 from envs.tasks import NavEnv
-from spikenav_jax import agents, episode_loop, stats
+from spikenav_jax import agents, episode_loop, presets, stats
 from spikenav_jax.config import AgentConfig
 
 CONDITIONS = ("clean",) + corruptions.ALL
@@ -44,11 +44,7 @@ class EvalConfig:
     ci: float = 0.95
 
 
-PRESETS = {
-    "smoke": EvalConfig(episodes_per_scene=2, bootstrap=200),
-    "cpu": EvalConfig(episodes_per_scene=14),  # 210: CIs about +-0.07 at SR 0.5, +-0.025 at 0.03
-    "paper": EvalConfig(),
-}
+PRESETS = {name: EvalConfig(**presets.EVAL[name]) for name in presets.NAMES}
 
 
 class Policy(NamedTuple):

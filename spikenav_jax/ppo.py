@@ -46,7 +46,7 @@ from envs import wrappers
 from envs.config import EXPERTS, ConfigError, EnvConfig
 from envs.config import identity as _identity
 from envs.tasks import NavEnv
-from spikenav_jax import agents
+from spikenav_jax import agents, presets
 from spikenav_jax.config import AgentConfig
 
 
@@ -130,34 +130,8 @@ class PPOConfig:
         return max(1, self.total_steps // self.steps_per_update)
 
 
-# The cpu preset departs from AllenAct where a 2-core machine forces it: 32 agents x 64-step
-# rollouts (not 60 x 128) and 4 minibatches, so that 0.5M steps still give ~1,000 gradient
-# steps, and the imitation recipe, since PPO from scratch needs 10^7-10^8 steps: teacher
-# forcing over the first quarter, imitation at 12 epochs an update (at 4, agreement with
-# the expert stalled near 0.55 on cpu PointNav; at 12, 0.75-0.85 after 48 updates), a
-# learning rate of 1e-3 (3e-4 moved it no further in 48 updates), and imitation to the
-# end: on cpu PointNav a PPO phase over the second half (imitation weight decaying)
-# raised the policy's entropy from 0.45 to 0.84 and took the training SR from 0.72 to
-# 0.46-0.69 (docs/results.md). The `paper` preset is AllenAct's PPO exactly. smoke mirrors cpu's
-# recipe but keeps a PPO phase, so that the tests run every part.
-DAGGER_CPU = dict(recipe="dagger", lr=1e-3, forcing_frac=0.25, imitation_frac=1.0, imitation_epochs=12)
-PRESETS = {
-    "smoke": PPOConfig(
-        num_envs=4,
-        rollout=8,
-        epochs=2,
-        minibatches=2,
-        total_steps=4 * 8 * 4,
-        chunk=2,
-        checkpoint_every=1,
-        **{**DAGGER_CPU, "imitation_frac": 0.5, "imitation_epochs": 2},
-    ),
-    "cpu": PPOConfig(
-        num_envs=32, rollout=64, minibatches=4, total_steps=500_000, chunk=8, checkpoint_every=4, **DAGGER_CPU
-    ),
-    "paper": PPOConfig(),
-}
-TOTAL_STEPS = {("paper", "objectnav"): 300_000_000, ("paper", "pointnav"): 75_000_000}
+PRESETS = {name: PPOConfig(**presets.PPO[name]) for name in presets.NAMES}  # cpu's recipe: presets.py says why
+TOTAL_STEPS = presets.PPO_TOTAL_STEPS
 RECIPES = ("ppo", "dagger")
 CORE_STATS = ("spike_rate", "membrane_max")  # what the SPN sows (spn.py), per agent and step
 

@@ -27,7 +27,7 @@ import optax
 
 from envs import recognition
 from envs.config import identity as _identity
-from spikenav_jax import backbones, checkpoints, distributed
+from spikenav_jax import backbones, checkpoints, distributed, presets
 from spikenav_jax.config import AgentConfig
 
 DEFAULT_ROOT = Path("runs") / "backbones"
@@ -48,11 +48,7 @@ class PretrainConfig:
 ADDED_OFF = {"depth_coef": 0.0}
 
 
-PRESETS = {
-    "smoke": PretrainConfig(steps=8, batch=16),
-    "cpu": PretrainConfig(depth_coef=1.0),
-    "paper": PretrainConfig(steps=20000, batch=128),
-}
+PRESETS = {name: PretrainConfig(**presets.PRETRAIN[name]) for name in presets.NAMES}
 
 
 class Classifier(nn.Module):

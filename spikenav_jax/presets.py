@@ -1,0 +1,124 @@
+"""Every preset in one place: what `smoke`, `cpu` and `paper` change from each config's defaults.
+
+`smoke` is for tests (seconds), `cpu` for this project's 2-core machine (a job within an
+hour), `paper` the paper's scale on an accelerator. Each table maps a preset to the
+fields it departs from the config's defaults; a config nested in another (the env's
+scene, camera, task and pool; the agent's backbone) is a dict of its own departures.
+Data only, with no imports, so the world (`envs`) and the agents read the same tables;
+each part's `resolve` builds its frozen dataclass from them:
+
+    world            envs.config.EnvConfig              ENV
+    recognition set  envs.recognition.RecognitionConfig  RECOGNITION
+    agents           spikenav_jax.config.AgentConfig    AGENT
+    training         spikenav_jax.ppo.PPOConfig         PPO, PPO_TOTAL_STEPS
+    evaluation       spikenav_jax.evaluate.EvalConfig   EVAL
+    pretraining      spikenav_jax.pretrain.PretrainConfig  PRETRAIN
+    probe            experiments.probe.ProbeConfig      PROBE
+    studies          steps of the robustness streams, the sweep's budget a point
+"""
+
+NAMES = ("smoke", "cpu", "paper")
+
+ENV = {
+    "smoke": dict(
+        scene=dict(
+            size_m=4.0,
+            min_rooms=2,
+            max_rooms=3,
+            min_room_m=1.5,
+            max_objects=12,
+            furniture_per_room=(0, 1),
+            categories_per_scene=(3, 5),
+            distractors=(1, 2),
+        ),
+        camera=dict(width=28, height=28),  # the smoke backbone's input
+        task=dict(success_view_px=28),
+        pool=dict(scenes=2, episodes_per_scene=4, min_geodesic_m=0.75, eval_scenes=2, eval_episodes_per_scene=4),
+    ),
+    "cpu": dict(
+        scene=dict(size_m=6.0, min_rooms=3, max_rooms=4, max_objects=20, categories_per_scene=(5, 8)),
+        camera=dict(width=56, height=56),
+        task=dict(success_view_px=56, expert_commit_turns=2),
+        pool=dict(scenes=16, episodes_per_scene=8),
+    ),
+    "paper": dict(
+        scene=dict(),
+        camera=dict(width=224, height=224),
+        task=dict(success_view_px=224),
+        pool=dict(scenes=64, episodes_per_scene=16),
+    ),
+}
+
+RECOGNITION = {
+    "smoke": dict(scenes={"train": 2, "val": 1, "test": 1}, views_per_scene=16),
+    "cpu": dict(scenes={"train": 48, "val": 8, "test": 15}, views_per_scene=64),
+    "paper": dict(scenes={"train": 400, "val": 15, "test": 15}, views_per_scene=64),
+}
+
+AGENT = {
+    "smoke": dict(
+        backbone=dict(stem="small", stem_width=8, widths=(8, 16), blocks=(1, 1), strides=(1, 2), input_size=28),
+        time_steps=2,
+        hidden=32,
+        compress=(16, 8),
+        goal_dim=8,
+        fusion=(16, 8),
+    ),
+    "cpu": dict(
+        backbone=dict(
+            stem="small", stem_width=16, widths=(16, 32, 64), blocks=(1, 1, 1), strides=(1, 2, 2), input_size=56
+        ),
+        hidden=256,
+        compress=(64, 32),
+        fusion=(64, 32),
+    ),
+    "paper": dict(),
+}
+
+# The cpu preset departs from AllenAct where a 2-core machine forces it: 32 agents x 64-step
+# rollouts (not 60 x 128) and 4 minibatches, so that 0.5M steps still give ~1,000 gradient
+# steps, and the imitation recipe, since PPO from scratch needs 10^7-10^8 steps: teacher
+# forcing over the first quarter, imitation at 12 epochs an update (at 4, agreement with
+# the expert stalled near 0.55 on cpu PointNav; at 12, 0.75-0.85 after 48 updates), a
+# learning rate of 1e-3 (3e-4 moved it no further in 48 updates), and imitation to the
+# end: on cpu PointNav a PPO phase over the second half (imitation weight decaying)
+# raised the policy's entropy from 0.45 to 0.84 and took the training SR from 0.72 to
+# 0.46-0.69 (docs/results.md). The `paper` preset is AllenAct's PPO exactly. smoke mirrors cpu's
+# recipe but keeps a PPO phase, so that the tests run every part.
+DAGGER_CPU = dict(recipe="dagger", lr=1e-3, forcing_frac=0.25, imitation_frac=1.0, imitation_epochs=12)
+PPO = {
+    "smoke": dict(
+        num_envs=4,
+        rollout=8,
+        epochs=2,
+        minibatches=2,
+        total_steps=4 * 8 * 4,
+        chunk=2,
+        checkpoint_every=1,
+        **{**DAGGER_CPU, "imitation_frac": 0.5, "imitation_epochs": 2},
+    ),
+    "cpu": dict(num_envs=32, rollout=64, minibatches=4, total_steps=500_000, chunk=8, checkpoint_every=4, **DAGGER_CPU),
+    "paper": dict(),
+}
+PPO_TOTAL_STEPS = {("paper", "objectnav"): 300_000_000, ("paper", "pointnav"): 75_000_000}  # AllenAct's
+
+EVAL = {
+    "smoke": dict(episodes_per_scene=2, bootstrap=200),
+    "cpu": dict(episodes_per_scene=14),  # 210: CIs about +-0.07 at SR 0.5, +-0.025 at 0.03
+    "paper": dict(),
+}
+
+PRETRAIN = {
+    "smoke": dict(steps=8, batch=16),
+    "cpu": dict(depth_coef=1.0),
+    "paper": dict(steps=20000, batch=128),
+}
+
+PROBE = {
+    "smoke": dict(rounds=2, rollouts=1, held_out_rollouts=1, iters=20, batch=16, evals=1),
+    "cpu": dict(),
+    "paper": dict(rounds=64, iters=10_000, batch=256),
+}
+
+ROBUSTNESS_STEPS = {"smoke": 12, "cpu": 100, "paper": 300}  # steps followed per episode
+SWEEP_STEPS = {"smoke": None, "cpu": 100_000, "paper": None}  # env steps a point (None: the PPO preset's)
