@@ -18,12 +18,11 @@ printed per model says which).
 from __future__ import annotations
 
 import functools
-import json
 
 import jax
 
 import envs
-from experiments import cli, navigation
+from experiments import cli, job_results, navigation
 from hw import accounting
 from spikenav_jax import agents, complexity, config, evaluate, pretrain
 
@@ -167,8 +166,8 @@ def scale_table(results: dict, preset: str, seed: int) -> tuple[list[str], list[
         nav = []
         for task in ("pointnav", "objectnav"):
             found = navigation.finished(task, model, preset, seed)
-            clean = json.loads((found / "results.json").read_text())["eval"]["clean"] if found else None
-            nav += ["", ""] if clean is None else [clean["sr"], clean["spl"]]
+            clean = job_results.load(found).eval["clean"] if found else None
+            nav += ["", ""] if clean is None else [clean.sr, clean.spl]
         paper = PAPER.get(model, {})
         rows.append(
             [

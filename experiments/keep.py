@@ -22,7 +22,7 @@ from pathlib import Path
 import jax
 from flax import serialization
 
-from experiments import cli
+from experiments import cli, job_results
 from spikenav_jax import checkpoints
 
 ROOT = Path("results")
@@ -42,14 +42,14 @@ def keep(run_dir: Path, root: Path | None = None) -> Path:
         raise cli.UsageError(
             f"{run_dir} is not a finished run (missing {', '.join(missing + ([] if last else ['checkpoints']))})"
         )
-    results = json.loads((run_dir / "results.json").read_text())
+    results = job_results.load(run_dir)
     meta = json.loads((last / "meta.json").read_text())
     state, _ = checkpoints.load(last, None, meta["fingerprint"])
-    dest = path(results["task"], results["model"], results["preset"], results["seed"], root)
+    dest = path(results.task, results.model, results.preset, results.seed, root)
     tmp = dest.with_name(dest.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    for name in FILES + tuple(results.get("figures", ())):
+    for name in FILES + tuple(results.figures):
         shutil.copy2(run_dir / name, tmp / name)
     (tmp / "params.msgpack").write_bytes(serialization.to_bytes(jax.device_get(state["params"])))
     provenance = json.loads((run_dir / "config.json").read_text()).get("provenance", {})

@@ -17,7 +17,7 @@ import numpy as np
 import envs
 from envs import corruptions
 from envs.episodes import eval_set
-from experiments import cli, figures, keep
+from experiments import cli, figures, job_results, keep
 from spikenav_jax import agents, checkpoints, config, distributed, evaluate, ppo, pretrain, run_config, training
 from spikenav_jax.run_config import RunConfig
 
@@ -77,11 +77,9 @@ def train_agent(run: RunConfig, run_dir: Path, resume: bool, log=print) -> Train
         template, _ = agents.split_frozen(agents.init_params(agent_cfg, jax.random.PRNGKey(0)))
         params = keep.weights(kept_dir, fp, template)
         if params is not None:
-            results = json.loads((kept_dir / "results.json").read_text())
+            curve = job_results.load(kept_dir).curve
             log(f"{model} on {task}: the trained weights of the kept run {kept_dir}")
-            return Trained(
-                agent_cfg, env_cfg, ppo_cfg, params, frozen, results["curve"], {"pretrain_s": 0.0, "train_s": 0.0}, fp
-            )
+            return Trained(agent_cfg, env_cfg, ppo_cfg, params, frozen, curve, {"pretrain_s": 0.0, "train_s": 0.0}, fp)
         log(f"{model} on {task}: the kept run {kept_dir} was made by other code or configs; training")
     log(
         f"training {model} on {task}: {ppo_cfg.num_updates} updates of {ppo_cfg.num_envs} agents x "
@@ -172,7 +170,9 @@ def run_path(task: str, model: str, preset: str, seed: int) -> Path:
     return cli.default_out(task, model, preset, f"seed{seed}")
 
 
-def job(run: RunConfig, out: Path, *, resume: bool = False, eval_cfg=None, baselines: bool = True, log=print) -> dict:
+def job(
+    run: RunConfig, out: Path, *, resume: bool = False, eval_cfg=None, baselines: bool = True, log=print
+) -> job_results.JobResults | None:
     """Train (or resume) `run`, evaluate it clean and under the corruptions (beside the
     random and blind agents unless `baselines` is off), write results.json, episodes.json
     (per-episode metrics of every condition, for paired comparisons) and the figures into
@@ -191,7 +191,7 @@ def job(run: RunConfig, out: Path, *, resume: bool = False, eval_cfg=None, basel
     distributed.leave()  # a group trains together; process 0 alone evaluates and writes
     if not distributed.primary():
         log(f"process {jax.process_index()}: training done; process 0 evaluates and writes {out}")
-        return {}
+        return None
     train_steps_s = (
         trained.curve[-1]["steps"] / max(trained.timings["train_s"], 1e-9) if trained.timings["train_s"] > 0 else None
     )
@@ -234,29 +234,30 @@ def job(run: RunConfig, out: Path, *, resume: bool = False, eval_cfg=None, basel
     figures.training_curve(trained.curve, out / "training_curve.png", title)
     figures.robustness(table, found, out / "robustness.png", title)
     cli.write_json(out / "episodes.json", {"episode_id": np.asarray(pool.episode_id), "runs": runs})
-    results = {
-        "task": task,
-        "model": model,
-        "preset": preset,
-        "seed": seed,
-        "split": eval_cfg.split,
-        "greedy": eval_cfg.greedy,
-        "corruptions_version": corruptions.VERSION,
-        "leak": agent_cfg.leak,
-        "threshold": agent_cfg.threshold,
-        "eval": table,
-        "baselines": found,
-        "env_steps": trained.curve[-1]["steps"],
-        "train_steps_per_s": train_steps_s,
-        "timings": timings,
-        "curve": trained.curve,
-        "figures": ["training_curve.png", "robustness.png"],
-    }
+    score = lambda rows: {name: job_results.Score.from_json(row) for name, row in rows.items()}
+    results = job_results.JobResults(
+        task=task,
+        model=model,
+        preset=preset,
+        seed=seed,
+        split=eval_cfg.split,
+        greedy=eval_cfg.greedy,
+        corruptions_version=corruptions.VERSION,
+        leak=agent_cfg.leak,
+        threshold=agent_cfg.threshold,
+        eval=score(table),
+        baselines=score(found),
+        env_steps=trained.curve[-1]["steps"],
+        train_steps_per_s=train_steps_s,
+        timings=timings,
+        curve=trained.curve,
+        figures=["training_curve.png", "robustness.png"],
+    )
     cli.finish(
         None,
         out,
         {"agent": trained.agent_cfg, "env": trained.env_cfg.to_dict(), "ppo": trained.ppo_cfg, "eval": eval_cfg},
-        results,
+        results.to_json(),
         log=log,
         started=started,
     )
@@ -272,7 +273,7 @@ def finished(task: str, model: str, preset: str, seed: int) -> Path | None:
     return keep.find(task, model, preset, seed)
 
 
-def obtain(task: str, model: str, preset: str, seed: int, log=print) -> tuple[dict, dict]:
+def obtain(task: str, model: str, preset: str, seed: int, log=print) -> tuple[job_results.JobResults, dict]:
     """(results, per-episode runs) of the main job's run of `model`, from runs/ when it is
     there (a finished job), else trained and evaluated now (without the baselines) at the
     evaluation preset's settings. A run evaluated otherwise (test split, greedy) is refused:
@@ -283,16 +284,16 @@ def obtain(task: str, model: str, preset: str, seed: int, log=print) -> tuple[di
     want = evaluate.PRESETS[preset]
     found = finished(task, model, preset, seed)
     if found is not None:
-        results = json.loads((found / "results.json").read_text())
-        if (results["split"], results["greedy"]) != (want.split, want.greedy):
+        results = job_results.load(found)
+        if (results.split, results.greedy) != (want.split, want.greedy):
             raise cli.UsageError(
-                f"{out} was evaluated on split {results['split']!r} with greedy="
-                f"{results['greedy']}; the studies need {want.split!r}, greedy={want.greedy}"
+                f"{out} was evaluated on split {results.split!r} with greedy="
+                f"{results.greedy}; the studies need {want.split!r}, greedy={want.greedy}"
             )
         env_cfg = run_config.resolve(task, model, preset, seed).env
         ids = np.asarray(evaluate.subset(eval_set(env_cfg, want.split), want.episodes_per_scene).episode_id)
         saved = np.asarray(json.loads((found / "episodes.json").read_text())["episode_id"])
-        version = results.get("corruptions_version", 1)  # runs from before the version was stored: 1
+        version = results.corruptions_version
         same_episodes = np.array_equal(saved, ids)
         if not same_episodes or version != corruptions.VERSION:
             why = (
@@ -302,7 +303,7 @@ def obtain(task: str, model: str, preset: str, seed: int, log=print) -> tuple[di
             )
             log(f"{model} on {task}: {found} was evaluated {why}; evaluating it again")
             run = run_config.resolve(task, model, preset, seed)
-            results = job(run, out, resume=True, baselines=bool(results.get("baselines")), log=log)
+            results = job(run, out, resume=True, baselines=bool(results.baselines), log=log)
             found = out
         else:
             log(f"{model} on {task}: found {found}")
@@ -358,4 +359,4 @@ def _main(task: str, args) -> None:
         raise cli.UsageError(f"--out {out} already holds a run; pass --resume to continue it, or choose another --out")
     results = job(run, out, resume=args.resume, eval_cfg=eval_cfg, baselines=not args.no_baselines)
     if args.json and results:
-        print(json.dumps(cli.to_jsonable(results), separators=(",", ":")))
+        print(json.dumps(cli.to_jsonable(results.to_json()), separators=(",", ":")))

@@ -100,7 +100,7 @@ def main():
         success = {c: saved["runs"][c]["success"] for c in evaluate.CONDITIONS}
         rows[backbone] = {
             "model": model,
-            "run_steps": results["env_steps"],
+            "run_steps": results.env_steps,
             "recognition": performance(hits, eval_cfg.bootstrap, eval_cfg.ci),
             "navigation": performance(success, eval_cfg.bootstrap, eval_cfg.ci),
         }

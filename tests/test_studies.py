@@ -421,6 +421,52 @@ def test_study_bad_input_exits_2_with_one_line(module, args, words, tmp_path, mo
     assert not (tmp_path / "x").exists() and not (tmp_path / "runs").exists()
 
 
+def finished_record(**fields):
+    """A main job's results record with made-up numbers (`experiments.job_results`)."""
+    from experiments import job_results
+
+    score = job_results.Score(episodes=8, sr=0.25, sr_ci=(0.07, 0.59), spl=0.2, spl_ci=(0.0, 0.45))
+    base = dict(
+        task="objectnav",
+        model="spikingnav",
+        preset="smoke",
+        seed=0,
+        split="val",
+        greedy=False,
+        corruptions_version=2,
+        leak=0.5,
+        threshold=1.0,
+        eval={"clean": score},
+        baselines={"blind": score},
+        env_steps=128,
+        train_steps_per_s=None,
+        timings={"train_s": 1.0},
+        curve=[{"update": 1, "steps": 128}],
+        figures=[],
+    )
+    return job_results.JobResults(**{**base, **fields})
+
+
+def test_results_records_round_trip_and_read_older_files_and_refuse_newer():
+    from experiments import job_results
+
+    rec = finished_record()
+    assert job_results.JobResults.from_json(json.loads(json.dumps(rec.to_json()))) == rec
+    assert rec.to_json()["schema"] == job_results.SCHEMA
+    old = rec.to_json()
+    del old["schema"], old["corruptions_version"]  # as written before either was stored
+    read = job_results.JobResults.from_json(old)
+    assert read.schema == 1 and read.corruptions_version == 1 and read.eval == rec.eval
+    with pytest.raises(job_results.SchemaError, match="newer"):
+        job_results.JobResults.from_json({**rec.to_json(), "schema": job_results.SCHEMA + 1})
+    partial = rec.to_json()
+    del partial["curve"]
+    with pytest.raises(job_results.SchemaError, match="curve"):
+        job_results.JobResults.from_json(partial)
+    for kept in sorted((ROOT / "results").glob("*/*/*/results.json")):  # every kept run reads
+        assert job_results.load(kept.parent).eval["clean"].episodes > 0
+
+
 def test_studies_evaluate_again_a_run_made_on_other_episodes(tmp_path, monkeypatch):
     # a finished run evaluated on an older preset's episodes, or under an older version
     # of the corruptions, is evaluated again (the studies pair runs episode by episode,
@@ -452,10 +498,12 @@ def test_studies_evaluate_again_a_run_made_on_other_episodes(tmp_path, monkeypat
         (ids, None, True),
         (ids, current, False),
     ):
-        stamp = {} if version is None else {"corruptions_version": version}  # None: before versions
-        (out / "results.json").write_text(
-            json.dumps({"split": want.split, "greedy": want.greedy, "baselines": {"blind": {}}, **stamp})
-        )
+        record = finished_record(split=want.split, greedy=want.greedy).to_json()
+        if version is None:  # a file from before the corruptions were versioned (and the schema stored)
+            del record["corruptions_version"], record["schema"]
+        else:
+            record["corruptions_version"] = version
+        (out / "results.json").write_text(json.dumps(record))
         (out / "episodes.json").write_text(json.dumps({"episode_id": saved.tolist(), "runs": {}}))
         calls.clear()
         _, runs = navigation.obtain("objectnav", "spikingnav", "smoke", 0, log=lambda *_: None)
