@@ -32,13 +32,14 @@ class Trained:
     curve: list
     timings: dict
     fingerprint: str
+    backbone: str | None  # the frozen backbone checkpoint's name (None: the blind agent)
 
 
 def backbone(run: RunConfig, log=print) -> tuple[dict, str | None, float]:
     """The run's frozen backbone (`pretrain.obtain`: found, or pretrained now): (frozen
     variables, {} for the blind agent; the checkpoint's path, None for the blind agent;
     seconds spent pretraining)."""
-    variables, info = pretrain.obtain(run.agent, run.preset, seed=0, log=log)
+    variables, info = pretrain.obtain(run.agent, run.preset, seed=0, log=log, pre=run.pretrain)
     frozen = agents.frozen_from_pretrained(variables) if variables is not None else {}
     return frozen, info["path"], info["pretrain_s"]
 
@@ -49,9 +50,9 @@ def fingerprint(run: RunConfig, backbone_path: str | None) -> str:
     return run.fingerprint(backbone_path and Path(backbone_path).name, run.ppo.pool_chunks)
 
 
-def fit(run: RunConfig, frozen: dict, run_dir: Path, fingerprint: str, resume: bool, log=print, **grid):
+def fit(run: RunConfig, frozen: dict, run_dir: Path, fp: str, resume: bool, log=print, **grid):
     """`training.run` of `run` over its frozen backbone, the one trainer of the main job
-    and the sweep: checkpoints in run_dir under `fingerprint`, a new training pool every
+    and the sweep: checkpoints in run_dir under the fingerprint `fp`, a new training pool every
     `ppo.pool_chunks` chunks, the params kept every `ppo.checkpoint_every` chunks (single
     runs); `grid` (leak=, threshold=: (G,) arrays) trains G points in one vmapped program."""
     c = run.ppo
@@ -61,7 +62,7 @@ def fit(run: RunConfig, frozen: dict, run_dir: Path, fingerprint: str, resume: b
         seed=run.seed,
         run_dir=run_dir,
         resume=resume,
-        fingerprint=fingerprint,
+        fingerprint=fp,
         pool_every=c.pool_chunks,
         log=log,
         milestone_every=c.checkpoint_every,
@@ -77,6 +78,7 @@ def train_agent(run: RunConfig, run_dir: Path, resume: bool, log=print) -> Train
     agent_cfg, env_cfg, ppo_cfg = run.agent, run.env, run.ppo
     frozen, path, pretrain_s = backbone(run, log)
     fp = fingerprint(run, path)
+    name = path and Path(path).name
     kept_dir = keep.find(task, model, preset, seed)
     if resume and kept_dir is not None and checkpoints.latest(run_dir) is None:
         template, _ = agents.split_frozen(agents.init_params(agent_cfg, jax.random.PRNGKey(0)))
@@ -84,7 +86,8 @@ def train_agent(run: RunConfig, run_dir: Path, resume: bool, log=print) -> Train
         if params is not None:
             curve = job_results.load(kept_dir).curve
             log(f"{model} on {task}: the trained weights of the kept run {kept_dir}")
-            return Trained(agent_cfg, env_cfg, ppo_cfg, params, frozen, curve, {"pretrain_s": 0.0, "train_s": 0.0}, fp)
+            timings = {"pretrain_s": 0.0, "train_s": 0.0}
+            return Trained(agent_cfg, env_cfg, ppo_cfg, params, frozen, curve, timings, fp, name)
         log(f"{model} on {task}: the kept run {kept_dir} was made by other code or configs; training")
     log(
         f"training {model} on {task}: {ppo_cfg.num_updates} updates of {ppo_cfg.num_envs} agents x "
@@ -92,7 +95,8 @@ def train_agent(run: RunConfig, run_dir: Path, resume: bool, log=print) -> Train
     )
     result = fit(run, frozen, run_dir, fp, resume, log)
     timings = {"pretrain_s": pretrain_s, **result.timings}
-    return Trained(agent_cfg, env_cfg, ppo_cfg, jax.device_get(result.state.params), frozen, result.curve, timings, fp)
+    params = jax.device_get(result.state.params)
+    return Trained(agent_cfg, env_cfg, ppo_cfg, params, frozen, result.curve, timings, fp, name)
 
 
 def blind_run_dir(run: RunConfig) -> Path:
@@ -159,6 +163,14 @@ def add_arguments(p) -> None:
         default=[],
         metavar="NAME=VALUE",
         help="any task option (a field of envs.config.TaskConfig), e.g. expert_end=sighted; repeatable",
+    )
+    p.add_argument(
+        "--pretrain",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="the frozen backbone's pretraining (a field of spikenav_jax.pretrain.PretrainConfig), e.g. "
+        "steps=3000; a backbone not yet pretrained so is pretrained first; repeatable",
     )
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
     p.add_argument("--leak", type=float, default=None, help="the SPN's leak, in (0, 1)")
@@ -268,7 +280,14 @@ def job(
     cli.finish(
         None,
         out,
-        {"agent": trained.agent_cfg, "env": trained.env_cfg.to_dict(), "ppo": trained.ppo_cfg, "eval": eval_cfg},
+        {
+            "agent": trained.agent_cfg,
+            "env": trained.env_cfg.to_dict(),
+            "ppo": trained.ppo_cfg,
+            "pretrain": run.pretrain if trained.backbone else None,
+            "backbone": trained.backbone,
+            "eval": eval_cfg,
+        },
         results.to_json(),
         log=log,
         started=started,
@@ -364,6 +383,7 @@ def _main(task: str, args) -> None:
         },
     }
     env_over = cli.field_overrides(args.env, envs.config.TaskConfig, "--env")
+    pretrain_over = cli.field_overrides(args.pretrain, pretrain.PretrainConfig, "--pretrain")
     if "task" in env_over:
         raise cli.UsageError("--env task: the task is the command's (python -m experiments.pointnav / objectnav)")
     if "expert" in env_over:
@@ -372,6 +392,7 @@ def _main(task: str, args) -> None:
         **{f"env.{k}": v for k, v in env_over.items()},
         **{f"agent.{k}": v for k, v in agent_over.items()},
         **{f"ppo.{k}": v for k, v in over.items()},
+        **{f"pretrain.{k}": v for k, v in pretrain_over.items()},
     }
     run = run_config.resolve(task, args.model, preset, args.seed, dotted)  # bad values exit 2 before any work
     eval_cfg = dataclasses.replace(evaluate.PRESETS[preset], split=args.split, greedy=args.greedy)

@@ -21,14 +21,23 @@ def main():
     p = cli.parser("pretrain", __doc__.splitlines()[0])
     p.add_argument("--backbone", choices=("ann", "snn"), required=True)
     p.add_argument("--steps", type=int, default=None, help="training steps (default: the preset's)")
+    p.add_argument(
+        "--pretrain",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="any pretraining option (a field of spikenav_jax.pretrain.PretrainConfig), e.g. lr=3e-4; repeatable",
+    )
     p.add_argument("--force", action="store_true", help="retrain even if a checkpoint exists")
     args = p.parse_args()
     preset = cli.resolve_preset(args)
     if args.steps is not None and args.steps < 1:
         raise cli.UsageError("--steps must be >= 1")
+    over = cli.field_overrides(args.pretrain, pretrain.PretrainConfig, "--pretrain")
+    pre = pretrain.resolve(preset, **over, **({} if args.steps is None else {"steps": args.steps}))
     spiking = args.backbone == "snn"
     cfg = config.resolve("spikingnav" if spiking else "annnav", "objectnav", preset)
-    key, env_cfg, pre, rec = pretrain.setup(cfg, spiking, preset, args.steps)
+    key, env_cfg, pre, rec = pretrain.setup(cfg, spiking, preset, pre)
     found = None if args.force or args.out else pretrain.find(key, spiking)
     path = args.out or found or pretrain.checkpoint_dir(key, spiking)
     timings = {}

@@ -51,6 +51,28 @@ ADDED_OFF = {"depth_coef": 0.0}
 PRESETS = {name: PretrainConfig(**presets.PRETRAIN[name]) for name in presets.NAMES}
 
 
+def resolve(preset: str, **overrides) -> PretrainConfig:
+    """The pretraining of `preset` with `overrides` (PretrainConfig fields), validated:
+    one-line `ConfigError`s naming the field."""
+    from envs.config import ConfigError
+
+    if preset not in PRESETS:
+        raise ConfigError(f"preset must be one of {sorted(PRESETS)}, got {preset!r}")
+    names = {f.name for f in dataclasses.fields(PretrainConfig)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise ConfigError(f"pretrain.{unknown[0]}: not a pretraining field (one of {sorted(names)})")
+    pre = dataclasses.replace(PRESETS[preset], **overrides)
+    for name, low, strict in (("steps", 1, False), ("batch", 1, False), ("lr", 0, True)):
+        value = getattr(pre, name)
+        if value < low or (strict and value == low):
+            raise ConfigError(f"pretrain.{name} must be {'>' if strict else '>='} {low}, got {value}")
+    for name in ("weight_decay", "depth_coef"):
+        if getattr(pre, name) < 0:
+            raise ConfigError(f"pretrain.{name} must be >= 0, got {getattr(pre, name)}")
+    return pre
+
+
 class Classifier(nn.Module):
     """rgb (B, H, W, 3) uint8 -> (logits (B, 13), depth (B, 7, 7) log(1 + metres) or None
     without the depth head)."""
@@ -218,28 +240,31 @@ def load(path: Path, cfg: AgentConfig, spiking: bool) -> tuple[dict, dict]:
     return variables, meta
 
 
-def setup(cfg: AgentConfig, spiking: bool, preset: str, steps: int | None = None):
+def setup(cfg: AgentConfig, spiking: bool, preset: str, pre: PretrainConfig | None = None):
     """(checkpoint key, recognition env config, PretrainConfig, recognition config) of the
-    backbone that `cfg` at `preset` uses (recognition is always on ObjectNav's world)."""
+    backbone that `cfg` at `preset` uses, pretrained as `pre` (default: the preset's);
+    recognition is always on ObjectNav's world."""
     import envs
 
     size = cfg.backbone.input_size
     env_cfg = envs.resolve("objectnav", preset, width=size, height=size)
-    pre = PRESETS[preset] if steps is None else dataclasses.replace(PRESETS[preset], steps=steps)
+    pre = PRESETS[preset] if pre is None else pre
     key = checkpoint_key(cfg, spiking, env_cfg.world_hash() + f"/{size}", preset, pre)
     return key, env_cfg, pre, recognition.PRESETS[preset]
 
 
-def obtain(cfg: AgentConfig, preset: str, seed: int = 0, log=print) -> tuple[dict | None, dict]:
-    """The frozen backbone of `cfg` (pretrained classifier variables): a finished
-    checkpoint if one exists (runs/backbones or shipped), else pretrained now and saved.
-    Returns (variables or None for the blind baseline, info {"path", "pretrain_s"})."""
+def obtain(
+    cfg: AgentConfig, preset: str, seed: int = 0, log=print, pre: PretrainConfig | None = None
+) -> tuple[dict | None, dict]:
+    """The frozen backbone of `cfg`, pretrained as `pre` (default: the preset's): a
+    finished checkpoint if one exists (runs/backbones or shipped), else pretrained now and
+    saved. Returns (variables or None for the blind baseline, info {"path", "pretrain_s"})."""
     if cfg.encoder == "none":
         return None, {"path": None, "pretrain_s": 0.0}
     import time
 
     spiking = cfg.encoder == "sse"
-    key, env_cfg, pre, rec = setup(cfg, spiking, preset)
+    key, env_cfg, pre, rec = setup(cfg, spiking, preset, pre)
     found = find(key, spiking)
     if found is not None:
         variables, _ = load(found, cfg, spiking)

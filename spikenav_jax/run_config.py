@@ -1,15 +1,18 @@
-"""One run's configuration: the world, the agent and the training, resolved together.
+"""One run's configuration: the world, the agent, the training and the backbone's
+pretraining, resolved together.
 
     run = run_config.resolve("pointnav", "spikingnav", "cpu", seed=0,
-                             overrides={"ppo.lr": 1e-3, "agent.leak": 0.9, "env.expert_commit_turns": 0})
+                             overrides={"ppo.lr": 1e-3, "agent.leak": 0.9, "env.expert_commit_turns": 0,
+                                        "pretrain.steps": 3000})
 
 Each part keeps its presets beside the code it configures (`envs.config`,
-`spikenav_jax.config`, `spikenav_jax.ppo`); this module resolves the three for one run,
+`spikenav_jax.config`, `spikenav_jax.ppo`, `spikenav_jax.pretrain`); this module resolves them for one run,
 applies dotted overrides (`PART.FIELD`, the env's fields named flat as `envs.resolve`
 takes them) and sets, once, what one part decides for another: the camera is the agent's
 backbone input (8 x 8 for the blind agent, which never looks), RGB only. Each part is
 validated by its own `resolve` (one-line `ConfigError`s naming the field).
-`RunConfig.fingerprint` names a run's checkpoints and its kept weights.
+`RunConfig.fingerprint` names a run's checkpoints and its kept weights; the pretraining
+enters it through the backbone checkpoint's name, which hashes it.
 """
 
 from __future__ import annotations
@@ -20,11 +23,12 @@ from typing import Any
 
 import envs
 from envs.config import ConfigError, EnvConfig
-from spikenav_jax import checkpoints, config, ppo
+from spikenav_jax import checkpoints, config, ppo, pretrain
 from spikenav_jax.config import AgentConfig
 from spikenav_jax.ppo import PPOConfig
+from spikenav_jax.pretrain import PretrainConfig
 
-PARTS = ("env", "agent", "ppo")
+PARTS = ("env", "agent", "ppo", "pretrain")
 # the env fields this module sets from the agent: not overridable
 _DERIVED = ("width", "height", "depth")
 BLIND_CAMERA_PX = 8  # the smallest camera the world allows: the blind agent never looks
@@ -39,11 +43,13 @@ class RunConfig:
     env: EnvConfig
     agent: AgentConfig
     ppo: PPOConfig
+    pretrain: PretrainConfig  # the frozen backbone's (unused by the blind agent)
 
     def fingerprint(self, *extra) -> str:
-        """The run's identity (`checkpoints.fingerprint`): the three parts, each without the
-        fields added after runs were kept while they are off, the seed, and `extra` (what
-        else the caller's run depends on, such as the backbone checkpoint's name)."""
+        """The run's identity (`checkpoints.fingerprint`): the env, agent and PPO parts, each
+        without the fields added after runs were kept while they are off, the seed, and
+        `extra` (what else the caller's run depends on: the backbone checkpoint's name,
+        which stands for the pretraining)."""
         return checkpoints.fingerprint(
             config.identity(self.agent), self.env.to_dict(), ppo.identity(self.ppo), self.seed, *extra
         )
@@ -85,4 +91,13 @@ def resolve(
     parts = split_overrides(overrides or {})
     agent = config.resolve(model, task, preset, **parts["agent"])
     env = _with_camera(envs.resolve(task, preset, **parts["env"]), agent)
-    return RunConfig(task, model, preset, seed, env, agent, ppo.resolve(preset, task, **parts["ppo"]))
+    return RunConfig(
+        task,
+        model,
+        preset,
+        seed,
+        env,
+        agent,
+        ppo.resolve(preset, task, **parts["ppo"]),
+        pretrain.resolve(preset, **parts["pretrain"]),
+    )

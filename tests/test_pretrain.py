@@ -1,6 +1,5 @@
 """The recognition data set and backbone pretraining with its orbax checkpoints."""
 
-import dataclasses
 import shutil
 from pathlib import Path
 
@@ -111,16 +110,17 @@ def test_checkpoint_key_changes_with_what_determines_it():
     )
 
 
-@pytest.mark.parametrize("steps", [None, 3000])
+@pytest.mark.parametrize("steps", [600, 3000])
 @pytest.mark.parametrize("backbone", ["ann", "snn"])
 def test_shipped_cpu_checkpoint_reproduces_its_accuracy(backbone, steps):
     """The committed `cpu` checkpoints (made by `python -m experiments.pretrain
-    --backbone {ann,snn} --preset cpu`, and with `--steps 3000` the candidates for the
-    next default) load, and give their recorded test accuracy."""
+    --backbone {ann,snn} --preset cpu --steps N`, N the default 3,000 or the earlier
+    default 600 that the kept variants' runs read) load, and give their recorded test
+    accuracy."""
     spiking = backbone == "snn"
     cfg = config.resolve("spikingnav" if spiking else "annnav", "objectnav", "cpu")
     env_cfg = envs.resolve("objectnav", "cpu", width=56, height=56)
-    pre = pretrain.PRESETS["cpu"] if steps is None else dataclasses.replace(pretrain.PRESETS["cpu"], steps=steps)
+    pre = pretrain.resolve("cpu", steps=steps)
     key = pretrain.checkpoint_key(cfg, spiking, env_cfg.world_hash() + "/56", "cpu", pre)
     path = pretrain.checkpoint_dir(key, spiking, pretrain.SHIPPED_ROOT)
     assert (path / "meta.json").exists(), f"shipped checkpoint {path.name} is missing"

@@ -6,7 +6,7 @@ import dataclasses
 import pytest
 
 from envs.config import ConfigError
-from spikenav_jax import config, run_config
+from spikenav_jax import config, pretrain, run_config
 
 
 def test_dotted_overrides_reach_each_part():
@@ -20,6 +20,9 @@ def test_dotted_overrides_reach_each_part():
     assert (run.task, run.model, run.preset, run.seed) == ("pointnav", "spikingnav", "smoke", 3)
     assert run.ppo.lr == 2e-3 and run.agent.leak == 0.8
     assert run.env.task.expert_commit_turns == 1 and run.env.pool.scenes == 3
+    assert run.pretrain == pretrain.PRESETS["smoke"]
+    longer = run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"pretrain.steps": 99})
+    assert longer.pretrain == dataclasses.replace(pretrain.PRESETS["smoke"], steps=99)
     plain = run_config.resolve("pointnav", "spikingnav", "smoke")
     assert plain.ppo.lr != 2e-3 and plain.agent.leak != 0.8
 
@@ -59,6 +62,21 @@ def test_bad_values_fail_in_their_part():
         run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"ppo.lr": -1.0})
     with pytest.raises(ConfigError, match="expert"):
         run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"ppo.expert": "search"})
+    with pytest.raises(ConfigError, match="pretrain.weight_decay must be >= 0"):
+        run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"pretrain.weight_decay": -1e-4})
+    with pytest.raises(ConfigError, match="pretrain.epochs: not a pretraining field"):
+        run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"pretrain.epochs": 2})
+
+
+def test_the_pretraining_names_the_backbone_and_so_the_run():
+    """The fingerprint leaves the pretraining out (kept runs keep their names) because the
+    backbone checkpoint's name, which the caller adds, hashes it."""
+    base = run_config.resolve("objectnav", "spikingnav", "smoke")
+    longer = run_config.resolve("objectnav", "spikingnav", "smoke", overrides={"pretrain.steps": 99})
+    assert base.fingerprint() == longer.fingerprint()
+    key = lambda run: pretrain.setup(run.agent, True, run.preset, run.pretrain)[0]
+    assert key(base) != key(longer)
+    assert key(base) == pretrain.setup(base.agent, True, "smoke")[0]  # the preset's, as studies find it
 
 
 def test_the_fingerprint_names_every_part():

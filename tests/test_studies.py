@@ -59,7 +59,10 @@ def retention(work, main_job):
 
 
 def test_main_job_trains_evaluates_and_writes_results(work, main_job):
+    import dataclasses
+
     from envs import corruptions
+    from spikenav_jax import config, pretrain
 
     out, results = main_job
     assert json.loads((out / "results.json").read_text()) == results
@@ -70,7 +73,11 @@ def test_main_job_trains_evaluates_and_writes_results(work, main_job):
         assert 0 <= lo <= row["sr"] <= hi <= 1 and row["episodes"] == results["eval"]["clean"]["episodes"]
     assert len(results["curve"]) == 4 and results["curve"][-1]["steps"] == results["env_steps"]
     assert (out / "training_curve.png").stat().st_size > 1000 and (out / "robustness.png").exists()
-    assert (out / "checkpoints").exists() and "ppo" in json.loads((out / "config.json").read_text())["config"]
+    assert (out / "checkpoints").exists()
+    recorded = json.loads((out / "config.json").read_text())["config"]
+    assert "ppo" in recorded and recorded["pretrain"] == dataclasses.asdict(pretrain.PRESETS["smoke"])
+    cfg = config.resolve("spikingnav", "objectnav", "smoke")
+    assert recorded["backbone"] == pretrain.find(pretrain.setup(cfg, True, "smoke")[0], True).name
     saved = json.loads((out / "episodes.json").read_text())  # per-episode metrics, for paired studies
     assert set(saved["runs"]) == {"clean", *corruptions.ALL}
     n = len(saved["episode_id"])
@@ -183,6 +190,18 @@ def test_the_report_is_the_kept_runs_formatted(work, main_job, tmp_path):
     assert subprocess.run(cmd + ["--check"], capture_output=True, cwd=work, env=env).returncode == 0
     doc.write_text(text.replace("| clean |", "| clean (edited) |"))
     assert subprocess.run(cmd + ["--check"], capture_output=True, cwd=work, env=env).returncode == 1
+
+
+def test_config_changes_read_a_missing_field_as_off_or_not_recorded():
+    from experiments import report
+
+    old = {"config": {"agent": {"leak": 0.5}, "ppo": {"lr": 1e-3}}}  # kept before prev_action and pretrain
+    new = {"config": {"agent": {"leak": 0.5, "prev_action": False}, "ppo": {"lr": 1e-3}, "pretrain": {"steps": 3000}}}
+    assert report.config_changes(new, old) == ["pretrain.steps = 3000"]
+    assert report.config_changes(old, new) == [f"pretrain.steps = {report.NOT_RECORDED}"]
+    new["config"]["agent"]["prev_action"] = True
+    assert report.config_changes(new, old) == ["agent.prev_action = true", "pretrain.steps = 3000"]
+    assert report.config_changes(old, old) == []
 
 
 def test_the_report_sets_a_kept_variant_against_its_default_run(work, main_job, tmp_path):
