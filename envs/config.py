@@ -246,10 +246,15 @@ def _check(cfg: EnvConfig) -> EnvConfig:
             f"an integer in [0, {round(360 / t.turn_deg) // 2}) (turns)",
         ),
     ]
+    require(rules)
+    return cfg
+
+
+def require(rules: list[tuple[bool, str, str]]) -> None:
+    """Raises `ConfigError("NAME must be ALLOWED")` for the first (ok, NAME, ALLOWED) not ok."""
     for ok, name, allowed in rules:
         if not ok:
             raise ConfigError(f"{name} must be {allowed}")
-    return cfg
 
 
 def resolve(task: str = "objectnav", preset: str = "cpu", **overrides) -> EnvConfig:

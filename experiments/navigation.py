@@ -195,16 +195,16 @@ def run_path(task: str, model: str, preset: str, seed: int) -> Path:
 
 
 def job(
-    run: RunConfig, out: Path, *, resume: bool = False, eval_cfg=None, baselines: bool = True, log=print
+    run: RunConfig, out: Path, *, resume: bool = False, baselines: bool = True, log=print
 ) -> job_results.JobResults | None:
-    """Train (or resume) `run`, evaluate it clean and under the corruptions (beside the
-    random and blind agents unless `baselines` is off), write results.json, episodes.json
-    (per-episode metrics of every condition, for paired comparisons) and the figures into
-    `out`. Returns the results."""
+    """Train (or resume) `run`, evaluate it as `run.eval` says, clean and under the
+    corruptions (beside the random and blind agents unless `baselines` is off), write
+    results.json, episodes.json (per-episode metrics of every condition, for paired
+    comparisons) and the figures into `out`. Returns the results."""
     t_start = time.perf_counter()
     started = cli.provenance()
     task, model, preset, seed, agent_cfg = run.task, run.model, run.preset, run.seed, run.agent
-    eval_cfg = eval_cfg or evaluate.PRESETS[preset]
+    eval_cfg = run.eval
     try:
         trained = train_agent(run, out, resume, log=log)
     except training.TrainingDiverged as err:
@@ -312,7 +312,8 @@ def obtain(task: str, model: str, preset: str, seed: int, log=print) -> tuple[jo
     (an older preset's count), or under an older version of the corruptions, is evaluated
     again (from its checkpoint), on the preset's episodes with the current corruptions."""
     out = run_path(task, model, preset, seed)
-    want = evaluate.PRESETS[preset]
+    run = run_config.resolve(task, model, preset, seed)
+    want = run.eval
     found = finished(task, model, preset, seed)
     if found is not None:
         results = job_results.load(found)
@@ -321,7 +322,7 @@ def obtain(task: str, model: str, preset: str, seed: int, log=print) -> tuple[jo
                 f"{out} was evaluated on split {results.split!r} with greedy="
                 f"{results.greedy}; the studies need {want.split!r}, greedy={want.greedy}"
             )
-        env_cfg = run_config.resolve(task, model, preset, seed).env
+        env_cfg = run.env
         ids = np.asarray(evaluate.subset(eval_set(env_cfg, want.split), want.episodes_per_scene).episode_id)
         saved = np.asarray(json.loads((found / "episodes.json").read_text())["episode_id"])
         version = results.corruptions_version
@@ -333,14 +334,13 @@ def obtain(task: str, model: str, preset: str, seed: int, log=print) -> tuple[jo
                 else f"on {len(saved)} episodes, the preset's are {len(ids)}"
             )
             log(f"{model} on {task}: {found} was evaluated {why}; evaluating it again")
-            run = run_config.resolve(task, model, preset, seed)
             results = job(run, out, resume=True, baselines=bool(results.baselines), log=log)
             found = out
         else:
             log(f"{model} on {task}: found {found}")
     else:
         log(f"{model} on {task}: no finished run in {out}; running it")
-        results = job(run_config.resolve(task, model, preset, seed), out, resume=True, baselines=False, log=log)
+        results = job(run, out, resume=True, baselines=False, log=log)
         found = out
     saved = json.loads((found / "episodes.json").read_text())
     runs = {c: {k: np.asarray(v) for k, v in m.items()} for c, m in saved["runs"].items()}
@@ -393,12 +393,13 @@ def _main(task: str, args) -> None:
         **{f"agent.{k}": v for k, v in agent_over.items()},
         **{f"ppo.{k}": v for k, v in over.items()},
         **{f"pretrain.{k}": v for k, v in pretrain_over.items()},
+        "eval.split": args.split,
+        "eval.greedy": args.greedy,
     }
     run = run_config.resolve(task, args.model, preset, args.seed, dotted)  # bad values exit 2 before any work
-    eval_cfg = dataclasses.replace(evaluate.PRESETS[preset], split=args.split, greedy=args.greedy)
     out = args.out or run_path(task, args.model, preset, args.seed)
     if checkpoints.latest(out) is not None and not args.resume:
         raise cli.UsageError(f"--out {out} already holds a run; pass --resume to continue it, or choose another --out")
-    results = job(run, out, resume=args.resume, eval_cfg=eval_cfg, baselines=not args.no_baselines)
+    results = job(run, out, resume=args.resume, baselines=not args.no_baselines)
     if args.json and results:
         print(json.dumps(cli.to_jsonable(results.to_json()), separators=(",", ":")))

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs import corruptions
-from envs.config import ConfigError, EnvConfig
+from envs.config import ConfigError, EnvConfig, require
 from envs.episodes import Episode, pool_size, take
 from envs.tasks import NavEnv
 from spikenav_jax import agents, episode_loop, presets, stats
@@ -45,6 +45,29 @@ class EvalConfig:
 
 
 PRESETS = {name: EvalConfig(**presets.EVAL[name]) for name in presets.NAMES}
+SPLITS = ("val", "test")
+
+
+def resolve(preset: str, **overrides) -> EvalConfig:
+    """The evaluation of `preset` with `overrides` (EvalConfig fields), validated."""
+    if preset not in PRESETS:
+        raise ConfigError(f"preset must be one of {tuple(PRESETS)}, got {preset!r}")
+    names = {f.name for f in dataclasses.fields(EvalConfig)}
+    bad = sorted(set(overrides) - names)
+    if bad:
+        raise ConfigError(f"unknown evaluation option {bad[0]!r}; allowed: {sorted(names)}")
+    cfg = dataclasses.replace(PRESETS[preset], **overrides)
+    per_scene = cfg.episodes_per_scene
+    require(
+        [
+            (cfg.split in SPLITS, "eval.split", f"one of {SPLITS}"),
+            (per_scene is None or per_scene >= 1, "eval.episodes_per_scene", "an integer >= 1 (or None: all)"),
+            (1 <= cfg.severity <= 5, "eval.severity", "an integer in [1, 5]"),
+            (cfg.bootstrap >= 1, "eval.bootstrap", "an integer >= 1"),
+            (0 < cfg.ci < 1, "eval.ci", "in (0, 1)"),
+        ]
+    )
+    return cfg
 
 
 class Policy(NamedTuple):

@@ -43,7 +43,7 @@ import optax
 from flax import struct
 
 from envs import wrappers
-from envs.config import EXPERTS, ConfigError, EnvConfig
+from envs.config import EXPERTS, ConfigError, EnvConfig, require
 from envs.config import identity as _identity
 from envs.tasks import NavEnv
 from spikenav_jax import agents, presets
@@ -202,9 +202,7 @@ def resolve(preset: str, task: str, **overrides) -> PPOConfig:
         (cfg.pool_every >= 0, "pool_every", "an integer >= 0 (0: checkpoint_every)"),
         (cfg.expert in EXPERTS.get(task, ()), "expert", f"one of {EXPERTS.get(task, ())} for {task}"),
     ]
-    for ok, name, allowed in rules:
-        if not ok:
-            raise ConfigError(f"{name} must be {allowed}")
+    require(rules)
     return cfg
 
 

@@ -26,6 +26,7 @@ import numpy as np
 import optax
 
 from envs import recognition
+from envs.config import ConfigError, require
 from envs.config import identity as _identity
 from spikenav_jax import backbones, checkpoints, distributed, presets
 from spikenav_jax.config import AgentConfig
@@ -54,22 +55,21 @@ PRESETS = {name: PretrainConfig(**presets.PRETRAIN[name]) for name in presets.NA
 def resolve(preset: str, **overrides) -> PretrainConfig:
     """The pretraining of `preset` with `overrides` (PretrainConfig fields), validated:
     one-line `ConfigError`s naming the field."""
-    from envs.config import ConfigError
-
     if preset not in PRESETS:
-        raise ConfigError(f"preset must be one of {sorted(PRESETS)}, got {preset!r}")
+        raise ConfigError(f"preset must be one of {tuple(PRESETS)}, got {preset!r}")
     names = {f.name for f in dataclasses.fields(PretrainConfig)}
-    unknown = sorted(set(overrides) - names)
-    if unknown:
-        raise ConfigError(f"pretrain.{unknown[0]}: not a pretraining field (one of {sorted(names)})")
+    bad = sorted(set(overrides) - names)
+    if bad:
+        raise ConfigError(f"unknown pretraining option {bad[0]!r}; allowed: {sorted(names)}")
     pre = dataclasses.replace(PRESETS[preset], **overrides)
-    for name, low, strict in (("steps", 1, False), ("batch", 1, False), ("lr", 0, True)):
-        value = getattr(pre, name)
-        if value < low or (strict and value == low):
-            raise ConfigError(f"pretrain.{name} must be {'>' if strict else '>='} {low}, got {value}")
-    for name in ("weight_decay", "depth_coef"):
-        if getattr(pre, name) < 0:
-            raise ConfigError(f"pretrain.{name} must be >= 0, got {getattr(pre, name)}")
+    require(
+        [
+            (pre.steps >= 1, "pretrain.steps", "an integer >= 1"),
+            (pre.batch >= 1, "pretrain.batch", "an integer >= 1"),
+            (pre.lr > 0, "pretrain.lr", "> 0"),
+            (pre.weight_decay >= 0 and pre.depth_coef >= 0, "pretrain.weight_decay/depth_coef", ">= 0"),
+        ]
+    )
     return pre
 
 
@@ -224,8 +224,6 @@ def save(path: Path, variables: dict, meta: dict) -> None:
 
 def load(path: Path, cfg: AgentConfig, spiking: bool) -> tuple[dict, dict]:
     """(variables, meta) of a checkpoint; a missing, truncated or foreign one raises."""
-    from envs.config import ConfigError
-
     meta_file = path / "meta.json"
     if not meta_file.exists():
         raise ConfigError(f"checkpoint {path}: missing or incomplete (no meta.json)")

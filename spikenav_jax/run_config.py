@@ -1,18 +1,20 @@
-"""One run's configuration: the world, the agent, the training and the backbone's
-pretraining, resolved together.
+"""One run's configuration: the world, the agent, the training, the backbone's
+pretraining and the evaluation, resolved together.
 
     run = run_config.resolve("pointnav", "spikingnav", "cpu", seed=0,
                              overrides={"ppo.lr": 1e-3, "agent.leak": 0.9, "env.expert_commit_turns": 0,
-                                        "pretrain.steps": 3000})
+                                        "pretrain.steps": 3000, "eval.greedy": True})
 
-Each part keeps its presets beside the code it configures (`envs.config`,
-`spikenav_jax.config`, `spikenav_jax.ppo`, `spikenav_jax.pretrain`); this module resolves them for one run,
-applies dotted overrides (`PART.FIELD`, the env's fields named flat as `envs.resolve`
-takes them) and sets, once, what one part decides for another: the camera is the agent's
-backbone input (8 x 8 for the blind agent, which never looks), RGB only. Each part is
-validated by its own `resolve` (one-line `ConfigError`s naming the field).
+The parts' presets are tables in `spikenav_jax.presets`; each part is resolved and
+validated (one-line `ConfigError`s naming the field) by the module it configures
+(`envs.config`, `spikenav_jax.config`, `ppo`, `pretrain`, `evaluate`). This module
+resolves them for one run, applies dotted overrides (`PART.FIELD`, the env's fields named
+flat as `envs.resolve` takes them) and sets, once, what one part decides for another: the
+camera is the agent's backbone input (8 x 8 for the blind agent, which never looks), with
+depth exactly when the agent reads it.
 `RunConfig.fingerprint` names a run's checkpoints and its kept weights; the pretraining
-enters it through the backbone checkpoint's name, which hashes it.
+enters it through the backbone checkpoint's name, which hashes it; the evaluation does
+not enter it (it does not shape the weights).
 """
 
 from __future__ import annotations
@@ -23,12 +25,13 @@ from typing import Any
 
 import envs
 from envs.config import ConfigError, EnvConfig
-from spikenav_jax import checkpoints, config, ppo, pretrain
+from spikenav_jax import checkpoints, config, evaluate, ppo, pretrain
 from spikenav_jax.config import AgentConfig
+from spikenav_jax.evaluate import EvalConfig
 from spikenav_jax.ppo import PPOConfig
 from spikenav_jax.pretrain import PretrainConfig
 
-PARTS = ("env", "agent", "ppo", "pretrain")
+PARTS = ("env", "agent", "ppo", "pretrain", "eval")
 # the env fields this module sets from the agent: not overridable
 _DERIVED = ("width", "height", "depth")
 BLIND_CAMERA_PX = 8  # the smallest camera the world allows: the blind agent never looks
@@ -44,6 +47,7 @@ class RunConfig:
     agent: AgentConfig
     ppo: PPOConfig
     pretrain: PretrainConfig  # the frozen backbone's (unused by the blind agent)
+    eval: EvalConfig  # the main job's evaluation of the trained agent (not in the fingerprint)
 
     def fingerprint(self, *extra) -> str:
         """The run's identity (`checkpoints.fingerprint`): the env, agent and PPO parts, each
@@ -100,4 +104,5 @@ def resolve(
         agent,
         ppo.resolve(preset, task, **parts["ppo"]),
         pretrain.resolve(preset, **parts["pretrain"]),
+        evaluate.resolve(preset, **parts["eval"]),
     )

@@ -107,8 +107,8 @@ def test_bench_refuses_a_batch_the_devices_cannot_split_before_timing_any(root):
         (("--env", "sky=blue"), "--env takes NAME=VALUE with NAME one of"),
         (("--env", "task=pointnav"), "--env task: the task is the command's"),
         (("--env", "expert=search"), "--env expert: the teacher is set by --expert"),
-        (("--pretrain", "steps=0"), "pretrain.steps must be >= 1, got 0"),
-        (("--pretrain", "lr=0"), "pretrain.lr must be > 0, got 0.0"),
+        (("--pretrain", "steps=0"), "pretrain.steps must be an integer >= 1"),
+        (("--pretrain", "lr=0"), "pretrain.lr must be > 0"),
         (("--pretrain", "epochs=3"), "--pretrain takes NAME=VALUE with NAME one of"),
         (("--num-processes", "2"), "--num-processes and --process-id go with --coordinator"),
         (

@@ -6,7 +6,7 @@ import dataclasses
 import pytest
 
 from envs.config import ConfigError
-from spikenav_jax import config, pretrain, run_config
+from spikenav_jax import config, evaluate, pretrain, run_config
 
 
 def test_dotted_overrides_reach_each_part():
@@ -23,8 +23,11 @@ def test_dotted_overrides_reach_each_part():
     assert run.pretrain == pretrain.PRESETS["smoke"]
     longer = run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"pretrain.steps": 99})
     assert longer.pretrain == dataclasses.replace(pretrain.PRESETS["smoke"], steps=99)
+    judged = run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"eval.greedy": True, "eval.severity": 3})
+    assert judged.eval == dataclasses.replace(evaluate.PRESETS["smoke"], greedy=True, severity=3)
     plain = run_config.resolve("pointnav", "spikingnav", "smoke")
     assert plain.ppo.lr != 2e-3 and plain.agent.leak != 0.8
+    assert judged.fingerprint() == plain.fingerprint()  # the evaluation shapes no weights
 
 
 def test_the_camera_is_the_backbones_input():
@@ -62,9 +65,13 @@ def test_bad_values_fail_in_their_part():
         run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"ppo.lr": -1.0})
     with pytest.raises(ConfigError, match="expert"):
         run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"ppo.expert": "search"})
-    with pytest.raises(ConfigError, match="pretrain.weight_decay must be >= 0"):
+    with pytest.raises(ConfigError, match="pretrain.weight_decay/depth_coef must be >= 0"):
         run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"pretrain.weight_decay": -1e-4})
-    with pytest.raises(ConfigError, match="pretrain.epochs: not a pretraining field"):
+    with pytest.raises(ConfigError, match=r"eval.severity must be an integer in \[1, 5\]"):
+        run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"eval.severity": 6})
+    with pytest.raises(ConfigError, match="eval.split must be one of"):
+        run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"eval.split": "train"})
+    with pytest.raises(ConfigError, match="unknown pretraining option .epochs."):
         run_config.resolve("pointnav", "spikingnav", "smoke", overrides={"pretrain.epochs": 2})
 
 
