@@ -115,9 +115,13 @@ def paired_section(folder: Path, config: dict, default: Kept | None, root: Path)
     ]
 
 
-def _cell(row: job_results.Score, metric: str) -> str:
+def _cell(row: job_results.Score | None, metric: str, percent: bool = False) -> str:
+    """ "value [low, high]": a fraction to 3 places, or a percentage to 1."""
+    if row is None:
+        return "not kept"
+    scale, f = (100, ".1f") if percent else (1, ".3f")
     lo, hi = getattr(row, f"{metric}_ci")
-    return f"{getattr(row, metric):.3f} [{lo:.3f}, {hi:.3f}]"
+    return f"{scale * getattr(row, metric):{f}} [{scale * lo:{f}}, {scale * hi:{f}}]"
 
 
 def _table(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -158,13 +162,6 @@ def run_section(folder: Path, results: job_results.JobResults, config: dict, roo
     return [title, "", where, "", *_table(["condition", "SR", "SPL"], rows), ""]
 
 
-def _percent(row: job_results.Score | None, metric: str) -> str:
-    if row is None:
-        return "not kept"
-    lo, hi = getattr(row, f"{metric}_ci")
-    return f"{100 * getattr(row, metric):.1f} [{100 * lo:.1f}, {100 * hi:.1f}]"
-
-
 def paper_section(runs: list[Kept]) -> list[str]:
     """The paper's navigation table (RoboTHOR) beside the kept default runs of each of
     its rows, per preset and seed kept (in percent, with 95% CIs)."""
@@ -184,9 +181,9 @@ def paper_section(runs: list[Kept]) -> list[str]:
                     f"{sr:.2f} / {spl:.2f}",
                     "" if avg_sr is None else f"{avg_sr:.2f}",
                     where,
-                    _percent(ev.get("clean"), "sr"),
-                    _percent(ev.get("clean"), "spl"),
-                    _percent(ev.get("avg"), "sr"),
+                    _cell(ev.get("clean"), "sr", percent=True),
+                    _cell(ev.get("clean"), "spl", percent=True),
+                    _cell(ev.get("avg"), "sr", percent=True),
                 ]
             )
     header = [
