@@ -175,8 +175,15 @@ def add_arguments(p) -> None:
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
     p.add_argument("--leak", type=float, default=None, help="the SPN's leak, in (0, 1)")
     p.add_argument("--threshold", type=float, default=None, help="the SPN's threshold, > 0")
-    p.add_argument("--greedy", action="store_true", help="evaluate with argmax actions (default: sampled)")
-    p.add_argument("--split", choices=("val", "test"), default="val", help="evaluation episodes")
+    p.add_argument(
+        "--greedy",
+        action="store_true",
+        default=None,
+        help="evaluate with argmax actions (default: the preset's, sampled)",
+    )
+    p.add_argument(
+        "--split", choices=evaluate.SPLITS, default=None, help="evaluation episodes (default: the preset's, val)"
+    )
     p.add_argument("--no-baselines", action="store_true", help="skip the random and blind agents")
     g = p.add_argument_group("several processes (training data parallel across them; process 0 evaluates)")
     g.add_argument(
@@ -393,8 +400,7 @@ def _main(task: str, args) -> None:
         **{f"agent.{k}": v for k, v in agent_over.items()},
         **{f"ppo.{k}": v for k, v in over.items()},
         **{f"pretrain.{k}": v for k, v in pretrain_over.items()},
-        "eval.split": args.split,
-        "eval.greedy": args.greedy,
+        **{f"eval.{k}": v for k, v in (("split", args.split), ("greedy", args.greedy)) if v is not None},
     }
     run = run_config.resolve(task, args.model, preset, args.seed, dotted)  # bad values exit 2 before any work
     out = args.out or run_path(task, args.model, preset, args.seed)

@@ -31,10 +31,12 @@ def main():
     p.add_argument("--force", action="store_true", help="retrain even if a checkpoint exists")
     args = p.parse_args()
     preset = cli.resolve_preset(args)
-    if args.steps is not None and args.steps < 1:
-        raise cli.UsageError("--steps must be >= 1")
     over = cli.field_overrides(args.pretrain, pretrain.PretrainConfig, "--pretrain")
-    pre = pretrain.resolve(preset, **over, **({} if args.steps is None else {"steps": args.steps}))
+    if args.steps is not None:
+        if "steps" in over:
+            raise cli.UsageError("--steps and --pretrain steps=N: give one")
+        over["steps"] = args.steps
+    pre = pretrain.resolve(preset, **over)
     spiking = args.backbone == "snn"
     cfg = config.resolve("spikingnav" if spiking else "annnav", "objectnav", preset)
     key, env_cfg, pre, rec = pretrain.setup(cfg, spiking, preset, pre)
@@ -63,13 +65,7 @@ def main():
         )
         variables = pretrain.train(cfg, spiking, data["train"], pre, seed=args.seed, progress=log)
         timings["train_s"] = time.perf_counter() - t0
-        meta = {
-            "backbone": args.backbone,
-            "preset": preset,
-            "key": key,
-            "steps": pre.steps,
-            "depth_coef": pre.depth_coef,
-        }
+        meta = pretrain.checkpoint_meta(spiking, preset, key, pre)
     acc = {s: pretrain.accuracy(cfg, spiking, variables, d) for s, d in data.items()}
     chance = {s: float((d["label"] == recognition.NONE).mean()) for s, d in data.items()}
     r2 = {s: pretrain.depth_r2(cfg, spiking, variables, d) for s, d in data.items()}

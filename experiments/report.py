@@ -73,8 +73,10 @@ def config_changes(config: dict, reference: dict) -> list[str]:
     or, without one (what was recorded later, such as the pretraining), as not recorded."""
     off = {f"{part}.{k}": list(v) if isinstance(v, tuple) else v for part, t in ADDED_OFF.items() for k, v in t.items()}
     a, b = _flat(config["config"]), _flat(reference["config"])
-    value = lambda flat, k: json.dumps(flat[k]) if k in flat else json.dumps(off[k]) if k in off else NOT_RECORDED
-    return [f"{k} = {value(a, k)}" for k in sorted(set(a) | set(b)) if value(a, k) != value(b, k)]
+    missing = object()
+    value = lambda flat, k: flat[k] if k in flat else off.get(k, missing)
+    show = lambda v: NOT_RECORDED if v is missing else json.dumps(v)
+    return [f"{k} = {show(value(a, k))}" for k in sorted(set(a) | set(b)) if value(a, k) != value(b, k)]
 
 
 def _signed(test: dict) -> str:

@@ -118,6 +118,12 @@ def checkpoint_key(cfg: AgentConfig, spiking: bool, env_key: str, rec: str, pre:
     return hashlib.sha1(json.dumps(what, sort_keys=True).encode()).hexdigest()[:12]
 
 
+def checkpoint_meta(spiking: bool, preset: str, key: str, pre: PretrainConfig) -> dict:
+    """What a checkpoint's meta.json says of how it was made (the pretraining's fields
+    flat: `load` reads depth_coef)."""
+    return {"backbone": "snn" if spiking else "ann", "preset": preset, "key": key, **dataclasses.asdict(pre)}
+
+
 def checkpoint_dir(key: str, spiking: bool, root: Path = DEFAULT_ROOT) -> Path:
     return (root / f"{'snn' if spiking else 'ann'}_{key}").resolve()
 
@@ -279,15 +285,7 @@ def obtain(
         save(
             path,
             variables,
-            {
-                "backbone": "snn" if spiking else "ann",
-                "preset": preset,
-                "key": key,
-                "steps": pre.steps,
-                "depth_coef": pre.depth_coef,
-                "accuracy": acc,
-                "depth_r2": r2,
-            },
+            {**checkpoint_meta(spiking, preset, key, pre), "accuracy": acc, "depth_r2": r2},
         )
     seconds = time.perf_counter() - t0
     log(f"pretrained in {seconds:.0f} s: accuracy {acc}, depth R^2 {r2}; checkpoint {path}")

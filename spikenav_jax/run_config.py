@@ -66,7 +66,7 @@ class RunConfig:
 
 
 def split_overrides(overrides: Mapping[str, Any]) -> dict[str, dict]:
-    """{"ppo.lr": 1e-3, ...} -> {"env": {}, "agent": {}, "ppo": {"lr": 1e-3}}."""
+    """{"ppo.lr": 1e-3, ...} -> {"env": {}, "agent": {}, "ppo": {"lr": 1e-3}, "pretrain": {}, "eval": {}}."""
     out: dict[str, dict] = {part: {} for part in PARTS}
     for key, value in overrides.items():
         part, dot, name = key.partition(".")

@@ -56,6 +56,12 @@ def test_show_corruptions_writes_the_grid(root, tmp_path):
         (("experiments.show_env", "--preset", "laptop"), "--preset: invalid choice"),
         (("experiments.show_env", "--preset", "smoke", "--steps", "0"), "--steps must be >= 1"),
         (("experiments.show_corruptions", "--preset", "smoke", "--size", "4"), "--size must be >= 16"),
+        (("experiments.pretrain", "--backbone", "snn", "--preset", "smoke", "--steps", "0"), "pretrain.steps must be"),
+        (
+            ("experiments.pretrain", "--backbone", "snn", "--preset", "smoke", "--steps", "5", "--pretrain", "steps=6"),
+            "--steps and --pretrain steps=N: give one",
+        ),
+        (("experiments.pretrain", "--backbone", "snn", "--preset", "smoke", "--pretrain", "lr=-1"), "pretrain.lr must"),
         (("experiments.bench", "env", "--batches", "0"), "--batches and --steps must be >= 1"),
     ],
 )

@@ -114,9 +114,8 @@ def test_checkpoint_key_changes_with_what_determines_it():
 @pytest.mark.parametrize("backbone", ["ann", "snn"])
 def test_shipped_cpu_checkpoint_reproduces_its_accuracy(backbone, steps):
     """The committed `cpu` checkpoints (made by `python -m experiments.pretrain
-    --backbone {ann,snn} --preset cpu --steps N`, N the default 3,000 or the earlier
-    default 600 that the kept variants' runs read) load, and give their recorded test
-    accuracy."""
+    --backbone {ann,snn} --preset cpu --steps N`: N the default 600, or 3,000, which a
+    kept variant's run reads) load, and give their recorded test accuracy."""
     spiking = backbone == "snn"
     cfg = config.resolve("spikingnav" if spiking else "annnav", "objectnav", "cpu")
     env_cfg = envs.resolve("objectnav", "cpu", width=56, height=56)

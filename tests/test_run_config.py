@@ -114,3 +114,18 @@ def test_a_baseline_shares_the_world_and_the_budget():
             "pointnav", "blind", "smoke", overrides={"ppo.total_steps": 64, "env.expert_commit_turns": 1}
         ).fingerprint()
     )
+
+
+def test_the_main_job_pretrains_the_backbone_as_the_run_says(monkeypatch):
+    from experiments import navigation
+
+    seen = {}
+
+    def obtain(cfg, preset, seed=0, log=print, pre=None):
+        seen["pre"] = pre
+        return None, {"path": None, "pretrain_s": 0.0}
+
+    monkeypatch.setattr(navigation.pretrain, "obtain", obtain)
+    run = run_config.resolve("objectnav", "spikingnav", "smoke", overrides={"pretrain.steps": 99})
+    navigation.backbone(run)
+    assert seen["pre"] == run.pretrain and seen["pre"].steps == 99
