@@ -33,6 +33,11 @@ VARIANTS = "variants"  # results/variants/<name>/ holds runs kept beside the def
 # fields added to a config after runs were kept, with the value a run made before them had
 ADDED_OFF = {"agent": agent_config.ADDED_OFF, "ppo": ppo.ADDED_OFF, "env.task": env_config.ADDED_OFF}
 NOT_RECORDED = "(not recorded)"  # a field a run's config.json predates, with no ADDED_OFF value
+# two runs whose config.json files agree: the code differs, or the backbone (which the
+# main job's config.json records since the pretraining became a part of RunConfig)
+NOTHING_RECORDED = (
+    "nothing in config.json (the code differs, or the backbone, which older config.json files do not name)"
+)
 Kept = tuple[Path, job_results.JobResults, dict]  # a kept run: (folder, results, config.json)
 
 
@@ -95,7 +100,7 @@ def paired_section(folder: Path, config: dict, default: Kept | None, root: Path)
     where = f"`{root.name}/{ref_folder.relative_to(root)}`"
     if mine["episode_id"] != ref["episode_id"]:
         return [f"Played other episodes than the default run ({where}): no paired comparison.", ""]
-    changes = config_changes(config, ref_config) or ["nothing in config.json (the code differs)"]
+    changes = config_changes(config, ref_config) or [NOTHING_RECORDED]
     resamples, level = config["config"]["eval"]["bootstrap"], config["config"]["eval"]["ci"]
     rows = []
     for cond in ("clean", *corruptions.ALL, "avg"):
