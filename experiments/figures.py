@@ -29,13 +29,20 @@ def _smooth(steps, values, weights, window: int):
     return np.where(w > 0, s / np.maximum(w, 1e-9), np.nan)
 
 
-def training_curve(curve: list[dict], path: Path, title: str) -> None:
+def training_curve(curve: list[dict], path: Path, title: str, val_curve: list[dict] = ()) -> None:
+    """SR and SPL of the training episodes (with `val_curve`, the milestones' clean
+    evaluation SR with its CI too), the return, the entropy and the value loss."""
     steps = np.array([r["steps"] for r in curve])
     eps = np.array([r["episodes"] for r in curve], float)
     window = max(1, len(curve) // 20)
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.4))
     axes[0].plot(steps, _smooth(steps, [r["success"] for r in curve], eps, window), label="SR")
     axes[0].plot(steps, _smooth(steps, [r["spl"] for r in curve], eps, window), label="SPL")
+    if val_curve:
+        x = np.array([r["steps"] for r in val_curve])
+        sr = np.array([r["sr"] for r in val_curve])
+        lo, hi = (np.array([r["sr_ci"][i] for r in val_curve]) for i in (0, 1))
+        axes[0].errorbar(x, sr, yerr=[sr - lo, hi - sr], fmt="o-", ms=3, capsize=2, label="SR, evaluation (clean)")
     axes[0].set(xlabel="env steps", ylabel="training episodes", ylim=(0, 1), title="success")
     axes[0].legend()
     axes[1].plot(steps, _smooth(steps, [r["return"] for r in curve], eps, window))

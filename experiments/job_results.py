@@ -55,6 +55,8 @@ class JobResults:
     timings: dict[str, float]
     curve: list[dict] = field(repr=False)  # one row per update (`training.run`)
     figures: list[str]
+    # one row per milestone, evaluated clean (`navigation.milestone_curve`); [] unless asked
+    val_curve: list[dict] = field(default_factory=list, repr=False)
     schema: int = SCHEMA
 
     def to_json(self) -> dict:
@@ -69,7 +71,7 @@ class JobResults:
         if schema > SCHEMA:
             raise SchemaError(f"results schema {schema} is newer than this code's ({SCHEMA}): update the code")
         names = {f.name for f in dataclasses.fields(cls)}
-        d = {"corruptions_version": 1, "baselines": {}, **d, "schema": schema}
+        d = {"corruptions_version": 1, "baselines": {}, "val_curve": [], **d, "schema": schema}
         missing = sorted(names - set(d) - {"schema"})
         if missing:
             raise SchemaError(f"results lack {', '.join(missing)}")

@@ -99,6 +99,30 @@ def train_agent(run: RunConfig, run_dir: Path, resume: bool, log=print) -> Train
     return Trained(agent_cfg, env_cfg, ppo_cfg, params, frozen, result.curve, timings, fp, name)
 
 
+def milestone_curve(trained: Trained, run_dir: Path, pool, eval_cfg, key, log=print) -> list[dict]:
+    """The evaluation SR against training: rows {update, steps, train_min, sr, sr_ci, spl,
+    spl_ci, episodes}, one per milestone of the run in `run_dir` (its params every
+    `ppo.checkpoint_every` chunks and at the end), each evaluated clean on `pool` with
+    `key`, so the last row is the main job's clean evaluation. Cached in run_dir per
+    evaluation config and episodes: a killed job goes on where it stopped."""
+    episodes = checkpoints.fingerprint(cli.to_jsonable(eval_cfg), np.asarray(pool.episode_id).tolist())
+    cache = Path(run_dir) / f"milestone_evals_{episodes}.json"
+    done = json.loads(cache.read_text()) if cache.exists() else {}
+    rows = []
+    for m in checkpoints.milestones(run_dir):
+        name = str(m["update"])
+        if name not in done:
+            params = checkpoints.load_milestone(m["path"], trained.params)
+            policy = evaluate.trained_policy(trained.agent_cfg, params, trained.frozen, eval_cfg.greedy)
+            runs = evaluate.run_conditions(policy, trained.env_cfg, pool, ("clean",), key)
+            row = evaluate.summarise(runs, eval_cfg.bootstrap, eval_cfg.ci)["clean"]
+            done[name] = {k: row[k] for k in ("sr", "sr_ci", "spl", "spl_ci", "episodes")}
+            cli.write_json(cache, done)
+            log(f"  milestone {m['update']:5d} ({m['steps']:,} steps): SR {row['sr']:.3f}  SPL {row['spl']:.3f}")
+        rows.append({"update": m["update"], "steps": m["steps"], "train_min": m["train_s"] / 60, **done[name]})
+    return rows
+
+
 def blind_run_dir(run: RunConfig) -> Path:
     """Where the blind baseline of `run`'s world and budget trains: one per (task, preset,
     world, budget, seed); the world names the expert's labels and the episodes."""
@@ -185,6 +209,12 @@ def add_arguments(p) -> None:
         "--split", choices=evaluate.SPLITS, default=None, help="evaluation episodes (default: the preset's, val)"
     )
     p.add_argument("--no-baselines", action="store_true", help="skip the random and blind agents")
+    p.add_argument(
+        "--val-curve",
+        action="store_true",
+        help="also evaluate every milestone (the params every ppo.checkpoint_every chunks) clean on the same "
+        "episodes: the evaluation SR against training, in results.json and training_curve.png",
+    )
     g = p.add_argument_group("several processes (training data parallel across them; process 0 evaluates)")
     g.add_argument(
         "--coordinator",
@@ -202,12 +232,13 @@ def run_path(task: str, model: str, preset: str, seed: int) -> Path:
 
 
 def job(
-    run: RunConfig, out: Path, *, resume: bool = False, baselines: bool = True, log=print
+    run: RunConfig, out: Path, *, resume: bool = False, baselines: bool = True, val_curve: bool = False, log=print
 ) -> job_results.JobResults | None:
     """Train (or resume) `run`, evaluate it as `run.eval` says, clean and under the
-    corruptions (beside the random and blind agents unless `baselines` is off), write
-    results.json, episodes.json (per-episode metrics of every condition, for paired
-    comparisons) and the figures into `out`. Returns the results."""
+    corruptions (beside the random and blind agents unless `baselines` is off; with
+    `val_curve`, every milestone clean too: `milestone_curve`), write results.json,
+    episodes.json (per-episode metrics of every condition, for paired comparisons) and
+    the figures into `out`. Returns the results."""
     t_start = time.perf_counter()
     started = cli.provenance()
     task, model, preset, seed, agent_cfg = run.task, run.model, run.preset, run.seed, run.agent
@@ -239,6 +270,12 @@ def job(
     runs = evaluate.run_conditions(policy, trained.env_cfg, pool, evaluate.CONDITIONS, key, eval_cfg.severity, log=log)
     table = evaluate.summarise(runs, eval_cfg.bootstrap, eval_cfg.ci)
     timings = dict(trained.timings, eval_s=time.perf_counter() - t0)
+    milestones = []
+    if val_curve:
+        t0 = time.perf_counter()
+        log("evaluating the milestones, clean")
+        milestones = milestone_curve(trained, out, pool, eval_cfg, key, log=log)
+        timings["val_curve_s"] = time.perf_counter() - t0
 
     found = {}
     if baselines:
@@ -262,7 +299,7 @@ def job(
 
     out.mkdir(parents=True, exist_ok=True)
     title = f"{model} {task} ({preset}, seed {seed})"
-    figures.training_curve(trained.curve, out / "training_curve.png", title)
+    figures.training_curve(trained.curve, out / "training_curve.png", title, milestones)
     figures.robustness(table, found, out / "robustness.png", title)
     cli.write_json(out / "episodes.json", {"episode_id": np.asarray(pool.episode_id), "runs": runs})
     score = lambda rows: {name: job_results.Score.from_json(row) for name, row in rows.items()}
@@ -283,6 +320,7 @@ def job(
         timings=timings,
         curve=trained.curve,
         figures=["training_curve.png", "robustness.png"],
+        val_curve=milestones,
     )
     cli.finish(
         None,
@@ -406,6 +444,6 @@ def _main(task: str, args) -> None:
     out = args.out or run_path(task, args.model, preset, args.seed)
     if checkpoints.latest(out) is not None and not args.resume:
         raise cli.UsageError(f"--out {out} already holds a run; pass --resume to continue it, or choose another --out")
-    results = job(run, out, resume=args.resume, baselines=not args.no_baselines)
+    results = job(run, out, resume=args.resume, baselines=not args.no_baselines, val_curve=args.val_curve)
     if args.json and results:
         print(json.dumps(cli.to_jsonable(results.to_json()), separators=(",", ":")))

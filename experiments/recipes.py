@@ -5,40 +5,19 @@
 Each recipe trains the same model on the same budget (the main job's training, into
 DIR/{recipe}/, resumable), its params kept at every checkpoint (milestones); every
 milestone is then evaluated on the same val episodes (the evaluation preset's, clean,
-with the main job's key), the evaluations cached in DIR/{recipe}/milestone_evals.json so
-that a killed study goes on where it stopped. Writes recipes.csv (recipe, update, env
+with the main job's key: `navigation.milestone_curve`, cached in DIR/{recipe}/ so that a
+killed study goes on where it stopped). Writes recipes.csv (recipe, update, env
 steps, training minutes, SR with its Wilson 95% CI, SPL), recipes.png (SR against steps
 and against minutes) and results.json.
 """
 
 from __future__ import annotations
 
-import json
-
 import jax
 
 from envs.episodes import eval_set
 from experiments import cli, figures, navigation
-from spikenav_jax import checkpoints, config, evaluate, ppo, run_config
-
-
-def evaluate_milestones(trained: navigation.Trained, run_dir, pool, eval_cfg, key, log=print) -> list[dict]:
-    """Rows {update, steps, train_min, sr, sr_ci, spl, episodes} of every milestone of a run."""
-    cache = run_dir / "milestone_evals.json"
-    done = json.loads(cache.read_text()) if cache.exists() else {}
-    rows = []
-    for m in checkpoints.milestones(run_dir):
-        name = str(m["update"])
-        if name not in done:
-            params = checkpoints.load_milestone(m["path"], trained.params)
-            policy = evaluate.trained_policy(trained.agent_cfg, params, trained.frozen, eval_cfg.greedy)
-            runs = evaluate.run_conditions(policy, trained.env_cfg, pool, ("clean",), key)
-            row = evaluate.summarise(runs, eval_cfg.bootstrap, eval_cfg.ci)["clean"]
-            done[name] = {"sr": row["sr"], "sr_ci": row["sr_ci"], "spl": row["spl"], "episodes": row["episodes"]}
-            cli.write_json(cache, done)
-            log(f"  update {m['update']:5d} ({m['steps']:,} steps): SR {row['sr']:.3f}  SPL {row['spl']:.3f}")
-        rows.append({"update": m["update"], "steps": m["steps"], "train_min": m["train_s"] / 60, **done[name]})
-    return rows
+from spikenav_jax import config, evaluate, ppo, run_config
 
 
 def main():
@@ -64,7 +43,9 @@ def main():
         trained = navigation.train_agent(run, out / recipe, resume=True)
         if pool is None:
             pool = evaluate.subset(eval_set(trained.env_cfg, eval_cfg.split), eval_cfg.episodes_per_scene)
-        rows += [{"recipe": recipe, **r} for r in evaluate_milestones(trained, out / recipe, pool, eval_cfg, key)]
+        rows += [
+            {"recipe": recipe, **r} for r in navigation.milestone_curve(trained, out / recipe, pool, eval_cfg, key)
+        ]
         timings[recipe] = trained.timings
     header = ["recipe", "update", "steps", "train_min", "sr", "sr_lo", "sr_hi", "spl"]
     cli.write_csv(

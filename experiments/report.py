@@ -166,7 +166,22 @@ def run_section(folder: Path, results: job_results.JobResults, config: dict, roo
             rows.append([name, _cell(row, "sr"), _cell(row, "spl")])
     for name, row in results.baselines.items():
         rows.append([f"[{name} agent, clean]", _cell(row, "sr"), _cell(row, "spl")])
-    return [title, "", where, "", *_table(["condition", "SR", "SPL"], rows), ""]
+    out = [title, "", where, "", *_table(["condition", "SR", "SPL"], rows), ""]
+    if results.val_curve:
+        score = lambda r: job_results.Score.from_json(r)
+        out += [
+            "The params kept during training (milestones), each evaluated clean on the same episodes:",
+            "",
+            *_table(
+                ["update", "env steps", "SR", "SPL"],
+                [
+                    [str(r["update"]), f"{r['steps']:,}", _cell(score(r), "sr"), _cell(score(r), "spl")]
+                    for r in results.val_curve
+                ],
+            ),
+            "",
+        ]
+    return out
 
 
 def paper_section(runs: list[Kept]) -> list[str]:

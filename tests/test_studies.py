@@ -47,9 +47,9 @@ def work(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def main_job(work):
-    """The main job at smoke, where the studies look for its run."""
+    """The main job at smoke (with its milestones evaluated), where the studies look for its run."""
     out = work / "runs" / "objectnav" / "spikingnav_smoke_seed0"
-    return out, last_json(run("experiments.objectnav", "--seed", "0", "--out", str(out), cwd=work))
+    return out, last_json(run("experiments.objectnav", "--seed", "0", "--val-curve", "--out", str(out), cwd=work))
 
 
 @pytest.fixture(scope="module")
@@ -78,6 +78,12 @@ def test_main_job_trains_evaluates_and_writes_results(work, main_job):
     assert "ppo" in recorded and recorded["pretrain"] == dataclasses.asdict(pretrain.PRESETS["smoke"])
     cfg = config.resolve("spikingnav", "objectnav", "smoke")
     assert recorded["backbone"] == pretrain.find(pretrain.setup(cfg, True, "smoke")[0], True).name
+    # every milestone evaluated clean on the same episodes with the same key: the last is
+    # the final params, so it is the clean evaluation itself
+    val = results["val_curve"]
+    assert [r["update"] for r in val] == [r["update"] for r in results["curve"]][1::2]  # a milestone a chunk
+    assert (val[-1]["sr"], val[-1]["spl"]) == (results["eval"]["clean"]["sr"], results["eval"]["clean"]["spl"])
+    assert all(r["episodes"] == results["eval"]["clean"]["episodes"] for r in val)
     saved = json.loads((out / "episodes.json").read_text())  # per-episode metrics, for paired studies
     assert set(saved["runs"]) == {"clean", *corruptions.ALL}
     n = len(saved["episode_id"])
@@ -233,6 +239,10 @@ def test_the_report_sets_a_kept_variant_against_its_default_run(work, main_job, 
     (variant / "episodes.json").write_text(json.dumps(episodes))
 
     text = report.generate(root)
+    val_curve = json.loads((default / "results.json").read_text())["val_curve"]
+    assert val_curve and "The params kept during training (milestones)" in text
+    for r in val_curve:  # the kept run's evaluation curve, a row a milestone
+        assert f"| {r['update']} | {r['steps']:,} | {r['sr']:.3f} [{r['sr_ci'][0]:.3f}, " in text
     section = text.split("### probe: objectnav, spikingnav, seed 0 (`smoke`)", 1)[1]
     assert f"differs from in: ppo.lr = {json.dumps(config['config']['ppo']['lr'])}. Paired" in section
     pairs = section.split("Paired over", 1)[1].splitlines()  # the differences' table
