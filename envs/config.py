@@ -250,6 +250,19 @@ def _check(cfg: EnvConfig) -> EnvConfig:
     return cfg
 
 
+def from_preset(presets: dict, preset: str, overrides: dict, what: str):
+    """`presets[preset]` (a frozen dataclass) with `overrides` applied; an unknown preset
+    or field raises `ConfigError` naming it (`what`: "evaluation", "pretraining", ...)."""
+    if preset not in presets:
+        raise ConfigError(f"preset must be one of {tuple(presets)}, got {preset!r}")
+    base = presets[preset]
+    names = {f.name for f in dataclasses.fields(base)}
+    bad = sorted(set(overrides) - names)
+    if bad:
+        raise ConfigError(f"unknown {what} option {bad[0]!r}; allowed: {sorted(names)}")
+    return dataclasses.replace(base, **overrides)
+
+
 def require(rules: list[tuple[bool, str, str]]) -> None:
     """Raises `ConfigError("NAME must be ALLOWED")` for the first (ok, NAME, ALLOWED) not ok."""
     for ok, name, allowed in rules:

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs import corruptions
-from envs.config import ConfigError, EnvConfig, require
+from envs.config import ConfigError, EnvConfig, from_preset, require
 from envs.episodes import Episode, pool_size, take
 from envs.tasks import NavEnv
 from spikenav_jax import agents, episode_loop, presets, stats
@@ -50,13 +50,7 @@ SPLITS = ("val", "test")
 
 def resolve(preset: str, **overrides) -> EvalConfig:
     """The evaluation of `preset` with `overrides` (EvalConfig fields), validated."""
-    if preset not in PRESETS:
-        raise ConfigError(f"preset must be one of {tuple(PRESETS)}, got {preset!r}")
-    names = {f.name for f in dataclasses.fields(EvalConfig)}
-    bad = sorted(set(overrides) - names)
-    if bad:
-        raise ConfigError(f"unknown evaluation option {bad[0]!r}; allowed: {sorted(names)}")
-    cfg = dataclasses.replace(PRESETS[preset], **overrides)
+    cfg = from_preset(PRESETS, preset, overrides, "evaluation")
     per_scene = cfg.episodes_per_scene
     require(
         [

@@ -26,7 +26,7 @@ import numpy as np
 import optax
 
 from envs import recognition
-from envs.config import ConfigError, require
+from envs.config import ConfigError, from_preset, require
 from envs.config import identity as _identity
 from spikenav_jax import backbones, checkpoints, distributed, presets
 from spikenav_jax.config import AgentConfig
@@ -55,13 +55,7 @@ PRESETS = {name: PretrainConfig(**presets.PRETRAIN[name]) for name in presets.NA
 def resolve(preset: str, **overrides) -> PretrainConfig:
     """The pretraining of `preset` with `overrides` (PretrainConfig fields), validated:
     one-line `ConfigError`s naming the field."""
-    if preset not in PRESETS:
-        raise ConfigError(f"preset must be one of {tuple(PRESETS)}, got {preset!r}")
-    names = {f.name for f in dataclasses.fields(PretrainConfig)}
-    bad = sorted(set(overrides) - names)
-    if bad:
-        raise ConfigError(f"unknown pretraining option {bad[0]!r}; allowed: {sorted(names)}")
-    pre = dataclasses.replace(PRESETS[preset], **overrides)
+    pre = from_preset(PRESETS, preset, overrides, "pretraining")
     require(
         [
             (pre.steps >= 1, "pretrain.steps", "an integer >= 1"),
