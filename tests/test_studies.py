@@ -198,16 +198,17 @@ def test_the_report_is_the_kept_runs_formatted(work, main_job, tmp_path):
     assert subprocess.run(cmd + ["--check"], capture_output=True, cwd=work, env=env).returncode == 1
 
 
-def test_config_changes_read_a_missing_field_as_off_or_not_recorded():
+def test_config_changes_read_a_missing_field_as_off_or_as_not_comparable():
     from experiments import report
 
     old = {"config": {"agent": {"leak": 0.5}, "ppo": {"lr": 1e-3}}}  # kept before prev_action and pretrain
     new = {"config": {"agent": {"leak": 0.5, "prev_action": False}, "ppo": {"lr": 1e-3}, "pretrain": {"steps": 3000}}}
-    assert report.config_changes(new, old) == ["pretrain.steps = 3000"]
-    assert report.config_changes(old, new) == [f"pretrain.steps = {report.NOT_RECORDED}"]
-    new["config"]["agent"]["prev_action"] = True
-    assert report.config_changes(new, old) == ["agent.prev_action = true", "pretrain.steps = 3000"]
-    assert report.config_changes(old, old) == []
+    assert report.config_changes(new, old) == ([], ["pretrain.steps"])
+    assert report.config_changes(old, new) == ([], ["pretrain.steps"])
+    new["config"]["agent"]["prev_action"] = True  # against its off value, which the old run had
+    new["config"]["ppo"]["lr"] = 2e-3
+    assert report.config_changes(new, old) == (["agent.prev_action = true", "ppo.lr = 0.002"], ["pretrain.steps"])
+    assert report.config_changes(old, old) == ([], [])
 
 
 def test_the_report_sets_a_kept_variant_against_its_default_run(work, main_job, tmp_path):
