@@ -37,17 +37,23 @@ class Trained:
 
 def backbone(run: RunConfig, log=print) -> tuple[dict, str | None, float]:
     """The run's frozen backbone (`pretrain.obtain`: found, or pretrained now): (frozen
-    variables, {} for the blind agent; the checkpoint's path, None for the blind agent;
-    seconds spent pretraining)."""
+    variables, {} for the blind agent; the checkpoint's name, which hashes its
+    pretraining, None for the blind agent; seconds spent pretraining)."""
     variables, info = pretrain.obtain(run.agent, run.preset, seed=0, log=log, pre=run.pretrain)
     frozen = agents.frozen_from_pretrained(variables) if variables is not None else {}
-    return frozen, info["path"], info["pretrain_s"]
+    return frozen, info["path"] and Path(info["path"]).name, info["pretrain_s"]
 
 
-def fingerprint(run: RunConfig, backbone_path: str | None) -> str:
+def fingerprint(run: RunConfig, backbone_name: str | None) -> str:
     """The identity of `run`'s checkpoints and kept weights: its configs and seed, the
-    frozen backbone's checkpoint and how often the training pool is renewed."""
-    return run.fingerprint(backbone_path and Path(backbone_path).name, run.ppo.pool_chunks)
+    frozen backbone's checkpoint name (None: the blind agent) and how often the training
+    pool is renewed."""
+    return run.fingerprint(backbone_name, run.ppo.pool_chunks)
+
+
+def evaluation_key(eval_cfg, pool) -> str:
+    """What names a cached evaluation: the evaluation config and the episodes' ids."""
+    return checkpoints.fingerprint(cli.to_jsonable(eval_cfg), np.asarray(pool.episode_id).tolist())
 
 
 def fit(run: RunConfig, frozen: dict, run_dir: Path, fp: str, resume: bool, log=print, **grid):
@@ -76,9 +82,8 @@ def train_agent(run: RunConfig, run_dir: Path, resume: bool, log=print) -> Train
     gives the trained weights without training."""
     task, model, preset, seed = run.task, run.model, run.preset, run.seed
     agent_cfg, env_cfg, ppo_cfg = run.agent, run.env, run.ppo
-    frozen, path, pretrain_s = backbone(run, log)
-    fp = fingerprint(run, path)
-    name = path and Path(path).name
+    frozen, name, pretrain_s = backbone(run, log)
+    fp = fingerprint(run, name)
     kept_dir = keep.find(task, model, preset, seed)
     if resume and kept_dir is not None and checkpoints.latest(run_dir) is None:
         template, _ = agents.split_frozen(agents.init_params(agent_cfg, jax.random.PRNGKey(0)))
@@ -105,7 +110,7 @@ def milestone_curve(trained: Trained, run_dir: Path, pool, eval_cfg, key, log=pr
     `ppo.checkpoint_every` chunks and at the end), each evaluated clean on `pool` with
     `key`, so the last row is the main job's clean evaluation. Cached in run_dir per
     evaluation config and episodes: a killed job goes on where it stopped."""
-    episodes = checkpoints.fingerprint(cli.to_jsonable(eval_cfg), np.asarray(pool.episode_id).tolist())
+    episodes = evaluation_key(eval_cfg, pool)
     cache = Path(run_dir) / f"milestone_evals_{episodes}.json"
     done = json.loads(cache.read_text()) if cache.exists() else {}
     rows = []
@@ -135,7 +140,7 @@ def blind_baseline(run: RunConfig, eval_cfg, pool, key, log=print) -> dict:
     per (task, preset, world, budget, seed) in runs/baselines/ (a finished training is
     reloaded); returns its clean per-episode metrics on `pool` (cached per evaluation config)."""
     run_dir = blind_run_dir(run)
-    episodes = checkpoints.fingerprint(cli.to_jsonable(eval_cfg), np.asarray(pool.episode_id).tolist())
+    episodes = evaluation_key(eval_cfg, pool)
     cached = run_dir / f"episodes_{episodes}.json"
     if cached.exists():
         log(f"blind baseline: cached in {run_dir}")

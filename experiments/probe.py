@@ -192,7 +192,7 @@ def run(
         raise cli.UsageError("--model must have a backbone (not blind)")
     algo = ppo.PPO(run_cfg.env, cfg, run_cfg.ppo)
     env_cfg = run_cfg.env
-    frozen, backbone_path, _ = navigation.backbone(run_cfg, log)
+    frozen, backbone_name, _ = navigation.backbone(run_cfg, log)
     t0 = time.perf_counter()
     parts = [collect(algo, r, probe.rollouts, jax.random.PRNGKey(seed * 7919 + r)) for r in range(probe.rounds)]
     train = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
@@ -220,7 +220,7 @@ def run(
         "seed": seed,
         "expert": run_cfg.ppo.expert,
         "probe": dataclasses.asdict(probe),
-        "backbone": backbone_path,
+        "backbone": backbone_name,
         "steps": {"train": len(train["expert"]), "held_out": len(held_out["expert"])},
         "scenes": {"train": probe.rounds * env_cfg.pool.scenes, "held_out": env_cfg.pool.scenes},
         "label_mix": mix.tolist(),

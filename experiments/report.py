@@ -175,16 +175,13 @@ def run_section(folder: Path, results: job_results.JobResults, config: dict, roo
         rows.append([f"[{name} agent, clean]", _cell(row, "sr"), _cell(row, "spl")])
     out = [title, "", where, "", *_table(["condition", "SR", "SPL"], rows), ""]
     if results.val_curve:
-        score = lambda r: job_results.Score.from_json(r)
+        scores = [(r, job_results.Score.from_json(r)) for r in results.val_curve]
         out += [
             "The params kept during training (milestones), each evaluated clean on the same episodes:",
             "",
             *_table(
                 ["update", "env steps", "SR", "SPL"],
-                [
-                    [str(r["update"]), f"{r['steps']:,}", _cell(score(r), "sr"), _cell(score(r), "spl")]
-                    for r in results.val_curve
-                ],
+                [[str(r["update"]), f"{r['steps']:,}", _cell(sc, "sr"), _cell(sc, "spl")] for r, sc in scores],
             ),
             "",
         ]

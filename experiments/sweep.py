@@ -60,8 +60,8 @@ def train_group(run: RunConfig, points: list[tuple[float, float]], out: Path, lo
     program (checkpointed in out/groups/); returns (agent config, env config, frozen
     backbone, training Result)."""
     agent_cfg, env_cfg, ppo_cfg = run.agent, run.env, run.ppo
-    frozen, path, _ = navigation.backbone(run, log)
-    fp = run.fingerprint(Path(path).name, points)
+    frozen, name, _ = navigation.backbone(run, log)
+    fp = run.fingerprint(name, points)
     leak, threshold = (np.array([p[i] for p in points], np.float32) for i in (0, 1))
     log(
         f"training {len(points)} SpikingNavs side by side: {ppo_cfg.num_updates} updates of "

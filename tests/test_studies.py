@@ -558,8 +558,8 @@ def test_the_kept_default_runs_are_what_the_default_command_trains():
     for meta in metas:
         results = job_results.load(meta.parent)
         run = run_config.resolve(results.task, results.model, results.preset, results.seed)
-        _, path, _ = navigation.backbone(run, log=lambda *_: None)
-        assert json.loads(meta.read_text())["fingerprint"] == navigation.fingerprint(run, path), meta.parent
+        _, name, _ = navigation.backbone(run, log=lambda *_: None)
+        assert json.loads(meta.read_text())["fingerprint"] == navigation.fingerprint(run, name), meta.parent
 
 
 def test_studies_evaluate_again_a_run_made_on_other_episodes(tmp_path, monkeypatch):
