@@ -13,6 +13,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+from flax import serialization
 
 import envs
 from envs import corruptions
@@ -54,6 +55,12 @@ def fingerprint(run: RunConfig, backbone_name: str | None) -> str:
 def evaluation_key(eval_cfg, pool) -> str:
     """What names a cached evaluation: the evaluation config and the episodes' ids."""
     return checkpoints.fingerprint(cli.to_jsonable(eval_cfg), np.asarray(pool.episode_id).tolist())
+
+
+def eval_rng(seed: int) -> jax.Array:
+    """The key of the main job's evaluation of a run of `seed`: every study that plays the
+    same episodes with it makes the same draws (paired over episodes)."""
+    return jax.random.PRNGKey(10_000 + seed)
 
 
 def fit(run: RunConfig, frozen: dict, run_dir: Path, fp: str, resume: bool, log=print, **grid):
@@ -102,6 +109,37 @@ def train_agent(run: RunConfig, run_dir: Path, resume: bool, log=print) -> Train
     timings = {"pretrain_s": pretrain_s, **result.timings}
     params = jax.device_get(result.state.params)
     return Trained(agent_cfg, env_cfg, ppo_cfg, params, frozen, result.curve, timings, fp, name)
+
+
+def load_trained(run_dir: Path, log=print) -> tuple[RunConfig, Trained]:
+    """The run a finished job's folder holds (a runs/ folder or a kept one under
+    results/): its configuration rebuilt from its config.json (`run_config.from_record`)
+    and its final trained weights, loaded only when their fingerprint is the one the
+    current code gives that configuration (else a UsageError)."""
+    run_dir = Path(run_dir)
+    if not (run_dir / "config.json").exists() or not (run_dir / "results.json").exists():
+        raise cli.UsageError(f"{run_dir} is not a finished run (no config.json and results.json)")
+    r = job_results.load(run_dir)
+    record = json.loads((run_dir / "config.json").read_text())["config"]
+    run = run_config.from_record(r.task, r.model, r.preset, r.seed, record)
+    frozen, name, _ = backbone(run, log)
+    fp = fingerprint(run, name)
+    template, _ = agents.split_frozen(agents.init_params(run.agent, jax.random.PRNGKey(0)))
+    last = checkpoints.latest(run_dir)
+    if (run_dir / "meta.json").exists():  # a kept run
+        params = keep.weights(run_dir, fp, template)
+    elif last is not None and json.loads((last / "meta.json").read_text())["fingerprint"] == fp:
+        state, _ = checkpoints.load(last, None, fp)
+        params = serialization.from_state_dict(template, state["params"])
+    else:
+        params = None
+    if params is None:
+        raise cli.UsageError(
+            f"{run_dir}: its weights were made by other code or configs than its config.json gives today "
+            "(or the folder holds no checkpoint)"
+        )
+    trained = Trained(run.agent, run.env, run.ppo, params, frozen, r.curve, r.timings, fp, name)
+    return run, trained
 
 
 def milestone_curve(trained: Trained, run_dir: Path, pool, eval_cfg, key, log=print) -> list[dict]:
@@ -265,7 +303,7 @@ def job(
 
     t0 = time.perf_counter()
     pool = evaluate.subset(eval_set(trained.env_cfg, eval_cfg.split), eval_cfg.episodes_per_scene)
-    key = jax.random.PRNGKey(10_000 + seed)
+    key = eval_rng(seed)
     log(
         f"evaluating on {int(pool.episode_id.shape[0])} {eval_cfg.split} episodes "
         f"({'greedy' if eval_cfg.greedy else 'sampled'} actions), clean and under "
@@ -330,14 +368,7 @@ def job(
     cli.finish(
         None,
         out,
-        {
-            "agent": trained.agent_cfg,
-            "env": trained.env_cfg.to_dict(),
-            "ppo": trained.ppo_cfg,
-            "pretrain": run.pretrain if trained.backbone else None,
-            "backbone": trained.backbone,
-            "eval": eval_cfg,
-        },
+        run_config.record(run, trained.backbone),
         results.to_json(),
         log=log,
         started=started,

@@ -13,8 +13,6 @@ and against minutes) and results.json.
 
 from __future__ import annotations
 
-import jax
-
 from envs.episodes import eval_set
 from experiments import cli, figures, navigation
 from spikenav_jax import config, evaluate, ppo, run_config
@@ -34,7 +32,7 @@ def main():
     ppo.resolve(preset, args.task, **over)  # bad values exit 2 before any work
     eval_cfg = evaluate.PRESETS[preset]
     out = args.out or cli.default_out("recipes", args.task, args.model, preset, f"seed{args.seed}")
-    key = jax.random.PRNGKey(10_000 + args.seed)  # the main job's evaluation key
+    key = navigation.eval_rng(args.seed)
     rows, pool, timings = [], None, {}
     for recipe in dict.fromkeys(args.recipes):
         print(f"{recipe}: training {args.model} on {args.task} into {out / recipe}")

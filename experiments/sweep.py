@@ -235,7 +235,7 @@ def main():
     if len(pending) < len(grid):
         print(f"{len(grid) - len(pending)} of {len(grid)} grid points already done in {out}/points")
     timings = {"train_s": 0.0, "eval_s": 0.0}
-    key = jax.random.PRNGKey(10_000 + args.seed)  # the main job's evaluation key: same draws
+    key = navigation.eval_rng(args.seed)
     pool = None
     for g0 in range(0, len(pending), group):
         points = pending[g0 : g0 + group]

@@ -12,7 +12,7 @@ stacks. Evaluation plays `until_ended` (it stops when every episode has ended);
 pictures (`evaluate.trace`) and the paired robustness streams (`robustness`) play
 `recorded`. The per-step keys: `until_ended` splits the carried key (key, k_img, k_act)
 each step, `recorded` splits it into one key per step up front, then each into
-(k_img, k_act).
+(k_img, k_act), or with `evaluation_keys` draws them as `until_ended` does.
 """
 
 from __future__ import annotations
@@ -81,12 +81,24 @@ def until_ended(step: Callable, p: Playing, max_steps: int) -> Playing:
     return jax.lax.while_loop(lambda p: (p.t < max_steps) & ~jnp.all(p.ended), body, p)
 
 
-def recorded(step: Callable, p: Playing, steps: int, record: Callable) -> tuple[Playing, Any]:
+def recorded(
+    step: Callable, p: Playing, steps: int, record: Callable, evaluation_keys: bool = False
+) -> tuple[Playing, Any]:
     """Exactly `steps` steps (an ended episode's env steps on, unread), each step's
-    `record(before, after, out)` stacked along a leading axis."""
+    `record(before, after, out)` stacked along a leading axis. With `evaluation_keys` the
+    per-step keys are drawn as `until_ended` draws them, so the episodes play out exactly
+    as in the evaluation with the same key."""
 
     def body(p: Playing, key: jax.Array):
         after, out = advance(step, p, *jax.random.split(key))
         return after, record(p, after, out)
 
+    def carried(p: Playing, _):
+        key, k_img, k_act = jax.random.split(p.key, 3)
+        before = p.replace(key=key)
+        after, out = advance(step, before, k_img, k_act)
+        return after, record(before, after, out)
+
+    if evaluation_keys:
+        return jax.lax.scan(carried, p, None, length=steps)
     return jax.lax.scan(body, p, jax.random.split(p.key, steps))

@@ -78,11 +78,13 @@ class Policy(NamedTuple):
 
 
 @functools.lru_cache(maxsize=32)
-def _agent_fns(cfg: AgentConfig, greedy: bool):
-    """(init, act) of a trained agent: the same function objects for the same config."""
+def agent_logits(cfg: AgentConfig):
+    """fn(args, carry, obs, first) -> (carry, logits (B, A)): a trained agent's step before
+    it picks an action (`trained_policy`'s args; the carry then takes the action through
+    `agents.noted`)."""
     agent = agents.make_agent(cfg)
 
-    def act(args, carry, obs, first, key):
+    def logits_of(args, carry, obs, first):
         feats = agent.apply(args["frozen"], *agents.sensed(obs), method=agent.features)
         carry, (logits, _) = agent.apply(
             {"params": args["params"]},
@@ -94,6 +96,18 @@ def _agent_fns(cfg: AgentConfig, greedy: bool):
             args["threshold"],
             method=agent.step,
         )
+        return carry, logits
+
+    return logits_of
+
+
+@functools.lru_cache(maxsize=32)
+def _agent_fns(cfg: AgentConfig, greedy: bool):
+    """(init, act) of a trained agent: the same function objects for the same config."""
+    logits_of = agent_logits(cfg)
+
+    def act(args, carry, obs, first, key):
+        carry, logits = logits_of(args, carry, obs, first)
         action = jnp.argmax(logits, -1) if greedy else jax.random.categorical(key, logits)
         return agents.noted(cfg, carry, action), action
 

@@ -106,3 +106,65 @@ def resolve(
         pretrain.resolve(preset, **parts["pretrain"]),
         evaluate.resolve(preset, **parts["eval"]),
     )
+
+
+def _jsonable(value):
+    if dataclasses.is_dataclass(value):
+        return {k: _jsonable(v) for k, v in dataclasses.asdict(value).items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    return value
+
+
+# per part: the fields added after runs were kept, with the value that leaves things as
+# they were: what a record made before a field existed ran with
+_ADDED_OFF = {
+    "agent": config.ADDED_OFF,
+    "ppo": ppo.ADDED_OFF,
+    "pretrain": pretrain.ADDED_OFF,
+    "eval": {},
+    "env": envs.config.ADDED_OFF,
+}
+
+
+def record(run: RunConfig, backbone: str | None) -> dict:
+    """What a run's config.json records of it ("config"), `from_record`'s input: every
+    part (the env as it enters the fingerprint), the backbone checkpoint's name (None
+    and no pretraining for the blind agent)."""
+    return _jsonable(
+        {
+            "agent": run.agent,
+            "env": run.env.to_dict(),
+            "ppo": run.ppo,
+            "pretrain": run.pretrain if backbone else None,
+            "backbone": backbone,
+            "eval": run.eval,
+        }
+    )
+
+
+def from_record(task: str, model: str, preset: str, seed: int, record: Mapping[str, Any]) -> RunConfig:
+    """The run a config.json's "config" object records (`record`): the preset's run with
+    every recorded field that departs from it as an override, a field the record lacks
+    at the value it had before it was added (`ADDED_OFF`), and a part the record lacks
+    altogether at the preset's (older runs did not record their pretraining, which their
+    backbone's name stands for). The agent's backbone architecture and the camera's size
+    and depth follow the preset and the agent (no option sets them): a run made otherwise
+    shows as another fingerprint, not as a silent mismatch."""
+    base = resolve(task, model, preset, seed)
+    env = base.env
+    now = {part: vars(getattr(base, part)) for part in ("agent", "ppo", "pretrain", "eval")}
+    now["env"] = {**vars(env.task), **vars(env.scene), **vars(env.camera), **vars(env.pool)}  # flat, as envs.resolve
+    recorded = {part: dict(record[part]) for part in now if part != "env" and record.get(part) is not None}
+    if record.get("env") is not None:
+        recorded["env"] = {k: v for sub in ("task", "scene", "camera", "pool") for k, v in record["env"][sub].items()}
+    over: dict[str, Any] = {}
+    for part, fields in recorded.items():
+        for name, value in {**_jsonable(_ADDED_OFF[part]), **fields}.items():
+            if name in ("model", "task", "backbone") or (part == "env" and name in _DERIVED) or name not in now[part]:
+                continue  # the command's, set from the agent, or no longer a field
+            if _jsonable(now[part][name]) != value:
+                over[f"{part}.{name}"] = tuple(value) if isinstance(value, list) else value
+    return resolve(task, model, preset, seed, over)

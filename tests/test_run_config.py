@@ -129,3 +129,50 @@ def test_the_main_job_pretrains_the_backbone_as_the_run_says(monkeypatch):
     run = run_config.resolve("objectnav", "spikingnav", "smoke", overrides={"pretrain.steps": 99})
     navigation.backbone(run)
     assert seen["pre"] == run.pretrain and seen["pre"].steps == 99
+
+
+def test_a_recorded_run_is_rebuilt_from_its_record():
+    """`from_record` inverts `record` (what config.json holds): overrides of every part,
+    the env's flat fields among them, come back; a field the record lacks (added since)
+    takes the value it had before it was added."""
+    over = {
+        "ppo.forcing_frac": 0.5,
+        "ppo.expert": "search",
+        "agent.prev_action": True,
+        "agent.depth_bins": (0.5, 1.0),
+        "env.expert_end": "sighted",
+        "env.scenes": 3,
+        "pretrain.steps": 99,
+        "eval.greedy": True,
+    }
+    run = run_config.resolve("objectnav", "spikingnav", "smoke", 1, over)
+    rebuilt = run_config.from_record("objectnav", "spikingnav", "smoke", 1, run_config.record(run, "snn_x"))
+    assert rebuilt == run
+    plain = run_config.resolve("objectnav", "spikingnav", "smoke", 1)
+    old = run_config.record(plain, "snn_x")
+    del old["ppo"]["reach_coef"], old["agent"]["prev_action"], old["pretrain"]
+    assert run_config.from_record("objectnav", "spikingnav", "smoke", 1, old) == plain
+    old["ppo"]["reach_coef"] = 1.0
+    assert run_config.from_record("objectnav", "spikingnav", "smoke", 1, old).ppo.reach_coef == 1.0
+    blind = plain.for_model("blind")
+    assert run_config.from_record("objectnav", "blind", "smoke", 1, run_config.record(blind, None)) == blind
+
+
+def test_the_kept_runs_are_rebuilt_from_their_config_json():
+    """Every kept run's config.json gives back its fingerprint (the weights load), but
+    backbone3000's, made before runs recorded their pretraining, with the preset set to
+    3,000 steps: its record cannot say so."""
+    import json
+    from pathlib import Path
+
+    from experiments import job_results, navigation
+
+    root = Path(__file__).resolve().parents[1] / "results"
+    metas = sorted(m for m in root.glob("**/meta.json") if "backbone3000" not in m.parts)
+    assert len(metas) >= 2
+    for meta in metas:
+        r = job_results.load(meta.parent)
+        record = json.loads((meta.parent / "config.json").read_text())["config"]
+        run = run_config.from_record(r.task, r.model, r.preset, r.seed, record)
+        _, name, _ = navigation.backbone(run, log=lambda *_: None)
+        assert navigation.fingerprint(run, name) == json.loads(meta.read_text())["fingerprint"], meta.parent

@@ -52,6 +52,25 @@ def main_job(work):
     return out, last_json(run("experiments.objectnav", "--seed", "0", "--val-curve", "--out", str(out), cwd=work))
 
 
+def test_behaviour_replays_the_main_jobs_clean_evaluation(work, main_job, tmp_path, monkeypatch, capsys):
+    """experiments.behaviour on the smoke job's folder: its agent, rebuilt from config.json,
+    plays the clean evaluation's episodes with its key, so its SR is the job's clean SR;
+    the summary's parts add up; a folder that holds no run exits 2 in one line."""
+    from experiments import behaviour
+
+    out, results = main_job
+    b = last_json(run("experiments.behaviour", str(out), "--out", "beh", cwd=work))["runs"][0]
+    clean = results["eval"]["clean"]
+    assert b["episodes"] == clean["episodes"] and b["sr"] == clean["sr"]
+    lost = round((1 - b["sr"]) * b["episodes"])
+    assert b["failures"]["wrong_end"] + b["failures"]["out_of_steps"] == lost
+    assert np.isclose(sum(b["actions"].values()), 1) and np.isclose(sum(b["follower_actions"].values()), 1)
+    assert 0 <= b["reach"]["steps"] <= 1 and 0 <= b["reach"]["episodes"] <= 1
+    assert (b["reach"]["steps"] == 0) == (b["reach"]["episodes"] == 0)
+    code, lines = refused(behaviour.main, [str(tmp_path)], tmp_path, monkeypatch, capsys)
+    assert code == 2 and len(lines) == 1 and "not a finished run" in lines[0]
+
+
 @pytest.fixture(scope="module")
 def retention(work, main_job):
     """The retention study: finds the SpikingNav run, trains and evaluates ANNNav."""
