@@ -10,9 +10,10 @@ first view is seen. Pure and jittable, one agent; batch with vmap.
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 
 from envs import bug, optimistic, oracle, search
-from envs.tasks import NavEnv, NavState
+from envs.tasks import ROTATE_LEFT, ROTATE_RIGHT, NavEnv, NavState
 
 _MODULES = {"bug": bug, "optimistic": optimistic, "search": search}
 
@@ -38,3 +39,9 @@ def action(env: NavEnv, nav: NavState, memory, turning: jax.Array | int = 0) -> 
     """The expert's action (int32) in `nav` (`turning`: see `envs.oracle.toward`)."""
     name = env.cfg.task.expert
     return _MODULES[name].action(env, nav, memory, turning) if name in _MODULES else oracle.action(env, nav, turning)
+
+
+def turning(action: jax.Array) -> jax.Array:
+    """The turn an action puts under way (int32: +1 left, -1 right, 0 none): what the
+    experts' `turning` argument takes from the agent's last action."""
+    return jnp.where(action == ROTATE_LEFT, 1, jnp.where(action == ROTATE_RIGHT, -1, 0)).astype(jnp.int32)

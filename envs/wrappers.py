@@ -96,8 +96,7 @@ class Expert(Wrapper):
     def step(self, state: State, action: jax.Array) -> State:
         new = self.env.step(state, action)
         # the turn the agent has under way (+1 left, -1 right), none at an episode's start
-        turning = jnp.where(action == ROTATE_LEFT, 1, jnp.where(action == ROTATE_RIGHT, -1, 0))
-        turning = jnp.where(new.done > 0, 0, turning).astype(jnp.int32)
+        turning = jnp.where(new.done > 0, 0, experts.turning(action))
         nav = new.pipeline_state
         memory = None
         if "memory" in state.info:  # a new episode (after an auto-reset) starts with an empty map

@@ -5,14 +5,16 @@ when it calls End, and how far it agrees with the shortest-path follower on its 
 
 Each run's agent (its configuration rebuilt from its config.json, its final weights) plays
 its evaluation's clean episodes (`run.eval`: split, episodes, sampled or greedy) with the
-main job's key, so the episodes and the SR are those of its clean evaluation. Every step
+main job's key and its draws, so the episodes play out as in its clean evaluation (checked
+against the run's episodes.json: `replay_differs` counts the episodes whose success or
+length differ, 0 on the machine that ran it). Every step
 records the action probabilities, whether End would succeed there ("a success state":
 PointNav within the success distance, ObjectNav a target in success view) and the
 follower's action for that state (the world's own shortest path, which knows the map: the
 label the default recipe imitates). Reported per run, in results.json and printed:
 
 - failures: episodes lost by a wrong End and by running out of steps, the median step and
-  distance to the goal of the wrong Ends;
+  geodesic distance to the goal region of the wrong Ends;
 - the action mix of the agent and of the follower on the same states, and their agreement
   (the argmax's and the executed action's);
 - reach: the fraction of episodes that ever stand in a success state, how many of those
@@ -24,17 +26,18 @@ label the default recipe imitates). Reported per run, in results.json and printe
 from __future__ import annotations
 
 import functools
+import json
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs import oracle
+from envs import experts, oracle
 from envs.episodes import eval_set
-from envs.tasks import ACTION_NAMES, END, ROTATE_LEFT, ROTATE_RIGHT, NavEnv
+from envs.tasks import ACTION_NAMES, END, NavEnv
 from experiments import cli, navigation
-from spikenav_jax import agents, episode_loop, evaluate
+from spikenav_jax import agents, checkpoints, episode_loop, evaluate
 
 
 def auc(positive: np.ndarray, negative: np.ndarray) -> float | None:
@@ -81,7 +84,7 @@ def summarise(rec: dict, result: dict, num_actions: int) -> dict:
         },
         "end": {
             "p_in_success_states": float(p_end[reached].mean()) if reached.any() else None,
-            "p_elsewhere": float(p_end[live & ~reached].mean()),
+            "p_elsewhere": float(p_end[live & ~reached].mean()) if (live & ~reached).any() else None,
             "auc": auc(p_end[reached], p_end[live & ~reached]),
         },
     }
@@ -99,14 +102,15 @@ def _player(cfg, env_cfg, greedy: bool):
     def bind(args):
         def step(state, carry, first, k_img, k_act):
             del k_img  # clean: nothing to corrupt
-            agent_carry, turning = carry  # turning: the follower's turn under way (+1 left, -1 right)
+            # turning: the agent's turn under way (+1 left, -1 right), which the follower
+            # goes on with at a near tie (`task.expert_commit_turns`), as in training
+            agent_carry, turning = carry
             nav = state.pipeline_state
             label = follower(env, nav, jnp.where(first, 0, turning))
             agent_carry, logits = logits_of(args, agent_carry, state.obs, first)
-            action = jnp.argmax(logits, -1) if greedy else jax.random.categorical(k_act, logits)
-            turning = jnp.where(action == ROTATE_LEFT, 1, jnp.where(action == ROTATE_RIGHT, -1, 0)).astype(jnp.int32)
+            action = evaluate.pick(logits, k_act, greedy)
             out = {"probs": jax.nn.softmax(logits), "reached": jax.vmap(env.reached)(nav), "label": label}
-            carry = (agents.noted(cfg, agent_carry, action), turning)
+            carry = (agents.noted(cfg, agent_carry, action), experts.turning(action))
             return jax.vmap(env.step)(state, action), carry, {**out, "action": action}
 
         return step
@@ -124,15 +128,28 @@ def _player(cfg, env_cfg, greedy: bool):
     return play
 
 
-def behaviour(run_dir: Path, log=print) -> dict:
-    """The behaviour summary (`summarise`) of the run in `run_dir`, with what it ran."""
-    run, trained = navigation.load_trained(run_dir, log)
+def replay_differences(result: dict, saved: dict) -> int:
+    """Episodes whose replayed success or length differs from the evaluation's
+    (`saved`: episodes.json's clean per-episode metrics)."""
+    keys = ("success", "episode_length")
+    return int(sum(np.any([np.asarray(result[k]) != np.asarray(saved[k]) for k in keys], axis=0)))
+
+
+def behaviour(run_dir: Path, loaded, log=print) -> dict:
+    """The behaviour summary (`summarise`) of the run in `run_dir` (`loaded`: its
+    `navigation.load_trained`), with what it ran and how many replayed episodes differ
+    from the evaluation's episodes.json (None where the folder has none)."""
+    run, trained = loaded
     env_cfg = evaluate.condition_env(trained.env_cfg, "clean")
     pool = evaluate.subset(eval_set(trained.env_cfg, run.eval.split), run.eval.episodes_per_scene)
     policy = evaluate.trained_policy(trained.agent_cfg, trained.params, trained.frozen, run.eval.greedy)
     play = _player(trained.agent_cfg, env_cfg, run.eval.greedy)
     result, rec = jax.device_get(play(pool, navigation.eval_rng(run.seed), policy.args))
-    summary = summarise(rec, result, env_cfg.task.num_actions)
+    saved = json.loads((run_dir / "episodes.json").read_text()) if (run_dir / "episodes.json").exists() else None
+    same = saved is not None and saved["episode_id"] == np.asarray(pool.episode_id).tolist()
+    differ = replay_differences(result, saved["runs"]["clean"]) if same else None
+    if differ:
+        log(f"{run_dir}: {differ} replayed episodes differ from the evaluation's (another machine or library?)")
     return {
         "run": str(run_dir),
         "task": run.task,
@@ -140,7 +157,9 @@ def behaviour(run_dir: Path, log=print) -> dict:
         "expert": run.ppo.expert,
         "split": run.eval.split,
         "greedy": run.eval.greedy,
-        **summary,
+        "replay_differs": differ,
+        "episode": {k: np.asarray(v).tolist() for k, v in result.items()},
+        **summarise(rec, result, env_cfg.task.num_actions),
     }
 
 
@@ -150,33 +169,39 @@ def lines(b: dict) -> list[str]:
     num = lambda x, f="{:.3f}": "n/a" if x is None else f.format(x)
     f, r, e = b["failures"], b["reach"], b["end"]
     mix = lambda m: "  ".join(f"{k} {v:.2f}" for k, v in m.items())
+    d = b["replay_differs"]
+    replay = {None: "not checked (no episodes.json of these episodes)", 0: "as the evaluation played it"}.get(
+        d, f"{d} episodes differ from the evaluation's"
+    )
     return [
         f"{b['run']}: {b['model']} on {b['task']} (expert {b['expert']}), {b['episodes']} {b['split']} episodes, "
         f"{'greedy' if b['greedy'] else 'sampled'} actions, SR {b['sr']:.3f}",
         f"  failures: {f['wrong_end']} wrong End (median step {num(b['wrong_end_step_median'], '{:.0f}')}, "
-        f"{num(b['wrong_end_distance_median_m'], '{:.2f}')} m from the goal), {f['out_of_steps']} out of steps",
+        f"{num(b['wrong_end_distance_median_m'], '{:.2f}')} m from the goal region), {f['out_of_steps']} out of steps",
         f"  actions:  {mix(b['actions'])}",
         f"  follower: {mix(b['follower_actions'])}",
         f"  agreement with the follower: argmax {b['agreement_argmax']:.3f}, executed {b['agreement_executed']:.3f}",
         f"  reach: {pct(r['episodes'])} of the episodes stand in a success state ({pct(r['won_of_reached'])} of "
         f"them won), {pct(r['steps'])} of the steps",
-        f"  End: P {num(e['p_in_success_states'], '{:.4f}')} in success states, {e['p_elsewhere']:.4f} "
+        f"  replay: {replay}",
+        f"  End: P {num(e['p_in_success_states'], '{:.4f}')} in success states, {num(e['p_elsewhere'], '{:.4f}')} "
         f"elsewhere, AUC {num(e['auc'])}",
     ]
 
 
 def main():
-    p = cli.parser("behaviour", __doc__.splitlines()[0])
+    p = cli.Parser(prog="python -m experiments.behaviour", description=__doc__.splitlines()[0])
     p.add_argument("runs", nargs="+", type=Path, help="finished main-job run folders (runs/... or results/...)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default runs/behaviour/<hash of the runs>)")
+    p.add_argument("--json", action="store_true", help="end the output with results.json's object as one line")
     args = p.parse_args()
-    for run_dir in args.runs:  # refuse a bad folder before any work
-        if not (run_dir / "config.json").exists():
-            raise cli.UsageError(f"{run_dir} is not a finished run (no config.json)")
-    found = [behaviour(run_dir) for run_dir in args.runs]
+    loaded = [navigation.load_trained(d, log=lambda *_: None) for d in args.runs]  # every run refused before any work
+    found = [behaviour(d, one) for d, one in zip(args.runs, loaded)]
     for b in found:
         print("\n".join(lines(b)))
-    out = args.out or cli.default_out("behaviour", *(d.name for d in args.runs[:1]))
-    cli.finish(args, out, {"runs": [str(d) for d in args.runs]}, {"runs": found})
+    names = [str(d) for d in args.runs]
+    out = args.out or cli.default_out("behaviour", checkpoints.fingerprint(names))
+    cli.finish(args, out, {"runs": names}, {"runs": found})
 
 
 if __name__ == "__main__":

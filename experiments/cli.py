@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 from envs.config import PRESETS, ConfigError
+from spikenav_jax.checkpoints import to_jsonable  # noqa: F401  (the commands' cli.to_jsonable)
 
 
 class UsageError(ConfigError):
@@ -122,18 +123,6 @@ def provenance() -> dict:
         "cpus": os.cpu_count(),
         "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
-
-
-def to_jsonable(obj):
-    if dataclasses.is_dataclass(obj):
-        return to_jsonable(dataclasses.asdict(obj))
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    if hasattr(obj, "tolist"):
-        return obj.tolist()
-    return obj
 
 
 def write_json(path: Path, obj) -> None:

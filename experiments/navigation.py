@@ -83,6 +83,12 @@ def fit(run: RunConfig, frozen: dict, run_dir: Path, fp: str, resume: bool, log=
     )
 
 
+def params_template(agent_cfg: config.AgentConfig) -> dict:
+    """The shape of an agent's trained params (the frozen backbone apart): what kept and
+    checkpointed weights are read into."""
+    return agents.split_frozen(agents.init_params(agent_cfg, jax.random.PRNGKey(0)))[0]
+
+
 def train_agent(run: RunConfig, run_dir: Path, resume: bool, log=print) -> Trained:
     """Trains (or resumes, or reloads a finished) `run`; checkpoints in run_dir. With
     no checkpoint in run_dir, a kept run of the same fingerprint (`experiments.keep`)
@@ -93,8 +99,7 @@ def train_agent(run: RunConfig, run_dir: Path, resume: bool, log=print) -> Train
     fp = fingerprint(run, name)
     kept_dir = keep.find(task, model, preset, seed)
     if resume and kept_dir is not None and checkpoints.latest(run_dir) is None:
-        template, _ = agents.split_frozen(agents.init_params(agent_cfg, jax.random.PRNGKey(0)))
-        params = keep.weights(kept_dir, fp, template)
+        params = keep.weights(kept_dir, fp, params_template(agent_cfg))
         if params is not None:
             curve = job_results.load(kept_dir).curve
             log(f"{model} on {task}: the trained weights of the kept run {kept_dir}")
@@ -122,9 +127,17 @@ def load_trained(run_dir: Path, log=print) -> tuple[RunConfig, Trained]:
     r = job_results.load(run_dir)
     record = json.loads((run_dir / "config.json").read_text())["config"]
     run = run_config.from_record(r.task, r.model, r.preset, r.seed, record)
+    if run.agent.encoder != "none":  # found, never pretrained here: a record may not say how it was
+        spiking = run.agent.encoder == "sse"
+        if pretrain.find(pretrain.setup(run.agent, spiking, run.preset, run.pretrain)[0], spiking) is None:
+            raise cli.UsageError(
+                f"{run_dir}: the backbone its config.json gives is not on this machine (pretrain it with "
+                "python -m experiments.pretrain and the run's --pretrain options; records older than the "
+                "pretraining's do not say how theirs was pretrained)"
+            )
     frozen, name, _ = backbone(run, log)
     fp = fingerprint(run, name)
-    template, _ = agents.split_frozen(agents.init_params(run.agent, jax.random.PRNGKey(0)))
+    template = params_template(run.agent)
     last = checkpoints.latest(run_dir)
     if (run_dir / "meta.json").exists():  # a kept run
         params = keep.weights(run_dir, fp, template)

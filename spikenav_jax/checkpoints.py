@@ -15,6 +15,7 @@ split fields are gathered) and process 0 alone writes; every process reads a loa
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import shutil
@@ -30,6 +31,20 @@ from spikenav_jax import distributed
 
 class CheckpointError(ConfigError):
     """A checkpoint is missing, truncated or from another configuration."""
+
+
+def to_jsonable(obj):
+    """Configs (dataclasses, nested), dicts, tuples and arrays as JSON's dicts, lists and
+    numbers: what config.json records and the fingerprint hashes."""
+    if dataclasses.is_dataclass(obj):
+        return to_jsonable(dataclasses.asdict(obj))
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    return obj
 
 
 def fingerprint(*configs) -> str:

@@ -71,14 +71,17 @@ def advance(step: Callable, p: Playing, k_img: jax.Array, k_act: jax.Array) -> t
     ), out
 
 
+def _carried(step: Callable, p: Playing) -> tuple[Playing, Playing, Any]:
+    """One step with the keys split from the carried one, as the evaluation draws them:
+    (the loop before the step, after it, the step's out)."""
+    key, k_img, k_act = jax.random.split(p.key, 3)
+    before = p.replace(key=key)
+    return (before, *advance(step, before, k_img, k_act))
+
+
 def until_ended(step: Callable, p: Playing, max_steps: int) -> Playing:
     """Steps until every episode has ended or `max_steps` steps are taken."""
-
-    def body(p: Playing) -> Playing:
-        key, k_img, k_act = jax.random.split(p.key, 3)
-        return advance(step, p.replace(key=key), k_img, k_act)[0]
-
-    return jax.lax.while_loop(lambda p: (p.t < max_steps) & ~jnp.all(p.ended), body, p)
+    return jax.lax.while_loop(lambda p: (p.t < max_steps) & ~jnp.all(p.ended), lambda p: _carried(step, p)[1], p)
 
 
 def recorded(
@@ -94,9 +97,7 @@ def recorded(
         return after, record(p, after, out)
 
     def carried(p: Playing, _):
-        key, k_img, k_act = jax.random.split(p.key, 3)
-        before = p.replace(key=key)
-        after, out = advance(step, before, k_img, k_act)
+        before, after, out = _carried(step, p)
         return after, record(before, after, out)
 
     if evaluation_keys:

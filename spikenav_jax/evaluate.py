@@ -77,6 +77,11 @@ class Policy(NamedTuple):
     args: object = ()
 
 
+def pick(logits: jax.Array, key: jax.Array, greedy: bool) -> jax.Array:
+    """The evaluation's action from logits (B, A): the argmax, or a sample (AllenAct's)."""
+    return jnp.argmax(logits, -1) if greedy else jax.random.categorical(key, logits)
+
+
 @functools.lru_cache(maxsize=32)
 def agent_logits(cfg: AgentConfig):
     """fn(args, carry, obs, first) -> (carry, logits (B, A)): a trained agent's step before
@@ -108,7 +113,7 @@ def _agent_fns(cfg: AgentConfig, greedy: bool):
 
     def act(args, carry, obs, first, key):
         carry, logits = logits_of(args, carry, obs, first)
-        action = jnp.argmax(logits, -1) if greedy else jax.random.categorical(key, logits)
+        action = pick(logits, key, greedy)
         return agents.noted(cfg, carry, action), action
 
     return (lambda b: agents.initial_carry(cfg, b)), act

@@ -20,6 +20,7 @@ not enter it (it does not shape the weights).
 from __future__ import annotations
 
 import dataclasses
+import json
 from collections.abc import Mapping
 from typing import Any
 
@@ -108,16 +109,6 @@ def resolve(
     )
 
 
-def _jsonable(value):
-    if dataclasses.is_dataclass(value):
-        return {k: _jsonable(v) for k, v in dataclasses.asdict(value).items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    return value
-
-
 # per part: the fields added after runs were kept, with the value that leaves things as
 # they were: what a record made before a field existed ran with
 _ADDED_OFF = {
@@ -133,7 +124,7 @@ def record(run: RunConfig, backbone: str | None) -> dict:
     """What a run's config.json records of it ("config"), `from_record`'s input: every
     part (the env as it enters the fingerprint), the backbone checkpoint's name (None
     and no pretraining for the blind agent)."""
-    return _jsonable(
+    return checkpoints.to_jsonable(
         {
             "agent": run.agent,
             "env": run.env.to_dict(),
@@ -162,9 +153,11 @@ def from_record(task: str, model: str, preset: str, seed: int, record: Mapping[s
         recorded["env"] = {k: v for sub in ("task", "scene", "camera", "pool") for k, v in record["env"][sub].items()}
     over: dict[str, Any] = {}
     for part, fields in recorded.items():
-        for name, value in {**_jsonable(_ADDED_OFF[part]), **fields}.items():
+        for name, value in {**checkpoints.to_jsonable(_ADDED_OFF[part]), **fields}.items():
             if name in ("model", "task", "backbone") or (part == "env" and name in _DERIVED) or name not in now[part]:
                 continue  # the command's, set from the agent, or no longer a field
-            if _jsonable(now[part][name]) != value:
+            if json.dumps(checkpoints.to_jsonable(now[part][name])) != json.dumps(value):  # 1 != 1.0, as hashed
                 over[f"{part}.{name}"] = tuple(value) if isinstance(value, list) else value
+    if "agent.surrogate" in over:  # config.resolve resets alpha to the surrogate's default unless given
+        over["agent.alpha"] = recorded["agent"].get("alpha", now["agent"]["alpha"])
     return resolve(task, model, preset, seed, over)

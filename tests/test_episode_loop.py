@@ -73,3 +73,21 @@ def test_recorded_stacks_one_record_a_step_and_marks_what_had_ended_before():
     np.testing.assert_array_equal(np.asarray(rec["out"]), np.broadcast_to(steps + 1, (6, 4)))
     np.testing.assert_array_equal(np.asarray(rec["t_after"]), np.arange(1, 7))
     np.testing.assert_array_equal(np.asarray(p.result["t"]), LENGTHS)  # the metrics of each end, as in until_ended
+
+
+def _random_step(state, carry, first, k_img, k_act):
+    # the action is drawn from the step's key: the end metric "ten" keeps the last one drawn
+    action = jax.random.randint(k_act, carry.shape, 0, 1000).astype(jnp.float32)
+    return jax.vmap(Counting().step)(state, action), carry, action
+
+
+def test_recorded_with_the_evaluation_keys_draws_what_until_ended_draws():
+    """The same episodes and key give the same draws, step for step, under `until_ended`
+    and `recorded(evaluation_keys=True)`; the up-front keys of plain `recorded` do not."""
+    record = lambda before, after, out: out
+    ended = jax.jit(lambda p: episode_loop.until_ended(_random_step, p, 100))(_start()).result["ten"]
+    same, rec = jax.jit(lambda p: episode_loop.recorded(_random_step, p, 6, record, evaluation_keys=True))(_start())
+    np.testing.assert_array_equal(np.asarray(same.result["ten"]), np.asarray(ended))
+    np.testing.assert_array_equal(np.asarray(ended), 10 * LENGTHS + np.asarray(rec)[LENGTHS - 1, np.arange(4)])
+    other = jax.jit(lambda p: episode_loop.recorded(_random_step, p, 6, record))(_start())[0].result["ten"]
+    assert not np.array_equal(np.asarray(other), np.asarray(ended))

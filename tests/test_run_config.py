@@ -148,14 +148,23 @@ def test_a_recorded_run_is_rebuilt_from_its_record():
     run = run_config.resolve("objectnav", "spikingnav", "smoke", 1, over)
     rebuilt = run_config.from_record("objectnav", "spikingnav", "smoke", 1, run_config.record(run, "snn_x"))
     assert rebuilt == run
-    plain = run_config.resolve("objectnav", "spikingnav", "smoke", 1)
-    old = run_config.record(plain, "snn_x")
-    del old["ppo"]["reach_coef"], old["agent"]["prev_action"], old["pretrain"]
-    assert run_config.from_record("objectnav", "spikingnav", "smoke", 1, old) == plain
-    old["ppo"]["reach_coef"] = 1.0
-    assert run_config.from_record("objectnav", "spikingnav", "smoke", 1, old).ppo.reach_coef == 1.0
-    blind = plain.for_model("blind")
-    assert run_config.from_record("objectnav", "blind", "smoke", 1, run_config.record(blind, None)) == blind
+    # cpu, where the preset departs from what fields added later leave off (RGB-D, depth
+    # pretraining, committed turns): a record without them ran without them
+    cpu = run_config.resolve("objectnav", "spikingnav", "cpu", 1)
+    assert cpu.agent.depth and cpu.pretrain.depth_coef > 0 and cpu.env.task.expert_commit_turns > 0
+    old = run_config.record(cpu, "snn_x")
+    del old["agent"]["depth"], old["pretrain"]["depth_coef"], old["env"]["task"]["expert_commit_turns"]
+    rebuilt = run_config.from_record("objectnav", "spikingnav", "cpu", 1, old)
+    assert not rebuilt.agent.depth and rebuilt.pretrain.depth_coef == 0 and rebuilt.env.task.expert_commit_turns == 0
+    assert not rebuilt.env.camera.depth  # the camera follows the agent
+    del old["pretrain"]  # a part not recorded at all: the preset's
+    assert run_config.from_record("objectnav", "spikingnav", "cpu", 1, old).pretrain == cpu.pretrain
+    blind = cpu.for_model("blind")
+    assert run_config.from_record("objectnav", "blind", "cpu", 1, run_config.record(blind, None)) == blind
+    # a surrogate with the preset's alpha recorded keeps that alpha (resolve would reset it)
+    other = next(name for name in config.DEFAULT_ALPHA if name != cpu.agent.surrogate)
+    odd = dataclasses.replace(cpu, agent=dataclasses.replace(cpu.agent, surrogate=other))
+    assert run_config.from_record("objectnav", "spikingnav", "cpu", 1, run_config.record(odd, "snn_x")) == odd
 
 
 def test_the_kept_runs_are_rebuilt_from_their_config_json():
@@ -168,11 +177,12 @@ def test_the_kept_runs_are_rebuilt_from_their_config_json():
     from experiments import job_results, navigation
 
     root = Path(__file__).resolve().parents[1] / "results"
-    metas = sorted(m for m in root.glob("**/meta.json") if "backbone3000" not in m.parts)
-    assert len(metas) >= 2
+    metas = sorted(root.glob("**/meta.json"))
+    assert len(metas) >= 3
     for meta in metas:
         r = job_results.load(meta.parent)
         record = json.loads((meta.parent / "config.json").read_text())["config"]
         run = run_config.from_record(r.task, r.model, r.preset, r.seed, record)
         _, name, _ = navigation.backbone(run, log=lambda *_: None)
-        assert navigation.fingerprint(run, name) == json.loads(meta.read_text())["fingerprint"], meta.parent
+        same = navigation.fingerprint(run, name) == json.loads(meta.read_text())["fingerprint"]
+        assert same == ("backbone3000" not in meta.parts), meta.parent

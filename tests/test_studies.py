@@ -54,20 +54,31 @@ def main_job(work):
 
 def test_behaviour_replays_the_main_jobs_clean_evaluation(work, main_job, tmp_path, monkeypatch, capsys):
     """experiments.behaviour on the smoke job's folder: its agent, rebuilt from config.json,
-    plays the clean evaluation's episodes with its key, so its SR is the job's clean SR;
-    the summary's parts add up; a folder that holds no run exits 2 in one line."""
+    plays the clean evaluation's episodes with its key, so every episode ends as it did in
+    the job (success, length, path, against episodes.json); a folder that holds no run
+    exits 2 in one line, before any work."""
     from experiments import behaviour
 
     out, results = main_job
-    b = last_json(run("experiments.behaviour", str(out), "--out", "beh", cwd=work))["runs"][0]
-    clean = results["eval"]["clean"]
-    assert b["episodes"] == clean["episodes"] and b["sr"] == clean["sr"]
-    lost = round((1 - b["sr"]) * b["episodes"])
-    assert b["failures"]["wrong_end"] + b["failures"]["out_of_steps"] == lost
-    assert np.isclose(sum(b["actions"].values()), 1) and np.isclose(sum(b["follower_actions"].values()), 1)
-    assert 0 <= b["reach"]["steps"] <= 1 and 0 <= b["reach"]["episodes"] <= 1
-    assert (b["reach"]["steps"] == 0) == (b["reach"]["episodes"] == 0)
-    code, lines = refused(behaviour.main, [str(tmp_path)], tmp_path, monkeypatch, capsys)
+    r = subprocess.run(
+        [sys.executable, "-m", "experiments.behaviour", str(out), "--out", "beh", "--json"],
+        capture_output=True,
+        text=True,
+        cwd=work,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        timeout=900,
+    )
+    b = last_json(r)["runs"][0]
+    saved = json.loads((out / "episodes.json").read_text())["runs"]["clean"]
+    for k in ("success", "episode_length", "path_length"):
+        np.testing.assert_array_equal(np.asarray(b["episode"][k]), np.asarray(saved[k]), err_msg=k)
+    assert b["replay_differs"] == 0 and b["episodes"] == results["eval"]["clean"]["episodes"]
+    assert round(b["sr"] * b["episodes"]) == round(results["eval"]["clean"]["sr"] * b["episodes"])
+    # only End or the step limit end an episode: the lost ones that stopped early called End
+    limit = run_config.resolve("objectnav", "spikingnav", "smoke").env.task.eval_max_steps
+    early_loss = (np.asarray(saved["episode_length"]) < limit) & (np.asarray(saved["success"]) == 0)
+    assert b["failures"]["wrong_end"] == int(early_loss.sum())
+    code, lines = refused(behaviour.main, [str(out), str(tmp_path)], tmp_path, monkeypatch, capsys)
     assert code == 2 and len(lines) == 1 and "not a finished run" in lines[0]
 
 
