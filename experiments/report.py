@@ -154,13 +154,14 @@ def run_section(folder: Path, results: job_results.JobResults, config: dict, roo
         recipe += f" (expert {ppo_cfg.get('expert', 'shortest')})"
     timings = results.timings
     minutes = lambda key: f"{timings[key] / 60:.0f} min" if key in timings else "?"
+    baselines = f"baselines {minutes('baselines_s')}" if results.baselines else "no baselines (--no-baselines)"
     title = f"### {results.task}, {results.model}, seed {results.seed} (`{results.preset}`)"
     where = (
         f"Kept in `{root.name}/{folder.relative_to(root)}`; "
         f"commit {prov.get('commit', '?')}, {prov.get('device', '?')} x{prov.get('devices', '?')}, "
         f"{prov.get('cpus', '?')} CPUs, {prov.get('time', '?')[:10]}. Recipe {recipe}, "
         f"{results.env_steps:,} env steps; training {minutes('train_s')}, evaluation "
-        f"{minutes('eval_s')}, baselines {minutes('baselines_s')}. {results.split} split, "
+        f"{minutes('eval_s')}, {baselines}. {results.split} split, "
         f"{'greedy' if results.greedy else 'sampled'} actions, "
         f"{results.eval['clean'].episodes} episodes, 95% CIs (SR: Wilson; SPL and the "
         f"average: bootstrap)."
