@@ -44,14 +44,14 @@ def keep(run_dir: Path, root: Path | None = None) -> Path:
         )
     results = job_results.load(run_dir)
     meta = json.loads((last / "meta.json").read_text())
-    state, _ = checkpoints.load(last, None, meta["fingerprint"])
+    params = final_params(run_dir, meta["fingerprint"])
     dest = path(results.task, results.model, results.preset, results.seed, root)
     tmp = dest.with_name(dest.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     for name in FILES + tuple(results.figures):
         shutil.copy2(run_dir / name, tmp / name)
-    (tmp / "params.msgpack").write_bytes(serialization.to_bytes(jax.device_get(state["params"])))
+    (tmp / "params.msgpack").write_bytes(serialization.to_bytes(jax.device_get(params)))
     provenance = json.loads((run_dir / "config.json").read_text()).get("provenance", {})
     cli.write_json(
         tmp / "meta.json",
@@ -68,13 +68,22 @@ def find(task: str, model: str, preset: str, seed: int, root: Path | None = None
     return dest if (dest / "meta.json").exists() else None
 
 
-def weights(dest: Path, fingerprint: str, target) -> dict | None:
-    """The kept params shaped like `target`, when the kept run's fingerprint is
-    `fingerprint` (else None: the code or the configs have changed since it ran)."""
-    meta = json.loads((Path(dest) / "meta.json").read_text())
-    if meta["fingerprint"] != fingerprint:
+def final_params(run_dir: Path, fingerprint: str, target=None) -> dict | None:
+    """A finished run's final trained params, when they were made under `fingerprint`
+    (else None: the code or the configs have changed since, or there is no checkpoint):
+    a kept folder's params.msgpack, or a runs/ folder's latest checkpoint. Shaped like
+    `target` (params of the same agent), or as saved (a state dict) when it is None."""
+    run_dir = Path(run_dir)
+    if (run_dir / "meta.json").exists():  # a kept folder
+        if json.loads((run_dir / "meta.json").read_text())["fingerprint"] != fingerprint:
+            return None
+        saved = (run_dir / "params.msgpack").read_bytes()
+        return serialization.msgpack_restore(saved) if target is None else serialization.from_bytes(target, saved)
+    last = checkpoints.latest(run_dir)
+    if last is None or json.loads((last / "meta.json").read_text())["fingerprint"] != fingerprint:
         return None
-    return serialization.from_bytes(target, (Path(dest) / "params.msgpack").read_bytes())
+    state, _ = checkpoints.load(last, None, fingerprint)
+    return state["params"] if target is None else serialization.from_state_dict(target, state["params"])
 
 
 def main() -> None:

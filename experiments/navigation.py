@@ -13,7 +13,6 @@ from pathlib import Path
 
 import jax
 import numpy as np
-from flax import serialization
 
 import envs
 from envs import corruptions
@@ -36,11 +35,14 @@ class Trained:
     backbone: str | None  # the frozen backbone checkpoint's name (None: the blind agent)
 
 
-def backbone(run: RunConfig, log=print) -> tuple[dict, str | None, float]:
-    """The run's frozen backbone (`pretrain.obtain`: found, or pretrained now): (frozen
+def backbone(run: RunConfig, log=print, pretrain_missing: bool = True) -> tuple[dict, str | None, float]:
+    """The run's frozen backbone (`pretrain.obtain`: found, or pretrained now unless
+    `pretrain_missing` is False, when a missing one raises `pretrain.NotPretrained`): (frozen
     variables, {} for the blind agent; the checkpoint's name, which hashes its
     pretraining, None for the blind agent; seconds spent pretraining)."""
-    variables, info = pretrain.obtain(run.agent, run.preset, seed=0, log=log, pre=run.pretrain)
+    variables, info = pretrain.obtain(
+        run.agent, run.preset, seed=0, log=log, pre=run.pretrain, pretrain_missing=pretrain_missing
+    )
     frozen = agents.frozen_from_pretrained(variables) if variables is not None else {}
     return frozen, info["path"] and Path(info["path"]).name, info["pretrain_s"]
 
@@ -89,17 +91,18 @@ def params_template(agent_cfg: config.AgentConfig) -> dict:
     return agents.split_frozen(agents.init_params(agent_cfg, jax.random.PRNGKey(0)))[0]
 
 
-def train_agent(run: RunConfig, run_dir: Path, resume: bool, log=print) -> Trained:
+def train_agent(run: RunConfig, run_dir: Path, resume: bool, log=print, reuse_kept: bool = True) -> Trained:
     """Trains (or resumes, or reloads a finished) `run`; checkpoints in run_dir. With
     no checkpoint in run_dir, a kept run of the same fingerprint (`experiments.keep`)
-    gives the trained weights without training."""
+    gives the trained weights without training, unless `reuse_kept` is False (a study
+    that needs the training's milestones, which a kept run does not hold)."""
     task, model, preset, seed = run.task, run.model, run.preset, run.seed
     agent_cfg, env_cfg, ppo_cfg = run.agent, run.env, run.ppo
     frozen, name, pretrain_s = backbone(run, log)
     fp = fingerprint(run, name)
     kept_dir = keep.find(task, model, preset, seed)
-    if resume and kept_dir is not None and checkpoints.latest(run_dir) is None:
-        params = keep.weights(kept_dir, fp, params_template(agent_cfg))
+    if reuse_kept and resume and kept_dir is not None and checkpoints.latest(run_dir) is None:
+        params = keep.final_params(kept_dir, fp, params_template(agent_cfg))
         if params is not None:
             curve = job_results.load(kept_dir).curve
             log(f"{model} on {task}: the trained weights of the kept run {kept_dir}")
@@ -127,25 +130,16 @@ def load_trained(run_dir: Path, log=print) -> tuple[RunConfig, Trained]:
     r = job_results.load(run_dir)
     record = json.loads((run_dir / "config.json").read_text())["config"]
     run = run_config.from_record(r.task, r.model, r.preset, r.seed, record)
-    if run.agent.encoder != "none":  # found, never pretrained here: a record may not say how it was
-        spiking = run.agent.encoder == "sse"
-        if pretrain.find(pretrain.setup(run.agent, spiking, run.preset, run.pretrain)[0], spiking) is None:
-            raise cli.UsageError(
-                f"{run_dir}: the backbone its config.json gives is not on this machine (pretrain it with "
-                "python -m experiments.pretrain and the run's --pretrain options; records older than the "
-                "pretraining's do not say how theirs was pretrained)"
-            )
-    frozen, name, _ = backbone(run, log)
+    try:  # found, never pretrained here: a record may not say how it was
+        frozen, name, _ = backbone(run, log, pretrain_missing=False)
+    except pretrain.NotPretrained:
+        raise cli.UsageError(
+            f"{run_dir}: the backbone its config.json gives is not on this machine (pretrain it with "
+            "python -m experiments.pretrain and the run's --pretrain options; records older than the "
+            "pretraining's do not say how theirs was pretrained)"
+        ) from None
     fp = fingerprint(run, name)
-    template = params_template(run.agent)
-    last = checkpoints.latest(run_dir)
-    if (run_dir / "meta.json").exists():  # a kept run
-        params = keep.weights(run_dir, fp, template)
-    elif last is not None and json.loads((last / "meta.json").read_text())["fingerprint"] == fp:
-        state, _ = checkpoints.load(last, None, fp)
-        params = serialization.from_state_dict(template, state["params"])
-    else:
-        params = None
+    params = keep.final_params(run_dir, fp, params_template(run.agent))
     if params is None:
         raise cli.UsageError(
             f"{run_dir}: its weights were made by other code or configs than its config.json gives today "

@@ -38,7 +38,7 @@ def main():
         print(f"{recipe}: training {args.model} on {args.task} into {out / recipe}")
         dotted = {f"ppo.{k}": v for k, v in {**over, "recipe": recipe}.items()}
         run = run_config.resolve(args.task, args.model, preset, args.seed, dotted)
-        trained = navigation.train_agent(run, out / recipe, resume=True)
+        trained = navigation.train_agent(run, out / recipe, resume=True, reuse_kept=False)  # milestones needed
         if pool is None:
             pool = evaluate.subset(eval_set(trained.env_cfg, eval_cfg.split), eval_cfg.episodes_per_scene)
         rows += [

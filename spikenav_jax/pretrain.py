@@ -251,12 +251,22 @@ def setup(cfg: AgentConfig, spiking: bool, preset: str, pre: PretrainConfig | No
     return key, env_cfg, pre, recognition.PRESETS[preset]
 
 
+class NotPretrained(LookupError):
+    """No finished checkpoint of the backbone asked for, and pretraining it was ruled out."""
+
+
 def obtain(
-    cfg: AgentConfig, preset: str, seed: int = 0, log=print, pre: PretrainConfig | None = None
+    cfg: AgentConfig,
+    preset: str,
+    seed: int = 0,
+    log=print,
+    pre: PretrainConfig | None = None,
+    pretrain_missing: bool = True,
 ) -> tuple[dict | None, dict]:
     """The frozen backbone of `cfg`, pretrained as `pre` (default: the preset's): a
     finished checkpoint if one exists (runs/backbones or shipped), else pretrained now and
-    saved. Returns (variables or None for the blind baseline, info {"path", "pretrain_s"})."""
+    saved (or, with `pretrain_missing` False, `NotPretrained` raised). Returns (variables
+    or None for the blind baseline, info {"path", "pretrain_s"})."""
     if cfg.encoder == "none":
         return None, {"path": None, "pretrain_s": 0.0}
     import time
@@ -267,6 +277,8 @@ def obtain(
     if found is not None:
         variables, _ = load(found, cfg, spiking)
         return variables, {"path": str(found), "pretrain_s": 0.0}
+    if not pretrain_missing:
+        raise NotPretrained(f"no pretrained {'snn' if spiking else 'ann'} backbone {key}")
     log(f"no pretrained {'snn' if spiking else 'ann'} backbone for this config: pretraining ({pre.steps} steps)")
     t0 = time.perf_counter()
     data = {s: recognition.build(env_cfg, rec, s, seed=seed) for s in ("train", "test")}

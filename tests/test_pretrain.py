@@ -1,5 +1,6 @@
 """The recognition data set and backbone pretraining with its orbax checkpoints."""
 
+import dataclasses
 import shutil
 from pathlib import Path
 
@@ -128,3 +129,16 @@ def test_shipped_cpu_checkpoint_reproduces_its_accuracy(backbone, steps):
     acc = pretrain.accuracy(cfg, spiking, variables, test)
     assert acc == pytest.approx(meta["accuracy"]["test"], abs=1e-9)
     assert acc > meta["none_fraction"]["test"] + 0.05  # better than always answering "none"
+
+
+def test_a_missing_backbone_is_refused_rather_than_pretrained_when_asked(tmp_path, monkeypatch):
+    """pretrain_missing=False finds a shipped checkpoint as usual, and for a pretraining
+    that has none raises NotPretrained before any work, writing nothing."""
+    monkeypatch.chdir(tmp_path)  # no runs/backbones here: only the shipped ones
+    cfg = config.resolve("spikingnav", "objectnav", "cpu")
+    variables, info = pretrain.obtain(cfg, "cpu", log=None, pretrain_missing=False)
+    assert variables is not None and Path(info["path"]).is_relative_to(pretrain.SHIPPED_ROOT)
+    other = dataclasses.replace(pretrain.PRESETS["cpu"], steps=7)
+    with pytest.raises(pretrain.NotPretrained, match="no pretrained snn backbone"):
+        pretrain.obtain(cfg, "cpu", log=None, pre=other, pretrain_missing=False)
+    assert not any(tmp_path.iterdir())

@@ -186,3 +186,27 @@ def test_the_kept_runs_are_rebuilt_from_their_config_json():
         _, name, _ = navigation.backbone(run, log=lambda *_: None)
         same = navigation.fingerprint(run, name) == json.loads(meta.read_text())["fingerprint"]
         assert same == ("backbone3000" not in meta.parts), meta.parent
+
+
+def test_a_finished_run_loads_only_with_its_backbone_on_the_machine(tmp_path):
+    """navigation.load_trained gives a kept run's own weights; the same record asking for a
+    pretraining no checkpoint holds is refused in one line, without pretraining it."""
+    import json
+    import shutil
+    from pathlib import Path
+
+    from experiments import cli, navigation
+    from spikenav_jax import checkpoints
+
+    kept = Path(__file__).resolve().parents[1] / "results" / "cpu" / "objectnav" / "spikingnav_seed0"
+    run, trained = navigation.load_trained(kept, log=lambda *_: None)
+    assert (
+        run.task == "objectnav" and trained.fingerprint == json.loads((kept / "meta.json").read_text())["fingerprint"]
+    )
+    copy = tmp_path / "run"
+    shutil.copytree(kept, copy)
+    saved = json.loads((copy / "config.json").read_text())
+    saved["config"]["pretrain"] = checkpoints.to_jsonable(dataclasses.replace(run.pretrain, steps=7))
+    (copy / "config.json").write_text(json.dumps(saved))
+    with pytest.raises(cli.UsageError, match="backbone its config.json gives is not on this machine"):
+        navigation.load_trained(copy, log=lambda *_: None)

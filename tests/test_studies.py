@@ -172,7 +172,23 @@ def test_a_kept_run_gives_its_weights_without_training(work, main_job, monkeypat
     assert trained.fingerprint == meta["fingerprint"] and trained.curve == results["curve"]
     for a, b in zip(jax.tree.leaves(trained.params), jax.tree.leaves(state["params"])):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    assert keep.weights(dest, "another-fingerprint", trained.params) is None
+    assert keep.final_params(dest, "another-fingerprint", trained.params) is None
+    for folder in (dest, out):  # kept, and the runs/ folder's latest checkpoint, as saved
+        for a, b in zip(
+            jax.tree.leaves(keep.final_params(folder, meta["fingerprint"])), jax.tree.leaves(state["params"])
+        ):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert keep.final_params(out, "another-fingerprint") is None
+
+    class Trains(Exception):
+        pass
+
+    def fit(*_, **__):
+        raise Trains
+
+    monkeypatch.setattr(navigation, "fit", fit)  # a study that needs milestones trains anyway
+    with pytest.raises(Trains):
+        navigation.train_agent(run, tmp_path / "again", resume=True, log=logs.append, reuse_kept=False)
     assert navigation.finished("objectnav", "spikingnav", "smoke", 1) is None  # no such run anywhere
     bad = subprocess.run(
         [sys.executable, "-m", "experiments.keep", str(tmp_path)],
