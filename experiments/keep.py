@@ -2,6 +2,7 @@
 results/, so that a fresh clone tabulates or re-evaluates it without training again.
 
     python -m experiments.keep runs/objectnav/spikingnav_cpu_seed0 [RUN_DIR ...]
+    python -m experiments.keep runs/recipes/objectnav_spikingnav_cpu_seed0   # a study
 
 writes results/<preset>/<task>/<model>_seed<seed>/ with the run's config.json,
 results.json, episodes.json and figures, and params.msgpack: the trained layers of its
@@ -10,6 +11,11 @@ intermediate checkpoints), then meta.json last (fingerprint, update, commit, mac
 A folder without meta.json is incomplete and never used. The main job and the studies
 find a kept run by (task, model, preset, seed) when runs/ lacks it, and use its weights
 only when its fingerprint equals the one the current code computes for that run.
+
+A study that trains runs of its own (its config.json names the study: `recipes`) is
+kept in results/studies/<study>/<preset>/<task>/<model>_seed<seed>/: its config.json,
+results.json, tables (.csv) and figures, and each inner training's final params as
+<training>.msgpack, their fingerprints in meta.json (written last, as above).
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from spikenav_jax import checkpoints
 
 ROOT = Path("results")
 FILES = ("config.json", "results.json", "episodes.json")
+STUDIES = "studies"  # results/studies/<study>/...: the studies that train runs of their own
 
 
 def path(task: str, model: str, preset: str, seed: int, root: Path | None = None) -> Path:
@@ -62,6 +69,45 @@ def keep(run_dir: Path, root: Path | None = None) -> Path:
     return dest
 
 
+def study_path(study: str, task: str, model: str, preset: str, seed: int, root: Path | None = None) -> Path:
+    return Path(root or ROOT) / STUDIES / study / preset / task / f"{model}_seed{seed}"
+
+
+def keep_study(study_dir: Path, root: Path | None = None) -> Path:
+    """Copies a finished study that trains runs of its own (config.json names the study)
+    into its kept folder (replacing an older one): its outputs, and the final params of
+    each inner training (a subfolder with checkpoints). Returns the kept folder."""
+    study_dir = Path(study_dir)
+    if not (study_dir / "results.json").exists():
+        raise cli.UsageError(f"{study_dir} is not a finished study (missing results.json)")
+    config = json.loads((study_dir / "config.json").read_text())
+    c, results = config["config"], json.loads((study_dir / "results.json").read_text())
+    trainings = sorted(d for d in study_dir.iterdir() if d.is_dir() and checkpoints.latest(d) is not None)
+    dest = study_path(c["study"], c["task"], c["model"], c["preset"], c["seed"], root)
+    tmp = dest.with_name(dest.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for f in ["config.json", "results.json", *results.get("figures", []), *(p.name for p in study_dir.glob("*.csv"))]:
+        shutil.copy2(study_dir / f, tmp / f)
+    made = {}
+    for d in trainings:
+        meta = json.loads((checkpoints.latest(d) / "meta.json").read_text())
+        (tmp / f"{d.name}.msgpack").write_bytes(
+            serialization.to_bytes(jax.device_get(final_params(d, meta["fingerprint"])))
+        )
+        made[d.name] = {"fingerprint": meta["fingerprint"], "update": meta["update"]}
+    meta = {"study": c["study"], "trainings": made, "run": str(study_dir), "provenance": config.get("provenance", {})}
+    cli.write_json(tmp / "meta.json", meta)
+    shutil.rmtree(dest, ignore_errors=True)
+    tmp.rename(dest)
+    return dest
+
+
+def studies(study: str, root: Path | None = None) -> list[Path]:
+    """The complete kept folders of `study`, sorted by preset, task, model and seed."""
+    return sorted(p.parent for p in (Path(root or ROOT) / STUDIES / study).glob("*/*/*/meta.json"))
+
+
 def find(task: str, model: str, preset: str, seed: int, root: Path | None = None) -> Path | None:
     """The complete kept folder of a run, or None."""
     dest = path(task, model, preset, seed, root)
@@ -88,11 +134,13 @@ def final_params(run_dir: Path, fingerprint: str, target=None) -> dict | None:
 
 def main() -> None:
     p = cli.Parser(prog="python -m experiments.keep", description=__doc__.splitlines()[0])
-    p.add_argument("runs", nargs="+", type=Path, help="finished main-job run folders")
+    p.add_argument("runs", nargs="+", type=Path, help="finished main-job run or study folders")
     p.add_argument("--root", type=Path, default=ROOT, help=f"where kept runs live (default {ROOT})")
     args = p.parse_args()
     for run_dir in args.runs:
-        dest = keep(run_dir, args.root)
+        config = run_dir / "config.json"
+        study = config.exists() and "study" in json.loads(config.read_text())["config"]
+        dest = (keep_study if study else keep)(run_dir, args.root)
         size = sum(f.stat().st_size for f in dest.iterdir())
         print(f"kept {run_dir} in {dest} ({size / 1e6:.1f} MB)", file=sys.stderr)
 

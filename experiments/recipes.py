@@ -64,9 +64,11 @@ def main():
         args,
         out,
         {
+            "study": "recipes",
             "task": args.task,
             "model": args.model,
             "preset": preset,
+            "seed": args.seed,
             "recipes": args.recipes,
             "ppo_overrides": over,
             "eval": eval_cfg,

@@ -10,7 +10,9 @@ blind baselines on the same episodes, the budget and the training recipe, and th
 commit and machine that made the run. Per kept variant (results/variants/<name>/, an
 option tried against the default): the same, then the config fields it changes and its
 difference from the default run of its task, model, preset and seed, condition by
-condition, paired over the episodes both played. Nothing here runs a model: the tables are the
+condition, paired over the episodes both played. Per kept recipes study
+(results/studies/recipes/...): each recipe's milestones, SR and SPL against env steps
+and training minutes, and its figure. Nothing here runs a model: the tables are the
 kept results.json files, formatted.
 """
 
@@ -157,9 +159,7 @@ def run_section(folder: Path, results: job_results.JobResults, config: dict, roo
     baselines = f"baselines {minutes('baselines_s')}" if results.baselines else "no baselines (--no-baselines)"
     title = f"### {results.task}, {results.model}, seed {results.seed} (`{results.preset}`)"
     where = (
-        f"Kept in `{root.name}/{folder.relative_to(root)}`; "
-        f"commit {prov.get('commit', '?')}, {prov.get('device', '?')} x{prov.get('devices', '?')}, "
-        f"{prov.get('cpus', '?')} CPUs, {prov.get('time', '?')[:10]}. Recipe {recipe}, "
+        f"Kept in `{root.name}/{folder.relative_to(root)}`; {_provenance(prov)}. Recipe {recipe}, "
         f"{results.env_steps:,} env steps; training {minutes('train_s')}, evaluation "
         f"{minutes('eval_s')}, {baselines}. {results.split} split, "
         f"{'greedy' if results.greedy else 'sampled'} actions, "
@@ -187,6 +187,46 @@ def run_section(folder: Path, results: job_results.JobResults, config: dict, roo
             "",
         ]
     return out
+
+
+def _provenance(prov: dict) -> str:
+    return (
+        f"commit {prov.get('commit', '?')}, {prov.get('device', '?')} x{prov.get('devices', '?')}, "
+        f"{prov.get('cpus', '?')} CPUs, {prov.get('time', '?')[:10]}"
+    )
+
+
+def recipes_section(folder: Path, root: Path) -> list[str]:
+    """A kept recipes study (`experiments.recipes`): each recipe's milestones, evaluated
+    clean on the same val episodes, against env steps and training minutes; its figure."""
+    config = json.loads((folder / "config.json").read_text())
+    c, results = config["config"], json.loads((folder / "results.json").read_text())
+    where = f"{root.name}/{folder.relative_to(root)}"
+    train = ", ".join(f"{r} {t['train_s'] / 60:.0f} min" for r, t in results["timings"].items())
+    rows = [
+        [
+            r["recipe"],
+            str(r["update"]),
+            f"{r['steps']:,}",
+            f"{r['train_min']:.1f}",
+            _cell(job_results.Score.from_json(r), "sr"),
+            _cell(job_results.Score.from_json(r), "spl"),
+        ]
+        for r in results["rows"]
+    ]
+    return [
+        f"### {c['task']}, {c['model']}, seed {c['seed']} (`{c['preset']}`)",
+        "",
+        f"Kept in `{where}`; {_provenance(config.get('provenance', {}))}. Training: {train}. Each "
+        f"milestone evaluated clean on the same {results['episodes']} {c['eval']['split']} episodes "
+        f"({'greedy' if c['eval']['greedy'] else 'sampled'} actions, the main job's key), 95% CIs "
+        "(SR: Wilson; SPL: bootstrap).",
+        "",
+        *_table(["recipe", "update", "env steps", "training min", "SR", "SPL"], rows),
+        "",
+        f"![SR against env steps and training minutes](../{where}/{results['figures'][0]})",
+        "",
+    ]
 
 
 def paper_section(runs: list[Kept]) -> list[str]:
@@ -269,6 +309,18 @@ def generate(root: Path | None = None) -> str:
             section = run_section(folder, results, config, root)
             section[0] = section[0].replace("### ", f"### {name}: ", 1)
             lines += section + paired_section(folder, config, defaults.get(key(results)), root)
+    recipes = keep.studies("recipes", root)
+    if recipes:
+        lines += [
+            "## PPO alone against imitation with PPO",
+            "",
+            "Studies kept under `" + f"{root.name}/{keep.STUDIES}/recipes/" + "` (`python -m experiments.recipes`): "
+            "each recipe trains the same model on the same budget; its params kept during training "
+            "(milestones) are evaluated on the same episodes.",
+            "",
+        ]
+    for folder in recipes:
+        lines += recipes_section(folder, root)
     return "\n".join(lines + [END]) + "\n"
 
 

@@ -689,3 +689,32 @@ def test_recipes_study_evaluates_every_milestone_of_both_recipes(work):
     assert rows[3]["sr"] == pytest.approx(clean["success"].mean()) and rows[3]["episodes"] == len(clean["success"])
     again = last_json(run("experiments.recipes", "--task", "pointnav", "--out", "rec", cwd=work))
     assert again["rows"] == rows
+    # kept as a user keeps it, each recipe's final params with it, and formatted by the report
+    from flax import serialization
+
+    from experiments import report
+
+    keep_run(work / "rec", work / "kept_recipes", work)
+    dest = work / "kept_recipes" / "studies" / "recipes" / "smoke" / "pointnav" / "spikingnav_seed0"
+    assert {p.name for p in dest.iterdir()} == {
+        *("config.json", "results.json", "recipes.csv", "recipes.png", "meta.json"),
+        *("ppo.msgpack", "dagger.msgpack"),
+    }
+    meta = json.loads((dest / "meta.json").read_text())
+    for recipe in ("ppo", "dagger"):
+        last = checkpoints.latest(work / "rec" / recipe)
+        fp = json.loads((last / "meta.json").read_text())["fingerprint"]
+        assert meta["trainings"][recipe] == {"fingerprint": fp, "update": 4}
+        state, _ = checkpoints.load(last, None, fp)
+        saved = serialization.msgpack_restore((dest / f"{recipe}.msgpack").read_bytes())
+        for a, b in zip(jax.tree.leaves(saved), jax.tree.leaves(state["params"])):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    lines = report.generate(work / "kept_recipes").splitlines()
+    for r in rows:
+        sr = f"{r['sr']:.3f} [{r['sr_ci'][0]:.3f}, {r['sr_ci'][1]:.3f}]"
+        assert any(
+            line.startswith(f"| {r['recipe']} | {r['update']} | {r['steps']:,} | {r['train_min']:.1f} | {sr} |")
+            for line in lines
+        )
+    figure = f"../kept_recipes/{dest.relative_to(work / 'kept_recipes')}/recipes.png"
+    assert f"![SR against env steps and training minutes]({figure})" in lines
