@@ -2,12 +2,15 @@
 when it calls End, and how far it agrees with the shortest-path follower on its own states.
 
     python -m experiments.behaviour RUN [RUN ...]   # a finished job's folder (runs/ or results/)
+    python -m experiments.behaviour RUN --actions greedy   # argmax actions instead of the run's
 
 Each run's agent (its configuration rebuilt from its config.json, its final weights) plays
 its evaluation's clean episodes (`run.eval`: split, episodes, sampled or greedy) with the
 main job's key and its draws, so the episodes play out as in its clean evaluation (checked
 against the run's episodes.json: `replay_differs` counts the episodes whose success or
-length differ, 0 on the machine that ran it). Every step
+length differ, 0 on the machine that ran it); `--actions greedy` or `sampled` plays the
+same episodes and keys with the other choice of action, which the evaluation did not (no
+replay to check). Every step
 records the action probabilities, whether End would succeed there ("a success state":
 PointNav within the success distance, ObjectNav a target in success view) and the
 follower's action for that state (the world's own shortest path, which knows the map: the
@@ -38,6 +41,8 @@ from envs.episodes import eval_set
 from envs.tasks import ACTION_NAMES, END, NavEnv
 from experiments import cli, navigation
 from spikenav_jax import agents, checkpoints, episode_loop, evaluate
+
+ACTIONS = {"evaluation": None, "greedy": True, "sampled": False}  # --actions: greedy, None as the run's
 
 
 def auc(positive: np.ndarray, negative: np.ndarray) -> float | None:
@@ -135,18 +140,21 @@ def replay_differences(result: dict, saved: dict) -> int:
     return int(sum(np.any([np.asarray(result[k]) != np.asarray(saved[k]) for k in keys], axis=0)))
 
 
-def behaviour(run_dir: Path, loaded, log=print) -> dict:
+def behaviour(run_dir: Path, loaded, log=print, greedy: bool | None = None) -> dict:
     """The behaviour summary (`summarise`) of the run in `run_dir` (`loaded`: its
-    `navigation.load_trained`), with what it ran and how many replayed episodes differ
-    from the evaluation's episodes.json (None where the folder has none)."""
+    `navigation.load_trained`) with argmax actions or sampled ones (`greedy`; None: as its
+    evaluation chose), with what it ran and how many replayed episodes differ from the
+    evaluation's episodes.json (None where the folder has none or the actions differ)."""
     run, trained = loaded
+    greedy = run.eval.greedy if greedy is None else greedy
     env_cfg = evaluate.condition_env(trained.env_cfg, "clean")
     pool = evaluate.subset(eval_set(trained.env_cfg, run.eval.split), run.eval.episodes_per_scene)
-    policy = evaluate.trained_policy(trained.agent_cfg, trained.params, trained.frozen, run.eval.greedy)
-    play = _player(trained.agent_cfg, env_cfg, run.eval.greedy)
+    policy = evaluate.trained_policy(trained.agent_cfg, trained.params, trained.frozen, greedy)
+    play = _player(trained.agent_cfg, env_cfg, greedy)
     result, rec = jax.device_get(play(pool, navigation.eval_rng(run.seed), policy.args))
     saved = json.loads((run_dir / "episodes.json").read_text()) if (run_dir / "episodes.json").exists() else None
     same = saved is not None and saved["episode_id"] == np.asarray(pool.episode_id).tolist()
+    same &= greedy == run.eval.greedy
     differ = replay_differences(result, saved["runs"]["clean"]) if same else None
     if differ:
         log(f"{run_dir}: {differ} replayed episodes differ from the evaluation's (another machine or library?)")
@@ -156,7 +164,7 @@ def behaviour(run_dir: Path, loaded, log=print) -> dict:
         "model": run.model,
         "expert": run.ppo.expert,
         "split": run.eval.split,
-        "greedy": run.eval.greedy,
+        "greedy": greedy,
         "replay_differs": differ,
         "episode": {k: np.asarray(v).tolist() for k, v in result.items()},
         **summarise(rec, result, env_cfg.task.num_actions),
@@ -170,9 +178,10 @@ def lines(b: dict) -> list[str]:
     f, r, e = b["failures"], b["reach"], b["end"]
     mix = lambda m: "  ".join(f"{k} {v:.2f}" for k, v in m.items())
     d = b["replay_differs"]
-    replay = {None: "not checked (no episodes.json of these episodes)", 0: "as the evaluation played it"}.get(
-        d, f"{d} episodes differ from the evaluation's"
-    )
+    replay = {
+        None: "not checked (no episodes.json of these episodes and actions)",
+        0: "as the evaluation played it",
+    }.get(d, f"{d} episodes differ from the evaluation's")
     return [
         f"{b['run']}: {b['model']} on {b['task']} (expert {b['expert']}), {b['episodes']} {b['split']} episodes, "
         f"{'greedy' if b['greedy'] else 'sampled'} actions, SR {b['sr']:.3f}",
@@ -193,15 +202,22 @@ def main():
     p = cli.Parser(prog="python -m experiments.behaviour", description=__doc__.splitlines()[0])
     p.add_argument("runs", nargs="+", type=Path, help="finished main-job run folders (runs/... or results/...)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/behaviour/<hash of the runs>)")
+    p.add_argument(
+        "--actions",
+        choices=ACTIONS,
+        default="evaluation",
+        help="as each run's evaluation chose them (default), or argmax or sampled actions for every run",
+    )
     p.add_argument("--json", action="store_true", help="end the output with results.json's object as one line")
     args = p.parse_args()
     loaded = [navigation.load_trained(d, log=lambda *_: None) for d in args.runs]  # every run refused before any work
-    found = [behaviour(d, one) for d, one in zip(args.runs, loaded)]
+    greedy = ACTIONS[args.actions]
+    found = [behaviour(d, one, greedy=greedy) for d, one in zip(args.runs, loaded)]
     for b in found:
         print("\n".join(lines(b)))
     names = [str(d) for d in args.runs]
-    out = args.out or cli.default_out("behaviour", checkpoints.fingerprint(names))
-    cli.finish(args, out, {"runs": names}, {"runs": found})
+    out = args.out or cli.default_out("behaviour", checkpoints.fingerprint(names, args.actions))
+    cli.finish(args, out, {"runs": names, "actions": args.actions}, {"runs": found})
 
 
 if __name__ == "__main__":

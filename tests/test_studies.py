@@ -55,9 +55,10 @@ def main_job(work):
 def test_behaviour_replays_the_main_jobs_clean_evaluation(work, main_job, tmp_path, monkeypatch, capsys):
     """experiments.behaviour on the smoke job's folder: its agent, rebuilt from config.json,
     plays the clean evaluation's episodes with its key, so every episode ends as it did in
-    the job (success, length, path, against episodes.json); a folder that holds no run
-    exits 2 in one line, before any work."""
-    from experiments import behaviour
+    the job (success, length, path, against episodes.json); with argmax actions, as a
+    greedy evaluation plays them; a folder that holds no run exits 2 in one line, before
+    any work."""
+    from experiments import behaviour, navigation
 
     out, results = main_job
     r = subprocess.run(
@@ -78,6 +79,20 @@ def test_behaviour_replays_the_main_jobs_clean_evaluation(work, main_job, tmp_pa
     limit = run_config.resolve("objectnav", "spikingnav", "smoke").env.task.eval_max_steps
     early_loss = (np.asarray(saved["episode_length"]) < limit) & (np.asarray(saved["success"]) == 0)
     assert b["failures"]["wrong_end"] == int(early_loss.sum())
+    # argmax actions (--actions greedy): the episodes as a greedy evaluation plays them, not checked
+    from envs.episodes import eval_set
+    from spikenav_jax import evaluate
+
+    monkeypatch.chdir(work)
+    loaded = navigation.load_trained(out, log=lambda *_: None)
+    g = behaviour.behaviour(out, loaded, greedy=True)
+    cfg, trained = loaded
+    pool = evaluate.subset(eval_set(trained.env_cfg, cfg.eval.split), cfg.eval.episodes_per_scene)
+    policy = evaluate.trained_policy(trained.agent_cfg, trained.params, trained.frozen, True)
+    clean = evaluate.run_conditions(policy, trained.env_cfg, pool, ("clean",), navigation.eval_rng(0))["clean"]
+    assert g["greedy"] and g["replay_differs"] is None and not cfg.eval.greedy
+    for k in ("success", "episode_length", "path_length"):
+        np.testing.assert_array_equal(np.asarray(g["episode"][k]), np.asarray(clean[k]), err_msg=k)
     code, lines = refused(behaviour.main, [str(out), str(tmp_path)], tmp_path, monkeypatch, capsys)
     assert code == 2 and len(lines) == 1 and "not a finished run" in lines[0]
 
