@@ -9,8 +9,8 @@ its evaluation's clean episodes (`run.eval`: split, episodes, sampled or greedy)
 main job's key and its draws, so the episodes play out as in its clean evaluation (checked
 against the run's episodes.json: `replay_differs` counts the episodes whose success or
 length differ, 0 on the machine that ran it); `--actions greedy` or `sampled` plays the
-same episodes and keys with the other choice of action, which the evaluation did not (no
-replay to check). Every step
+same episodes and keys with that choice of action (checked against episodes.json only
+where it is the evaluation's). Every step
 records the action probabilities, whether End would succeed there ("a success state":
 PointNav within the success distance, ObjectNav a target in success view) and the
 follower's action for that state (the world's own shortest path, which knows the map: the

@@ -34,6 +34,7 @@ from spikenav_jax import checkpoints
 ROOT = Path("results")
 FILES = ("config.json", "results.json", "episodes.json")
 STUDIES = "studies"  # results/studies/<study>/...: the studies that train runs of their own
+TRAININGS = {"recipes": "recipes"}  # study -> the config field naming its inner trainings (subfolders)
 
 
 def path(task: str, model: str, preset: str, seed: int, root: Path | None = None) -> Path:
@@ -52,18 +53,26 @@ def keep(run_dir: Path, root: Path | None = None) -> Path:
     results = job_results.load(run_dir)
     meta = json.loads((last / "meta.json").read_text())
     params = final_params(run_dir, meta["fingerprint"])
-    dest = path(results.task, results.model, results.preset, results.seed, root)
+    provenance = json.loads((run_dir / "config.json").read_text()).get("provenance", {})
+    return _write(
+        path(results.task, results.model, results.preset, results.seed, root),
+        {name: run_dir / name for name in FILES + tuple(results.figures)},
+        {"params.msgpack": params},
+        {"fingerprint": meta["fingerprint"], "update": meta["update"], "run": str(run_dir), "provenance": provenance},
+    )
+
+
+def _write(dest: Path, copies: dict[str, Path], params: dict[str, dict], meta: dict) -> Path:
+    """Fills a kept folder in a temporary one (the files copied, each params pytree as
+    msgpack, meta.json last), then puts it in place of `dest`'s older one. Returns dest."""
     tmp = dest.with_name(dest.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    for name in FILES + tuple(results.figures):
-        shutil.copy2(run_dir / name, tmp / name)
-    (tmp / "params.msgpack").write_bytes(serialization.to_bytes(jax.device_get(params)))
-    provenance = json.loads((run_dir / "config.json").read_text()).get("provenance", {})
-    cli.write_json(
-        tmp / "meta.json",
-        {"fingerprint": meta["fingerprint"], "update": meta["update"], "run": str(run_dir), "provenance": provenance},
-    )
+    for name, source in copies.items():
+        shutil.copy2(source, tmp / name)
+    for name, tree in params.items():
+        (tmp / name).write_bytes(serialization.to_bytes(jax.device_get(tree)))
+    cli.write_json(tmp / "meta.json", meta)
     shutil.rmtree(dest, ignore_errors=True)
     tmp.rename(dest)
     return dest
@@ -76,31 +85,31 @@ def study_path(study: str, task: str, model: str, preset: str, seed: int, root: 
 def keep_study(study_dir: Path, root: Path | None = None) -> Path:
     """Copies a finished study that trains runs of its own (config.json names the study)
     into its kept folder (replacing an older one): its outputs, and the final params of
-    each inner training (a subfolder with checkpoints). Returns the kept folder."""
+    each inner training (the subfolders its config names). Returns the kept folder."""
     study_dir = Path(study_dir)
-    if not (study_dir / "results.json").exists():
-        raise cli.UsageError(f"{study_dir} is not a finished study (missing results.json)")
     config = json.loads((study_dir / "config.json").read_text())
-    c, results = config["config"], json.loads((study_dir / "results.json").read_text())
-    trainings = sorted(d for d in study_dir.iterdir() if d.is_dir() and checkpoints.latest(d) is not None)
-    dest = study_path(c["study"], c["task"], c["model"], c["preset"], c["seed"], root)
-    tmp = dest.with_name(dest.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    for f in ["config.json", "results.json", *results.get("figures", []), *(p.name for p in study_dir.glob("*.csv"))]:
-        shutil.copy2(study_dir / f, tmp / f)
-    made = {}
-    for d in trainings:
-        meta = json.loads((checkpoints.latest(d) / "meta.json").read_text())
-        (tmp / f"{d.name}.msgpack").write_bytes(
-            serialization.to_bytes(jax.device_get(final_params(d, meta["fingerprint"])))
-        )
-        made[d.name] = {"fingerprint": meta["fingerprint"], "update": meta["update"]}
-    meta = {"study": c["study"], "trainings": made, "run": str(study_dir), "provenance": config.get("provenance", {})}
-    cli.write_json(tmp / "meta.json", meta)
-    shutil.rmtree(dest, ignore_errors=True)
-    tmp.rename(dest)
-    return dest
+    c = config["config"]
+    names = ["config.json", "results.json"]
+    if (study_dir / "results.json").exists():
+        names += json.loads((study_dir / "results.json").read_text())["figures"]
+    names += sorted(p.name for p in study_dir.glob("*.csv"))
+    trainings = c[TRAININGS[c["study"]]]
+    last = {name: checkpoints.latest(study_dir / name) for name in trainings}
+    missing = [n for n in names if not (study_dir / n).exists()] + [n for n, d in last.items() if d is None]
+    if missing:
+        raise cli.UsageError(f"{study_dir} is not a finished study (missing {', '.join(missing)})")
+    made = {n: json.loads((d / "meta.json").read_text()) for n, d in last.items()}
+    return _write(
+        study_path(c["study"], c["task"], c["model"], c["preset"], c["seed"], root),
+        {name: study_dir / name for name in names},
+        {f"{n}.msgpack": final_params(study_dir / n, m["fingerprint"]) for n, m in made.items()},
+        {
+            "study": c["study"],
+            "trainings": {n: {"fingerprint": m["fingerprint"], "update": m["update"]} for n, m in made.items()},
+            "run": str(study_dir),
+            "provenance": config.get("provenance", {}),
+        },
+    )
 
 
 def studies(study: str, root: Path | None = None) -> list[Path]:

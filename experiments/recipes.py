@@ -33,6 +33,7 @@ def main():
     eval_cfg = evaluate.PRESETS[preset]
     out = args.out or cli.default_out("recipes", args.task, args.model, preset, f"seed{args.seed}")
     key = navigation.eval_rng(args.seed)
+    started = cli.provenance()  # the code that trains: the tree may move on before the end
     rows, pool, timings = [], None, {}
     for recipe in dict.fromkeys(args.recipes):
         print(f"{recipe}: training {args.model} on {args.task} into {out / recipe}")
@@ -74,6 +75,7 @@ def main():
             "eval": eval_cfg,
         },
         {"rows": rows, "episodes": int(pool.episode_id.shape[0]), "timings": timings, "figures": ["recipes.png"]},
+        started=started,
     )
 
 

@@ -174,10 +174,10 @@ def test_the_kept_runs_are_rebuilt_from_their_config_json():
     import json
     from pathlib import Path
 
-    from experiments import job_results, navigation
+    from experiments import job_results, keep, navigation
 
     root = Path(__file__).resolve().parents[1] / "results"
-    metas = sorted(root.glob("**/meta.json"))
+    metas = sorted(m for m in root.glob("**/meta.json") if keep.STUDIES not in m.relative_to(root).parts)
     assert len(metas) >= 3
     for meta in metas:
         r = job_results.load(meta.parent)
@@ -208,5 +208,6 @@ def test_a_finished_run_loads_only_with_its_backbone_on_the_machine(tmp_path):
     saved = json.loads((copy / "config.json").read_text())
     saved["config"]["pretrain"] = checkpoints.to_jsonable(dataclasses.replace(run.pretrain, steps=7))
     (copy / "config.json").write_text(json.dumps(saved))
-    with pytest.raises(cli.UsageError, match="backbone its config.json gives is not on this machine"):
+    with pytest.raises(cli.UsageError, match="backbone its config.json gives is not on this machine") as refused:
         navigation.load_trained(copy, log=lambda *_: None)
+    assert "\n" not in str(refused.value)

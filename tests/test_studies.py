@@ -602,7 +602,9 @@ def test_results_records_round_trip_and_read_older_files_and_refuse_newer():
     del partial["curve"]
     with pytest.raises(job_results.SchemaError, match="curve"):
         job_results.JobResults.from_json(partial)
-    kept = sorted((ROOT / "results").rglob("results.json"))  # every kept run reads, variants included
+    kept = sorted(  # every kept run reads, variants included (a kept study's results are its own)
+        p for p in (ROOT / "results").rglob("results.json") if "studies" not in p.relative_to(ROOT).parts
+    )
     assert any("variants" in k.parts for k in kept)
     for path in kept:
         assert job_results.load(path.parent).eval["clean"].episodes > 0
@@ -727,9 +729,7 @@ def test_recipes_study_evaluates_every_milestone_of_both_recipes(work):
     lines = report.generate(work / "kept_recipes").splitlines()
     for r in rows:
         sr = f"{r['sr']:.3f} [{r['sr_ci'][0]:.3f}, {r['sr_ci'][1]:.3f}]"
-        assert any(
-            line.startswith(f"| {r['recipe']} | {r['update']} | {r['steps']:,} | {r['train_min']:.1f} | {sr} |")
-            for line in lines
-        )
+        spl = f"{r['spl']:.3f} [{r['spl_ci'][0]:.3f}, {r['spl_ci'][1]:.3f}]"
+        assert f"| {r['recipe']} | {r['update']} | {r['steps']:,} | {r['train_min']:.1f} | {sr} | {spl} |" in lines
     figure = f"../kept_recipes/{dest.relative_to(work / 'kept_recipes')}/recipes.png"
     assert f"![SR against env steps and training minutes]({figure})" in lines
