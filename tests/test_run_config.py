@@ -121,14 +121,14 @@ def test_the_main_job_pretrains_the_backbone_as_the_run_says(monkeypatch):
 
     seen = {}
 
-    def obtain(cfg, preset, seed=0, log=print, pre=None):
-        seen["pre"] = pre
+    def obtain(cfg, preset, seed=0, log=print, pre=None, pretrain_missing=True):
+        seen["pre"], seen["pretrain_missing"] = pre, pretrain_missing
         return None, {"path": None, "pretrain_s": 0.0}
 
     monkeypatch.setattr(navigation.pretrain, "obtain", obtain)
     run = run_config.resolve("objectnav", "spikingnav", "smoke", overrides={"pretrain.steps": 99})
     navigation.backbone(run)
-    assert seen["pre"] == run.pretrain and seen["pre"].steps == 99
+    assert seen["pre"] == run.pretrain and seen["pre"].steps == 99 and seen["pretrain_missing"]
 
 
 def test_a_recorded_run_is_rebuilt_from_its_record():
