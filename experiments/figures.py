@@ -169,7 +169,9 @@ def recipe_curves(rows: list[dict], path: Path, title: str) -> None:
         for ax, x in zip(axes, (np.array([r["steps"] for r in mine]), np.array([r["train_min"] for r in mine]))):
             ax.plot(x, sr, marker="o", label=recipe)
             ax.fill_between(x, lo, hi, alpha=0.2)
-    axes[0].set(xlabel="env steps", ylabel="SR (val, clean)", ylim=(0, 1))
-    axes[1].set(xlabel="training minutes", ylim=(0, 1))
+    # SR's scale up to the highest CI bound (rounded up to 0.05), so that low curves read
+    top = min(1.0, max(0.1, np.ceil(20 * max(r["sr_ci"][1] for r in rows)) / 20))
+    axes[0].set(xlabel="env steps", ylabel="SR (val, clean)", ylim=(0, top))
+    axes[1].set(xlabel="training minutes", ylim=(0, top))
     axes[0].legend()
     save(fig, path, title)
