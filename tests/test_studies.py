@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from envs import corruptions
 from spikenav_jax import run_config
 from tests.conftest import refused
 
@@ -248,10 +249,16 @@ def test_the_report_is_the_kept_runs_formatted(work, main_job, tmp_path):
         assert want in lines, cond
     assert sum(line.startswith("| [") for line in lines) == len(results["baselines"]) == 2
     # the paper's table beside the kept runs, in percent: this run's row, and one not kept
+    # (the paper's retention is its corrupted SR over its clean SR: 40.18%, as it reports)
     clean = results["eval"]["clean"]
-    mine = f"| objectnav | spikingnav | 34.12 / 16.20 | 13.71 | `smoke`, seed 0 | {100 * clean['sr']:.1f} ["
-    assert any(line.startswith(mine) for line in lines)
-    assert "| pointnav | spikingnav | 96.54 / 72.93 |  |  | not kept | not kept | not kept |" in lines
+    mine = f"| objectnav | spikingnav | 34.12 / 16.20 | 13.71 | 40.18 | `smoke`, seed 0 | {100 * clean['sr']:.1f} ["
+    row = next(line for line in lines if line.startswith(mine))
+    episodes = json.loads((out / "episodes.json").read_text())["runs"]
+    clean_sr = np.mean(episodes["clean"]["success"])
+    corrupted_sr = np.mean([episodes[c]["success"] for c in corruptions.ALL])
+    retention = f"{100 * corrupted_sr / clean_sr:.1f} [" if clean_sr > 0 else "undefined (no clean success) |"
+    assert row.split("| ")[-1].startswith(retention), row
+    assert "| pointnav | spikingnav | 96.54 / 72.93 |  |  |  | not kept | not kept | not kept | not kept |" in lines
     assert subprocess.run(cmd, capture_output=True, cwd=work, env=env).returncode == 0
     assert doc.read_text() == text  # regenerating changes nothing
     assert subprocess.run(cmd + ["--check"], capture_output=True, cwd=work, env=env).returncode == 0
