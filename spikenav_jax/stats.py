@@ -4,13 +4,16 @@
     lo, hi = stats.bootstrap_ci(per_episode, resamples)        # a mean (SPL, the paired "avg")
     ci = stats.ratio_ci(corrupted, clean, resamples)           # R_ret: ci.lo, ci.hi, ci.dropped
     test = stats.paired_test(a, b, resamples)                  # model a - model b, same episodes
+    test = stats.seed_test(a, b)                               # the same over seeds: (S,) scores each
 
 Proportions of independent trials (one condition's SR over its episodes) take a
 closed-form binomial interval: the percentile bootstrap of a 0/1 mean undercovers when
 there are only a handful of successes (with 2 of 30 it resamples among at most 31
 values and is (0, 0) whenever none is drawn). Means of continuous scores, ratios of
 means and paired differences keep the percentile bootstrap, episodes (rows) resampled
-jointly so that conditions measured on the same episodes stay paired.
+jointly so that conditions measured on the same episodes stay paired. Over a handful of
+training seeds there is nothing to resample: the difference of seed means takes
+Student's t interval and an exact sign-flip test over every sign pattern.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 from scipy.special import ndtri
-from scipy.stats import beta
+from scipy.stats import beta, t
 
 PROPORTION_METHODS = ("wilson", "clopper-pearson")
 # |null mean| >= |observed| - TIE_TOLERANCE counts as "as extreme": sums of the same
@@ -142,3 +145,24 @@ def paired_test(a: np.ndarray, b: np.ndarray, resamples: int, level: float = 0.9
         "p": float(p),
         "episodes": int(len(d)),
     }
+
+
+def seed_test(a: np.ndarray, b: np.ndarray, level: float = 0.95) -> dict:
+    """mean(a - b) over S training seeds, a[s] and b[s] one score per seed (paired by seed):
+    {"diff", "diff_ci", "p", "seeds"}. diff_ci is Student's t interval on S - 1 degrees
+    of freedom (None for a single seed); p the two-sided p-value of the exact sign-flip
+    test over all 2^S sign patterns, so it is never below 2 / 2^S (0.25 with 3 seeds):
+    three seeds can show a direction, not resolve it."""
+    if np.ndim(a) != 1 or np.size(a) == 0 or np.shape(b) != np.shape(a):
+        raise ValueError(
+            f"seed_test: a and b must be (S,) scores of the same seeds, got {np.shape(a)} and {np.shape(b)}"
+        )
+    d = np.asarray(a, float) - np.asarray(b, float)
+    seeds, observed = len(d), float(d.mean())
+    ci = None
+    if seeds > 1:
+        half = t.ppf((1 + level) / 2, seeds - 1) * d.std(ddof=1) / np.sqrt(seeds)
+        ci = (observed - half, observed + half)
+    signs = np.array(np.meshgrid(*[[-1.0, 1.0]] * seeds)).reshape(seeds, -1).T  # (2^S, S)
+    p = float(np.mean(np.abs((signs * d).mean(1)) >= abs(observed) - TIE_TOLERANCE))
+    return {"diff": observed, "diff_ci": ci, "p": p, "seeds": seeds}

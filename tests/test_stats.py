@@ -164,3 +164,22 @@ def test_ratio_ci_reports_the_dropped_fraction(n, k):
 
 def test_ratio_ci_with_no_denominator_drops_everything():
     assert stats.ratio_ci(np.ones(5), np.zeros((5, 7)), 100) == (None, None, 1.0)
+
+
+def test_seed_test_by_hand():
+    # d = (0.1, 0.2, 0.3): mean 0.2, sd 0.1, t(0.975, 2) = 4.302653; only the all-plus and
+    # all-minus patterns of the 8 reach |mean| 0.2
+    test = stats.seed_test(np.array([0.5, 0.4, 0.6]), np.array([0.4, 0.2, 0.3]))
+    assert test["diff"] == pytest.approx(0.2)
+    half = 4.302652729911275 * 0.1 / np.sqrt(3)
+    assert test["diff_ci"] == pytest.approx((0.2 - half, 0.2 + half))
+    assert test["p"] == pytest.approx(0.25) and test["seeds"] == 3
+
+
+def test_seed_test_p_counts_ties_and_single_seeds():
+    # |mean| of (+-0.1, +-0.1) is 0.1 for (+,+) and (-,-) and 0 otherwise: p = 2 / 4
+    assert stats.seed_test(np.array([0.2, 0.2]), np.array([0.1, 0.1]))["p"] == pytest.approx(0.5)
+    one = stats.seed_test(np.array([0.3]), np.array([0.1]))
+    assert one["diff"] == pytest.approx(0.2) and one["diff_ci"] is None and one["p"] == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="same seeds"):
+        stats.seed_test(np.zeros(3), np.zeros(2))

@@ -326,6 +326,54 @@ def test_the_report_sets_a_kept_variant_against_its_default_run(work, main_job, 
     assert "Played other episodes than the default run" in report.generate(root)
 
 
+def test_the_report_sets_the_papers_pair_against_each_other_over_seeds(work, main_job, tmp_path):
+    """With SpikingNav and ANNNav kept for two seeds on the same episodes, the report gives
+    each seed's clean SR difference as numpy computes it from episodes.json, and over the
+    seeds the difference of the seed means with Student's t CI (scipy) and the exact
+    sign-flip p of two seeds (0.5 at best)."""
+    import shutil
+
+    from scipy import stats as sps
+
+    from experiments import report
+
+    out, _ = main_job
+    root = tmp_path / "results"
+    keep_run(out, root, work)
+    base = root / "smoke" / "objectnav" / "spikingnav_seed0"
+    success = {}
+    for model, seed, flip in (("spikingnav", 1, 2), ("annnav", 0, 3), ("annnav", 1, 5)):
+        dest = root / "smoke" / "objectnav" / f"{model}_seed{seed}"
+        shutil.copytree(base, dest)
+        results = json.loads((dest / "results.json").read_text())
+        (dest / "results.json").write_text(json.dumps({**results, "model": model, "seed": seed}))
+        episodes = json.loads((dest / "episodes.json").read_text())
+        clean = np.asarray(episodes["runs"]["clean"]["success"], float)
+        clean[::flip] = 1 - clean[::flip]  # another run's outcomes on the same episodes
+        episodes["runs"]["clean"]["success"] = clean.tolist()
+        (dest / "episodes.json").write_text(json.dumps(episodes))
+        success[model, seed] = clean
+    success["spikingnav", 0] = np.asarray(json.loads((base / "episodes.json").read_text())["runs"]["clean"]["success"])
+    text = report.generate(root)
+    section = text.split("### objectnav: spikingnav against annnav (`smoke`, seeds 0, 1)", 1)[1].split("\n## ", 1)[0]
+    lines = section.splitlines()
+    for seed in (0, 1):
+        d = success["spikingnav", seed].mean() - success["annnav", seed].mean()
+        row = next(line for line in lines if line.startswith(f"| {seed} |"))
+        assert row.split(" | ")[3].startswith(f"{d:+.3f} ["), row
+    diffs = np.array([success["spikingnav", s].mean() - success["annnav", s].mean() for s in (0, 1)])
+    half = sps.t.ppf(0.975, 1) * diffs.std(ddof=1) / np.sqrt(2)
+    row = next(line for line in lines if line.startswith("| clean SR |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[3] == f"{diffs.mean():+.3f} [{diffs.mean() - half:+.3f}, {diffs.mean() + half:+.3f}]", row
+    flips = [abs(a * diffs[0] + b * diffs[1]) / 2 >= abs(diffs.mean()) - 1e-12 for a in (-1, 1) for b in (-1, 1)]
+    assert cells[4] == f"{np.mean(flips):.3f} (2 seeds)"
+    pooled = np.concatenate([success["spikingnav", s] for s in (0, 1)]) - np.concatenate(
+        [success["annnav", s] for s in (0, 1)]
+    )
+    assert cells[5].startswith(f"{pooled.mean():+.3f} [")
+
+
 def np_paired_run(w_r, w_h, r, r_hat, leak, threshold, floor):
     """The SPN stepped in numpy (float64) on a clean and a perturbed stream (S, E, D_in),
     both from rest, with its membrane floor (in thresholds) and Proposition 1's budget,
