@@ -3,16 +3,19 @@ and event-driven, calibrated on the paper's measurement; its energy per operatio
 other chips' published figures; the event mode's sensitivity to each assumption; and the
 operation accounting of every variant.
 
-    python -m experiments.chip --preset paper [--checkpoint runs/objectnav/...] [--json]
+    python -m experiments.chip --preset paper [--json]
+    python -m experiments.chip --preset cpu --checkpoint results/cpu/objectnav/spikingnav_seed0
 
 Inputs: 5 repeats x 128 rendered val observations (each an episode's first view) with
 their target tokens, as the paper measured. Weights: the frozen pretrained backbone
 (initial weights where none exists for the preset, said in the output) and, with
---checkpoint, the trained compressor/fusion/goal embedding of a navigation run.
+--checkpoint, the trained compressor/fusion/goal embedding of a finished SpikingNav run (in
+runs/ or kept), and for the accounting of the other variants their runs of that preset
+and seed where finished or kept (initial weights where not; the results say which).
 The dense energy per sample follows from the two fitted quantities (cycles / f x V x I)
 and so matches the paper by construction; the held-out comparisons are the per-op
 energies (`hw.reference`) and the sensitivity table (`hw.sensitivity`).
-Writes results.json, layers.csv, layers.png.
+Writes results.json, layers.csv, layers.png; `python -m experiments.keep OUT` keeps them.
 """
 
 from __future__ import annotations
@@ -20,15 +23,15 @@ from __future__ import annotations
 import csv
 import dataclasses
 import functools
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import orbax.checkpoint as ocp
 
-from experiments import cli
+from experiments import cli, job_results, navigation
 from hw import accounting, core, graph, reference, sensitivity
-from spikenav_jax import agents, checkpoints, config, evaluate, pretrain
+from spikenav_jax import agents, config, evaluate, pretrain
 
 
 def sse_fn(cfg: config.AgentConfig):
@@ -71,23 +74,15 @@ def variables_for(cfg: config.AgentConfig, preset: str, checkpoint=None, log=pri
         }
         source = f"pretrained backbone {found.name}"
     if checkpoint is not None:
-        last = checkpoints.latest(checkpoint)
-        if last is None:
-            raise cli.UsageError(f"--checkpoint {checkpoint}: no complete checkpoint there")
-        try:
-            trained = ocp.StandardCheckpointer().restore(last / "state")["params"]
-        except Exception as err:  # orbax raises several types for damaged trees
-            raise cli.UsageError(f"--checkpoint {checkpoint}: unreadable ({type(err).__name__})") from None
-        try:
-            merged = jax.tree.map(
-                lambda a, b: jnp.asarray(b, a.dtype).reshape(a.shape),
-                variables["params"],
-                {**trained, "encoder": {**trained["encoder"], "backbone": variables["params"]["encoder"]["backbone"]}},
+        run, trained = navigation.load_trained(checkpoint, log=lambda *_: None)
+        if (run.model, run.preset) != (cfg.model, preset):
+            raise cli.UsageError(
+                f"--checkpoint {checkpoint}: a {run.model} run of the {run.preset} preset, not {cfg.model} at {preset}"
             )
-        except (ValueError, TypeError, KeyError):
-            raise cli.UsageError(f"--checkpoint {checkpoint}: not a {cfg.model} run of this preset") from None
-        variables = {**variables, "params": merged}
-        source += f" + trained weights from {last}"
+        params = trained.params  # the trained layers; the backbone stays the frozen pretrained one
+        backbone = variables["params"]["encoder"]["backbone"]
+        variables = {**variables, "params": {**params, "encoder": {**params["encoder"], "backbone": backbone}}}
+        source += f" + trained weights of {checkpoint} (seed {run.seed})"
     log(f"weights: {source}")
     return variables, source
 
@@ -154,17 +149,23 @@ def per_op(fitted: core.CoreConfig, inventories: list[list[graph.Layer]], batch:
 
 def main():
     p = cli.parser("chip", __doc__.splitlines()[0])
-    p.add_argument("--checkpoint", default=None, help="a navigation run folder (its trained weights)")
+    p.add_argument(
+        "--checkpoint",
+        type=Path,
+        default=None,
+        help="a finished SpikingNav run, in runs/ or kept (its trained weights)",
+    )
     p.add_argument("--batch", type=int, default=128)
     p.add_argument("--repeats", type=int, default=5)
     args = p.parse_args()
     if args.batch < 1 or args.repeats < 1:
         raise cli.UsageError("--batch and --repeats must be >= 1")
     preset = cli.resolve_preset(args)
-    out = args.out or cli.default_out("chip", preset, f"seed{args.seed}")
-    fitted, calibration = calibrated_core()
     cfg = config.resolve("spikingnav", "objectnav", preset)
-    variables, source = variables_for(cfg, preset, args.checkpoint)
+    variables, source = variables_for(cfg, preset, args.checkpoint)  # checks --checkpoint first
+    seed = job_results.load(args.checkpoint).seed if args.checkpoint else args.seed
+    out = args.out or cli.default_out("chip", preset, f"seed{seed}")
+    fitted, calibration = calibrated_core()
     inputs = observations(cfg, preset, args.batch, args.repeats)
 
     per_mode = {m: [] for m in core.MODES}
@@ -216,14 +217,21 @@ def main():
     variants = {}
     for model in config.MODELS:
         v_cfg = config.resolve(model, "objectnav", preset)
-        v_vars, _ = variables_for(v_cfg, preset, log=lambda *_: None)
+        v_run = args.checkpoint and (
+            args.checkpoint if model == cfg.model else navigation.finished("objectnav", model, preset, seed)
+        )
+        v_vars, v_source = variables_for(v_cfg, preset, v_run or None, log=lambda *_: None)
         rgb, goal, depth = (
             inputs[0]
             if v_cfg.depth == cfg.depth
             else evaluate.first_views("objectnav", preset, v_cfg.backbone.input_size, args.batch, depth=v_cfg.depth)
         )
         v_layers = graph.inventory(step_fn(v_cfg), v_vars, rgb[:8], goal[:8], None if depth is None else depth[:8])
-        variants[model] = {**accounting.operations(v_layers, 8), **accounting.neurobench(v_layers, v_vars, 8)}
+        variants[model] = {
+            **accounting.operations(v_layers, 8),
+            **accounting.neurobench(v_layers, v_vars, 8),
+            "weights": v_source,
+        }
 
     energy_per_op = per_op(fitted, inventories, args.batch)
     cal_layers, cal_batch = calibration_graph()
@@ -287,7 +295,11 @@ def main():
         "xla_flops_per_sample": xla,
         "variants": variants,
     }
-    cli.finish(args, out, {"agent": cfg, "core": fitted}, results)
+    study = {"study": "chip", "task": "objectnav", "model": cfg.model, "preset": preset, "seed": seed}
+    weights = "trained" if args.checkpoint else "initial"
+    cli.finish(
+        args, out, {**study, "weights": weights, "agent": cfg, "core": fitted}, {**results, "figures": ["layers.png"]}
+    )
 
 
 def _print_per_op(e: dict) -> None:

@@ -12,10 +12,11 @@ A folder without meta.json is incomplete and never used. The main job and the st
 find a kept run by (task, model, preset, seed) when runs/ lacks it, and use its weights
 only when its fingerprint equals the one the current code computes for that run.
 
-A study that trains runs of its own (its config.json names the study: `recipes`) is
-kept in results/studies/<study>/<preset>/<task>/<model>_seed<seed>/: its config.json,
-results.json, tables (.csv) and figures, and each inner training's final params as
-<training>.msgpack, their fingerprints in meta.json (written last, as above).
+A study (its config.json names it: `recipes`, `robustness`, `chip`) is kept in
+results/studies/<study>/<preset>/<task>/<model>_seed<seed>/: its config.json,
+results.json, tables (.csv) and figures, and, for a study that trains runs of its own
+(`recipes`), each inner training's final params as <training>.msgpack, their
+fingerprints in meta.json (written last, as above).
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ from spikenav_jax import checkpoints
 ROOT = Path("results")
 FILES = ("config.json", "results.json", "episodes.json")
 STUDIES = "studies"  # results/studies/<study>/...: the studies that train runs of their own
-TRAININGS = {"recipes": "recipes"}  # study -> the config field naming its inner trainings (subfolders)
+# study -> the config field naming its inner trainings (subfolders); other studies train nothing
+TRAININGS = {"recipes": "recipes"}
 
 
 def path(task: str, model: str, preset: str, seed: int, root: Path | None = None) -> Path:
@@ -83,9 +85,9 @@ def study_path(study: str, task: str, model: str, preset: str, seed: int, root: 
 
 
 def keep_study(study_dir: Path, root: Path | None = None) -> Path:
-    """Copies a finished study that trains runs of its own (config.json names the study)
-    into its kept folder (replacing an older one): its outputs, and the final params of
-    each inner training (the subfolders its config names). Returns the kept folder."""
+    """Copies a finished study (config.json names the study) into its kept folder
+    (replacing an older one): its outputs, and the final params of each inner training
+    (the subfolders its config names, for a study in TRAININGS). Returns the kept folder."""
     study_dir = Path(study_dir)
     config = json.loads((study_dir / "config.json").read_text())
     c = config["config"]
@@ -93,7 +95,7 @@ def keep_study(study_dir: Path, root: Path | None = None) -> Path:
     if (study_dir / "results.json").exists():
         names += json.loads((study_dir / "results.json").read_text())["figures"]
     names += sorted(p.name for p in study_dir.glob("*.csv"))
-    trainings = c[TRAININGS[c["study"]]]
+    trainings = c[TRAININGS[c["study"]]] if c["study"] in TRAININGS else []
     last = {name: checkpoints.latest(study_dir / name) for name in trainings}
     missing = [n for n in names if not (study_dir / n).exists()] + [n for n, d in last.items() if d is None]
     if missing:

@@ -233,6 +233,155 @@ def recipes_section(folder: Path, root: Path) -> list[str]:
     ]
 
 
+def _study_head(folder: Path, root: Path, config: dict, title: str) -> list[str]:
+    return [
+        title,
+        "",
+        f"Kept in `{root.name}/{folder.relative_to(root)}`; {_provenance(config.get('provenance', {}))}.",
+    ]
+
+
+def robustness_section(folder: Path, root: Path) -> list[str]:
+    """A kept Proposition 1 study (`experiments.robustness`): per corruption, the steps the
+    bound certifies and those whose spikes were in fact preserved, the median budget and
+    margin, the logit change beside its bound; the state norm the budget grows by."""
+    config = json.loads((folder / "config.json").read_text())
+    c, r = config["config"], json.loads((folder / "results.json").read_text())
+    rows = [
+        [
+            cond,
+            f"{t['steps']:,}",
+            f"{t['certified']:.3f}",
+            f"{t['preserved']:.3f}",
+            str(t["certified_but_flipped"]),
+            f"{t['budget_median']:.3g}",
+            f"{t['margin_median']:.3g}",
+            f"{t['logit_change_median']:.3g}",
+            f"{t['logit_bound_median']:.3g}",
+            str(t["bound_violations"]),
+        ]
+        for cond, t in r["per_corruption"].items()
+    ]
+    header = [
+        "corruption",
+        "steps",
+        "certified",
+        "preserved",
+        "certified, spikes changed",
+        "median budget B",
+        "median margin m",
+        "median logit change",
+        "median logit bound",
+        "bound violated",
+    ]
+    where = f"{root.name}/{folder.relative_to(root)}"
+    return [
+        *_study_head(folder, root, config, f"### {c['task']}, {c['model']}, seed {c['seed']} (`{c['preset']}`)"),
+        "",
+        f"The trained agent (weights {c['weights']}) acts on the clean stream of {r['episodes']} "
+        f"{c['eval']['split']} episodes for up to {r['steps_per_episode']} steps; a second copy of "
+        "its SPN is fed the corrupted view of each state. A step is certified when the bound "
+        "guarantees that every SPN spike is the clean stream's, preserved when every spike was. "
+        f"||leak I + W_h||_inf = {r['state_norm']:.3g} (the budget grows by this factor a step), "
+        f"||W_pi|| = {r['head_norm']:.3g}.",
+        "",
+        *_table(header, rows),
+        "",
+        f"![budget and margin along one episode](../{where}/{r['figures'][0]})",
+        "",
+    ]
+
+
+def chip_section(folder: Path, root: Path) -> list[str]:
+    """A kept chip study (`experiments.chip`): the SSE's cycles, current and energy per
+    sample on one core, dense (fitted to the paper's measurement) and event-driven (the
+    prediction), and every variant's operations per navigation step."""
+    config = json.loads((folder / "config.json").read_text())
+    c, r = config["config"], json.loads((folder / "results.json").read_text())
+    paper_, chip = r["paper"], r["chip"]
+    rows = []
+    for name, key, std, scale, unit in (
+        ("cycles per sample", "cycles_per_sample", "cycles_std", 1e9, "G"),
+        ("dynamic current", "current_ma", "current_std_ma", 1, "mA"),
+        ("dynamic energy per sample", "energy_j", "energy_std_j", 1, "J"),
+    ):
+        cell = lambda d: f"{d[key] / scale:.3f} +- {d[std] / scale:.3f} {unit}"
+        rows.append([name, cell(paper_), cell(chip["dense"]), cell(chip["event"])])
+    variants = [
+        [
+            model,
+            f"{v['dense_macs'] / 1e6:.2f} M",
+            f"{v['effective_macs'] / 1e6:.2f} M",
+            f"{v['effective_acs'] / 1e6:.2f} M",
+            f"{v['energy_45nm_j'] * 1e6:.2f} uJ",
+            f"{v['activation_sparsity']:.2f}",
+            v.get("weights", "initial"),
+        ]
+        for model, v in r["variants"].items()
+    ]
+    where = f"{root.name}/{folder.relative_to(root)}"
+    ratio = chip["dense"]["cycles_per_sample"] / chip["event"]["cycles_per_sample"]
+    return [
+        *_study_head(
+            folder, root, config, f"### {c['model']}'s SSE, seed {c['seed']} (`{c['preset']}`, {c['weights']} weights)"
+        ),
+        "",
+        f"Weights: {r['weights']}. Inputs: {r['repeats']} repeats x {r['batch']} rendered val views "
+        "with their target tokens; the +- is the spread over the repeats (the paper's: its "
+        f"measurement's). The core is fitted on the `paper` SSE (efficiency "
+        f"{r['core']['efficiency']:.3f} of {r['core']['lanes']} lanes), so the paper-preset dense "
+        "row matches the paper by construction; at another preset the rows are that SSE's. The "
+        f"event mode takes {ratio:.1f}x fewer cycles at these spike rates.",
+        "",
+        *_table(["", "paper (measured)", "model, dense", "model, event (prediction)"], rows),
+        "",
+        "Every variant's navigation step (encoder, core, heads) on 8 views, counted by `hw.accounting` "
+        "(effective MACs at the measured activity, ACs for binary inputs, 45 nm energy):",
+        "",
+        *_table(
+            [
+                "variant",
+                "dense MACs",
+                "effective MACs",
+                "effective ACs",
+                "45 nm energy",
+                "activation sparsity",
+                "weights",
+            ],
+            variants,
+        ),
+        "",
+        f"![the SSE per layer on one core](../{where}/{r['figures'][0]})",
+        "",
+    ]
+
+
+# kept studies (results/studies/<study>/...), in the document's order: (title, command, what it measures, section)
+STUDY_SECTIONS = {
+    "recipes": (
+        "PPO alone against imitation with PPO",
+        "python -m experiments.recipes",
+        "each recipe trains the same model on the same budget; its params kept during training "
+        "(milestones) are evaluated on the same episodes.",
+        recipes_section,
+    ),
+    "robustness": (
+        "Proposition 1 on the trained agents",
+        "python -m experiments.robustness",
+        "along paired clean and corrupted streams over the same physical states, how often the bound "
+        "certifies spike preservation and how often the spikes were in fact preserved.",
+        robustness_section,
+    ),
+    "chip": (
+        "The chip model on kept weights",
+        "python -m experiments.chip",
+        "the SSE on one Thruster-V2 core, calibrated on the paper's measurement, and the operation "
+        "accounting of every variant.",
+        chip_section,
+    ),
+}
+
+
 def _retention(folder: Path, config: dict) -> str:
     """A kept run's navigation retention R_ret = corrupted SR / clean SR in percent, with
     its percentile bootstrap CI (`stats.ratio_ci`, as `experiments.retention` computes it)."""
@@ -461,18 +610,13 @@ def generate(root: Path | None = None) -> str:
             section = run_section(folder, results, config, root)
             section[0] = section[0].replace("### ", f"### {name}: ", 1)
             lines += section + paired_section(folder, config, defaults.get(key(results)), root)
-    recipes = keep.studies("recipes", root)
-    if recipes:
-        lines += [
-            "## PPO alone against imitation with PPO",
-            "",
-            "Studies kept under `" + f"{root.name}/{keep.STUDIES}/recipes/" + "` (`python -m experiments.recipes`): "
-            "each recipe trains the same model on the same budget; its params kept during training "
-            "(milestones) are evaluated on the same episodes.",
-            "",
-        ]
-    for folder in recipes:
-        lines += recipes_section(folder, root)
+    for study, (title, command, what, section) in STUDY_SECTIONS.items():
+        found = keep.studies(study, root)
+        if found:
+            where = f"{root.name}/{keep.STUDIES}/{study}/"
+            lines += [f"## {title}", "", f"Studies kept under `{where}` (`{command}`): {what}", ""]
+        for folder in found:
+            lines += section(folder, root)
     return "\n".join(lines + [END]) + "\n"
 
 

@@ -7,7 +7,7 @@ spikes were in fact preserved, and the logit change beside its bound.
 The agent (a trained SpikingNav run, found in runs/ or trained first) acts on the clean
 stream; the corrupted view of each state is fed to a second copy of the SPN. Writes
 results.json, robustness.csv (per corruption) and budget.png (budget and margin over
-time in one episode, per corruption).
+time in one episode, per corruption); `python -m experiments.keep OUT` keeps them.
 """
 
 from __future__ import annotations
@@ -112,8 +112,11 @@ def main():
         "steps_per_episode": STEPS[preset],
         "per_corruption": table,
         "trace_episode_0": traces,
+        "figures": ["budget.png"],
     }
-    cli.finish(args, out, {"agent": trained.agent_cfg, "eval": eval_cfg}, results)
+    study = {"study": "robustness", "task": args.task, "model": args.model, "preset": preset, "seed": args.seed}
+    config = {**study, "weights": trained.fingerprint, "agent": trained.agent_cfg, "eval": eval_cfg}
+    cli.finish(args, out, config, results)
 
 
 def _plot(traces, path, title):
