@@ -31,7 +31,7 @@ import numpy as np
 
 from experiments import cli, job_results, navigation
 from hw import accounting, core, graph, reference, sensitivity
-from spikenav_jax import agents, config, evaluate, pretrain
+from spikenav_jax import agents, config, evaluate
 
 
 def sse_fn(cfg: config.AgentConfig):
@@ -55,36 +55,6 @@ def step_fn(cfg: config.AgentConfig):
         return agent.apply(variables, carry, feats, goal, jnp.zeros((rgb.shape[0],), bool), method=agent.step)
 
     return step
-
-
-def variables_for(cfg: config.AgentConfig, preset: str, checkpoint=None, log=print):
-    variables = agents.init_params(cfg, jax.random.PRNGKey(0))
-    spiking = cfg.encoder == "sse"
-    found = pretrain.find(pretrain.setup(cfg, spiking, preset)[0], spiking)
-    source = "initial weights (no pretrained backbone for this preset)"
-    if found is not None:
-        pre, _ = pretrain.load(found, cfg, spiking)
-        frozen = agents.frozen_from_pretrained(pre)
-        variables = {
-            "params": {
-                **variables["params"],
-                "encoder": {**variables["params"]["encoder"], **frozen["params"]["encoder"]},
-            },
-            "batch_stats": frozen["batch_stats"],
-        }
-        source = f"pretrained backbone {found.name}"
-    if checkpoint is not None:
-        run, trained = navigation.load_trained(checkpoint, log=lambda *_: None)
-        if (run.model, run.preset) != (cfg.model, preset):
-            raise cli.UsageError(
-                f"--checkpoint {checkpoint}: a {run.model} run of the {run.preset} preset, not {cfg.model} at {preset}"
-            )
-        params = trained.params  # the trained layers; the backbone stays the frozen pretrained one
-        backbone = variables["params"]["encoder"]["backbone"]
-        variables = {**variables, "params": {**params, "encoder": {**params["encoder"], "backbone": backbone}}}
-        source += f" + trained weights of {checkpoint} (seed {run.seed})"
-    log(f"weights: {source}")
-    return variables, source
 
 
 def observations(cfg: config.AgentConfig, preset: str, batch: int, repeats: int):
@@ -162,7 +132,7 @@ def main():
         raise cli.UsageError("--batch and --repeats must be >= 1")
     preset = cli.resolve_preset(args)
     cfg = config.resolve("spikingnav", "objectnav", preset)
-    variables, source = variables_for(cfg, preset, args.checkpoint)  # checks --checkpoint first
+    variables, source = navigation.measured_variables(cfg, preset, args.checkpoint)  # checks --checkpoint first
     seed = job_results.load(args.checkpoint).seed if args.checkpoint else args.seed
     out = args.out or cli.default_out("chip", preset, f"seed{seed}")
     fitted, calibration = calibrated_core()
@@ -220,7 +190,7 @@ def main():
         v_run = args.checkpoint and (
             args.checkpoint if model == cfg.model else navigation.finished("objectnav", model, preset, seed)
         )
-        v_vars, v_source = variables_for(v_cfg, preset, v_run or None, log=lambda *_: None)
+        v_vars, v_source = navigation.measured_variables(v_cfg, preset, v_run or None, log=lambda *_: None)
         rgb, goal, depth = (
             inputs[0]
             if v_cfg.depth == cfg.depth

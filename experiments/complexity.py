@@ -10,22 +10,20 @@ FLOPs and the clean PointNav and ObjectNav SR/SPL of the main job's runs it find
 runs/. Its `convention` column names what "effective ops" counts.
 
 Spike rates are measured on the first observations of `--batch` val episodes (16 by
-default) of the preset's world, goals included; the `cpu` preset uses the shipped
-pretrained backbones when they exist, other presets their initial weights (the line
-printed per model says which).
+default) of the preset's world, goals included, on the pretrained backbone where the
+preset has one (the shipped `cpu` ones), else initial weights; with --trained, on each
+model's trained weights from its run of this task, preset and seed where one is finished
+or kept (the line printed per model, and results.json's "weights", say which).
 """
 
 from __future__ import annotations
 
 import functools
 
-import jax
-
-import envs
 from experiments import cli, job_results, navigation
 from experiments.paper import SCALE as PAPER  # the paper's table "Model scale and clean performance"
 from hw import accounting
-from spikenav_jax import agents, complexity, config, evaluate, pretrain
+from spikenav_jax import agents, complexity, config, evaluate
 
 G, M = 1e9, 1e6
 
@@ -41,31 +39,6 @@ def _views(task: str, preset: str, size: int, batch: int, depth: bool):
     return evaluate.first_views(task, preset, size, batch, depth=depth)
 
 
-def with_pretrained(cfg, variables, preset: str):
-    """Replaces the backbone's weights with the shipped/pretrained ones when present."""
-    spiking = cfg.encoder == "sse"
-    size = cfg.backbone.input_size
-    env_key = envs.resolve("objectnav", preset, width=size, height=size).world_hash() + f"/{size}"
-    key = pretrain.checkpoint_key(
-        config.resolve("spikingnav" if spiking else "annnav", "objectnav", preset),
-        spiking,
-        env_key,
-        preset,
-        pretrain.PRESETS[preset],
-    )
-    path = pretrain.find(key, spiking)
-    if path is None:
-        return variables, "initial weights"
-    ckpt, _ = pretrain.load(path, cfg, spiking)
-    params = dict(variables["params"])
-    enc = dict(params["encoder"])
-    enc["backbone"] = ckpt["params"]["backbone"]
-    params["encoder"] = enc
-    stats = dict(variables["batch_stats"])
-    stats["encoder"] = {**stats["encoder"], "backbone": ckpt["batch_stats"]["backbone"]}
-    return {"params": params, "batch_stats": stats}, f"pretrained backbone {path.name}"
-
-
 def main():
     p = cli.parser("complexity", __doc__.splitlines()[0])
     p.add_argument("--task", choices=("objectnav", "pointnav"), default="objectnav")
@@ -73,6 +46,11 @@ def main():
         "--batch", type=int, default=16, help="val episodes whose first observations the spike rates are measured on"
     )
     p.add_argument("--models", nargs="+", choices=config.MODELS, default=list(config.MODELS))
+    p.add_argument(
+        "--trained",
+        action="store_true",
+        help="each model's trained weights, from its run of this task, preset and seed where one exists",
+    )
     args = p.parse_args()
     preset = cli.resolve_preset(args)
     if args.batch < 1:
@@ -80,8 +58,8 @@ def main():
     results = {}
     for model in dict.fromkeys(args.models):
         cfg = config.resolve(model, args.task, preset)
-        variables = agents.init_params(cfg, jax.random.PRNGKey(args.seed))
-        variables, weights = with_pretrained(cfg, variables, preset)
+        run_dir = navigation.finished(args.task, model, preset, args.seed) if args.trained else None
+        variables, weights = navigation.measured_variables(cfg, preset, run_dir, log=lambda *_: None)
         views = observations(cfg, preset, args.batch)
         rows = complexity.inventory(cfg, variables, *views)
         row = {
@@ -122,7 +100,8 @@ def main():
             f"{'' if paper == '' else f'{paper:.2f}':>12}  {nav('pointnav'):>15}  {nav('objectnav'):>15}"
         )
     results["table"] = {"header": header, "rows": rows}
-    cli.finish(args, out, {"preset": preset, "task": args.task, "batch": args.batch}, results)
+    study = {"study": "complexity", "task": args.task, "model": "all", "preset": preset, "seed": args.seed}
+    cli.finish(args, out, {**study, "batch": args.batch, "trained": args.trained}, {**results, "figures": []})
 
 
 def ratios(a: dict, s: dict, time_steps: int) -> dict:

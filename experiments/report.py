@@ -12,10 +12,12 @@ the same episodes, the budget and the training recipe, and the commit and machin
 made the run. Per kept variant (results/variants/<name>/, an
 option tried against the default): the same, then the config fields it changes and its
 difference from the default run of its task, model, preset and seed, condition by
-condition, paired over the episodes both played. Per kept recipes study
-(results/studies/recipes/...): each recipe's milestones, SR and SPL against env steps
-and training minutes, and its figure. Nothing here runs a model: the tables are the
-kept results.json files, formatted.
+condition, paired over the episodes both played. SpikingNav against ANNNav over the
+seeds kept for both (`pair_section`). Per kept study (results/studies/<study>/...,
+`STUDY_SECTIONS`): the recipes study's milestones against env steps and training
+minutes; Proposition 1's certified and preserved fractions per corruption; the chip
+model's table and every variant's operations. Nothing here runs a model: the tables are
+the kept results.json files, formatted.
 """
 
 from __future__ import annotations
@@ -356,6 +358,104 @@ def chip_section(folder: Path, root: Path) -> list[str]:
     ]
 
 
+def retention_section(folder: Path, root: Path) -> list[str]:
+    """A kept retention study (`experiments.retention`): each backbone's recognition and its
+    navigator's SR, clean and corrupted, and R_ret with its CI; the figure."""
+    config = json.loads((folder / "config.json").read_text())
+    c, r = config["config"], json.loads((folder / "results.json").read_text())
+    fmt = lambda v: "undefined" if v is None else f"{v:.3f}"
+    rows = []
+    for backbone, row in r["rows"].items():
+        for part, metric in (("recognition", "accuracy"), ("navigation", "SR")):
+            p = row[part]
+            lo, hi = p["retention_ci"]
+            ci = "" if lo is None else f" [{lo:.3f}, {hi:.3f}]"
+            rows.append(
+                [
+                    f"{backbone.upper()} ({row['model']})",
+                    f"{part} {metric}",
+                    str(p["items"]),
+                    fmt(p["clean"]),
+                    fmt(p["corrupted"]),
+                    fmt(p["retention"]) + ci,
+                ]
+            )
+    where = f"{root.name}/{folder.relative_to(root)}"
+    return [
+        *_study_head(folder, root, config, f"### {c['task']}, seed {c['seed']} (`{c['preset']}`)"),
+        "",
+        "Recognition: each pretrained backbone as a classifier of the in-world test views; navigation: "
+        f"the SR of the navigator built on it, from its kept run of this seed. Corrupted: the seven "
+        f"corruptions' average at severity {c['severity']}; R_ret = corrupted / clean, its "
+        f"{c['eval']['ci']:.0%} CI a percentile bootstrap (views or episodes resampled jointly across "
+        "conditions).",
+        "",
+        *_table(["backbone", "measure", "items", "clean", "corrupted", "R_ret"], rows),
+        "",
+        f"![retention](../{where}/{r['figures'][0]})",
+        "",
+    ]
+
+
+def complexity_section(folder: Path, root: Path) -> list[str]:
+    """A kept model-scale study (`experiments.complexity`): per variant, parameters, dense
+    MACs and effective operations a navigation step at measured spike rates, 45 nm energy,
+    the paper's parameters and FLOPs, and the clean SR/SPL of the runs it found."""
+    config = json.loads((folder / "config.json").read_text())
+    c, r = config["config"], json.loads((folder / "results.json").read_text())
+    header, table = r["table"]["header"], r["table"]["rows"]
+    at = {name: i for i, name in enumerate(header)}
+    num = lambda v, f: "" if v == "" else f"{v:{f}}"
+    rows = [
+        [
+            row[at["model"]],
+            num(row[at["params_m"]], ".2f"),
+            num(row[at["dense_gmacs"]], ".3f"),
+            num(row[at["effective_gops"]], ".3f"),
+            num(row[at["energy_uj"]], ".1f"),
+            num(row[at["paper_params_m"]], ".2f"),
+            num(row[at["paper_gflops"]], ".2f"),
+            *(
+                "" if row[at[f"{t}_sr"]] == "" else f"{row[at[f'{t}_sr']]:.3f} / {row[at[f'{t}_spl']]:.3f}"
+                for t in ("pointnav", "objectnav")
+            ),
+            r[row[at["model"]]]["weights"],
+        ]
+        for row in table
+    ]
+    ratio = r.get("ratio", {})
+    said = (
+        f" ANNNav over SpikingNav: {ratio['annnav_over_spikingnav_effective_ops']:.2f}x the effective ops "
+        f"(the paper: {ratio['paper']:.2f}x its FLOPs), "
+        f"{ratio['annnav_over_spikingnav_dense_macs']:.2f}x the dense MACs."
+        if ratio
+        else ""
+    )
+    return [
+        *_study_head(folder, root, config, f"### {c['task']}, seed {c['seed']} (`{c['preset']}`)"),
+        "",
+        f"Spike rates measured on the first views of {c['batch']} val episodes; effective ops: "
+        f"{table[0][at['convention']]}.{said}",
+        "",
+        *_table(
+            [
+                "model",
+                "params (M)",
+                "dense GMACs",
+                "effective Gops",
+                "45 nm energy (uJ)",
+                "paper params (M)",
+                "paper GFLOPs",
+                "PointNav SR / SPL",
+                "ObjectNav SR / SPL",
+                "weights",
+            ],
+            rows,
+        ),
+        "",
+    ]
+
+
 # kept studies (results/studies/<study>/...), in the document's order: (title, command, what it measures, section)
 STUDY_SECTIONS = {
     "recipes": (
@@ -365,12 +465,24 @@ STUDY_SECTIONS = {
         "(milestones) are evaluated on the same episodes.",
         recipes_section,
     ),
+    "retention": (
+        "Recognition against navigation: the retention ratio",
+        "python -m experiments.retention",
+        "does a backbone's robustness in recognition carry over to navigation?",
+        retention_section,
+    ),
     "robustness": (
         "Proposition 1 on the trained agents",
         "python -m experiments.robustness",
         "along paired clean and corrupted streams over the same physical states, how often the bound "
         "certifies spike preservation and how often the spikes were in fact preserved.",
         robustness_section,
+    ),
+    "complexity": (
+        "Model scale at measured spike rates",
+        "python -m experiments.complexity",
+        "parameters, dense and effective operations a navigation step, and the paper's figures beside them.",
+        complexity_section,
     ),
     "chip": (
         "The chip model on kept weights",

@@ -10,7 +10,7 @@ SR of ANNNav and SpikingNav, clean and averaged over the corruptions, from the m
 job's runs in runs/objectnav/ (trained first where missing). Writes retention.csv (the
 table: backbone recognition against navigation), retention.png (R_ret of the two across
 Recognition and Navigation, with 95% bootstrap CIs, episodes and views resampled
-jointly across conditions) and results.json.
+jointly across conditions) and results.json; `python -m experiments.keep OUT` keeps them.
 """
 
 from __future__ import annotations
@@ -143,10 +143,11 @@ def main():
     print(f"{'':4} {'':12} {'clean':>7} {'corrupted':>9} {'R_ret':>7}")
     for line in lines:
         print(f"{line[0]:4} {line[2]:12} {line[4]:>7} {line[5]:>9} {line[6]:>7}")
+    study = {"study": "retention", "task": "objectnav", "model": "_".join(MODELS.values()), "preset": preset}
     cli.finish(
         args,
         out,
-        {"preset": preset, "eval": eval_cfg, "severity": SEVERITY},
+        {**study, "seed": args.seed, "eval": eval_cfg, "severity": SEVERITY},
         {"preset": preset, "seed": args.seed, "rows": rows, "figures": ["retention.png"], "table": "retention.csv"},
     )
 

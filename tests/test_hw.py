@@ -295,7 +295,19 @@ def test_chip_command_writes_its_table(tmp_path, monkeypatch, capsys):
     assert refit["lanes"]["nominal_cycles"] == pytest.approx(res["chip"]["event"]["cycles_per_sample"])
     assert refit["sram_kib"]["low_cycles_ratio"] == refit["sram_kib"]["high_energy_ratio"] == 1.0  # control row
     assert refit["event_decode_cycles"]["low_cycles_ratio"] < 1 < refit["event_decode_cycles"]["high_cycles_ratio"]
-    from experiments import chip
+    # kept (experiments.keep) and tabulated (experiments.report): the dense and event rows as results.json has them
+    from experiments import chip, report
+
+    keep = [sys.executable, "-m", "experiments.keep", str(tmp_path), "--root", str(tmp_path / "kept")]
+    assert subprocess.run(keep, capture_output=True, cwd=root, timeout=300).returncode == 0
+    text = report.generate(tmp_path / "kept").split("## The chip model on kept weights", 1)[1]
+    line = next(line for line in text.splitlines() if line.startswith("| cycles per sample |"))
+    dense, event = res["chip"]["dense"], res["chip"]["event"]
+    assert line.endswith(
+        f"| {dense['cycles_per_sample'] / 1e9:.3f} +- 0.000 G | {event['cycles_per_sample'] / 1e9:.3f} +- "
+        f"{event['cycles_std'] / 1e9:.3f} G |"
+    ), line
+    assert "| spikingnav |" in text and "(`smoke`, initial weights)" in text
 
     code, lines = refused(chip.main, ["--preset", "smoke", "--batch", "0", "--out", "x"], tmp_path, monkeypatch, capsys)
     assert code == 2 and len(lines) == 1 and not (tmp_path / "x").exists()

@@ -395,6 +395,23 @@ def np_paired_run(w_r, w_h, r, r_hat, leak, threshold, floor):
     return norm, {k: np.stack([o[k] for o in out]) for k in out[0]}
 
 
+def kept_study_in_report(out: Path, cwd: Path, title: str, row: str, table: dict) -> None:
+    """Keeps a robustness study's folder with `experiments.keep` and checks that the report
+    gives its `row` with the certified and preserved fractions of `table`."""
+    import tempfile
+
+    from experiments import report
+
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp) / "results"
+        keep_run(out, root, cwd)
+        text = report.generate(root).split(f"## {title}", 1)[1]
+        want = table[row]
+        line = next(line for line in text.splitlines() if line.startswith(f"| {row} |"))
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        assert cells[1:4] == [f"{want['steps']:,}", f"{want['certified']:.3f}", f"{want['preserved']:.3f}"], line
+
+
 def test_robustness_study_writes_consistent_tables(work, main_job, monkeypatch):
     """The study's spatter row recomputed here: its sensory streams regenerated (the study's
     key, episodes and step count) and the main job's SPN, with the weights and constants
@@ -429,6 +446,7 @@ def test_robustness_study_writes_consistent_tables(work, main_job, monkeypatch):
         assert int(row["certified_but_flipped"]) == want["certified_but_flipped"]
         assert int(row["bound_violations"]) == want["bound_violations"] == 0
     assert (work / "rob" / "budget.png").exists()
+    kept_study_in_report(work / "rob", work, "Proposition 1 on the trained agents", "spatter", res["per_corruption"])
 
     run_dir = main_job[0]
     assert work / res["run"] == run_dir  # the study read the main job's run
@@ -501,6 +519,16 @@ def test_retention_is_the_ratio_of_the_reported_performances(work, retention):
         # accuracies are counts of views classified right: of `views` clean, of 7 x `views` corrupted
         assert views > 0 and rec["clean"] * views == pytest.approx(round(rec["clean"] * views), abs=1e-9)
         assert rec["corrupted"] * 7 * views == pytest.approx(round(rec["corrupted"] * 7 * views), abs=1e-9)
+    # kept and tabulated: each backbone's recognition row as results.json has it
+    from experiments import report
+
+    root = work / "kept_retention"
+    keep_run(work / "ret", root, work)
+    text = report.generate(root).split("## Recognition against navigation: the retention ratio", 1)[1]
+    for backbone, model in (("ann", "annnav"), ("snn", "spikingnav")):
+        rec = retention["rows"][backbone]["recognition"]
+        want = f"| {backbone.upper()} ({model}) | recognition accuracy | {rec['items']} | {rec['clean']:.3f} | "
+        assert any(line.startswith(want) for line in text.splitlines()), want
 
 
 def test_ablation_rows_are_paired_on_the_same_episodes(work, retention):
@@ -577,6 +605,33 @@ def test_model_scale_table_reads_the_runs_it_finds(work, retention):
     assert float(table["spikingnav"]["objectnav_sr"]) == pytest.approx(found["eval"]["clean"]["sr"])
     assert table["sse_only"]["objectnav_sr"] == "" and table["spikingnav"]["pointnav_sr"] == ""  # no such runs
     assert float(table["annnav"]["params_m"]) == pytest.approx(res["annnav"]["params"]["total"] / 1e6)
+    # --trained: the spike rates of the run's trained weights where a run exists, the initial ones elsewhere
+    trained = last_json(
+        run(
+            "experiments.complexity",
+            "--batch",
+            "1",
+            "--models",
+            "spikingnav",
+            "sse_only",
+            "--trained",
+            "--out",
+            "cx2",
+            cwd=work,
+        )
+    )
+    assert trained["spikingnav"]["weights"].startswith("trained weights of runs/objectnav/spikingnav_smoke_seed0")
+    assert trained["sse_only"]["weights"] == res["sse_only"]["weights"] and not res["spikingnav"]["weights"].startswith(
+        "trained"
+    )
+    assert trained["sse_only"]["effective_ops"] == pytest.approx(res["sse_only"]["effective_ops"])
+    from experiments import report  # kept and tabulated: the rows as complexity.csv has them
+
+    keep_run(work / "cx2", work / "kept_cx", work)
+    text = report.generate(work / "kept_cx").split("## Model scale at measured spike rates", 1)[1]
+    row = {r["model"]: r for r in rows_of(work / "cx2" / "complexity.csv")}["spikingnav"]
+    want = f"| spikingnav | {float(row['params_m']):.2f} | {float(row['dense_gmacs']):.3f} | "
+    assert any(line.startswith(want) and "trained weights of" in line for line in text.splitlines()), want
 
 
 def test_sweep_heatmaps_match_the_csv_and_resume_skips_done_points(work):
