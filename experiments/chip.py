@@ -216,7 +216,7 @@ def main():
     print(f"  {'':28s} {'paper (measured)':>18s} {'model, dense':>18s} {'model, event':>18s}")
 
     def fmt(mode, key, std):
-        scale, unit = _units(table["dense"][key], key)
+        scale, unit = units(table["dense"][key], key)
         return f"{table[mode][key] / scale:.3f} +- {table[mode][std] / scale:.3f} {unit}"
 
     for label, paper, key, std in (
@@ -312,7 +312,7 @@ def _print_sensitivity(rows: list[dict]) -> None:
         )
 
 
-def _units(value: float, key: str) -> tuple[float, str]:
+def units(value: float, key: str) -> tuple[float, str]:
     if key == "cycles_per_sample":
         return (1e9, "G") if value >= 1e8 else (1e6, "M")
     if key == "energy_j":

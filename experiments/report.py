@@ -23,6 +23,7 @@ the kept results.json files, formatted.
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -30,6 +31,7 @@ import numpy as np
 
 from envs import config as env_config
 from envs import corruptions
+from experiments import chip as chip_study
 from experiments import cli, job_results, keep, paired, paper
 from spikenav_jax import config as agent_config
 from spikenav_jax import ppo, stats
@@ -256,10 +258,10 @@ def robustness_section(folder: Path, root: Path) -> list[str]:
             f"{t['certified']:.3f}",
             f"{t['preserved']:.3f}",
             str(t["certified_but_flipped"]),
-            f"{t['budget_median']:.3g}",
-            f"{t['margin_median']:.3g}",
-            f"{t['logit_change_median']:.3g}",
-            f"{t['logit_bound_median']:.3g}",
+            *(
+                f"{t[k]:.3g}" if math.isfinite(t[k]) else "above float32's range"
+                for k in ("budget_median", "margin_median", "logit_change_median", "logit_bound_median")
+            ),
             str(t["bound_violations"]),
         ]
         for cond, t in r["per_corruption"].items()
@@ -302,12 +304,17 @@ def chip_section(folder: Path, root: Path) -> list[str]:
     c, r = config["config"], json.loads((folder / "results.json").read_text())
     paper_, chip = r["paper"], r["chip"]
     rows = []
-    for name, key, std, scale, unit in (
-        ("cycles per sample", "cycles_per_sample", "cycles_std", 1e9, "G"),
-        ("dynamic current", "current_ma", "current_std_ma", 1, "mA"),
-        ("dynamic energy per sample", "energy_j", "energy_std_j", 1, "J"),
+    for name, key, std in (
+        ("cycles per sample", "cycles_per_sample", "cycles_std"),
+        ("dynamic current", "current_ma", "current_std_ma"),
+        ("dynamic energy per sample", "energy_j", "energy_std_j"),
     ):
-        cell = lambda d: f"{d[key] / scale:.3f} +- {d[std] / scale:.3f} {unit}"
+
+        def cell(d):
+            scale, unit = chip_study.units(d[key], key)
+            spread = d[std] if d[std] > 1e-9 * d[key] else 0.0  # float noise of identical repeats
+            return f"{d[key] / scale:.4g} +- {spread / scale:.2g} {unit}"
+
         rows.append([name, cell(paper_), cell(chip["dense"]), cell(chip["event"])])
     variants = [
         [
@@ -320,6 +327,28 @@ def chip_section(folder: Path, root: Path) -> list[str]:
             v.get("weights", "initial"),
         ]
         for model, v in r["variants"].items()
+    ]
+    ratio_cell = lambda row, side, key: (
+        row[f"{side}_note"][:60] if row[f"{side}_{key}_ratio"] is None else f"{row[f'{side}_{key}_ratio']:.3f}x"
+    )
+    sensitivity = [
+        [
+            f"`{row['assumption']}`",
+            f"{row['low']} .. {row['high']} (nominal {row['nominal']})",
+            f"{ratio_cell(row, 'low', 'cycles')} .. {ratio_cell(row, 'high', 'cycles')}",
+            f"{ratio_cell(row, 'low', 'energy')} .. {ratio_cell(row, 'high', 'energy')}",
+        ]
+        for row in r["sensitivity"]["refit"]
+    ]
+    per_op = [
+        [f"{row['chip']}: {row['quantity'].replace('_', ' ')}", f"{row['published_pj']:g} pJ"]
+        + [
+            "; ".join(
+                f"{name.replace('_', ' ')} {o['pj']:,.0f} pJ (x{o['ratio']:.2f})" for name, o in row["ours"].items()
+            )
+        ]
+        for row in r["energy_per_op"]["comparison"]
+        if row["ours"]
     ]
     where = f"{root.name}/{folder.relative_to(root)}"
     ratio = chip["dense"]["cycles_per_sample"] / chip["event"]["cycles_per_sample"]
@@ -352,6 +381,17 @@ def chip_section(folder: Path, root: Path) -> list[str]:
             ],
             variants,
         ),
+        "",
+        "The core's dynamic energy per operation (5 V) beside published figures of other chips "
+        "(`hw.reference`; ours over theirs in brackets):",
+        "",
+        *_table(["published figure", "published", "this core"], per_op),
+        "",
+        "The event-mode prediction's sensitivity: each assumed constant varied over its range, the "
+        "two fitted constants refitted to the paper's measurement each time (`hw.sensitivity`); "
+        "cycles and energy per sample relative to the nominal prediction:",
+        "",
+        *_table(["constant", "range", "cycles per sample", "energy per sample"], sensitivity),
         "",
         f"![the SSE per layer on one core](../{where}/{r['figures'][0]})",
         "",

@@ -302,11 +302,12 @@ def test_chip_command_writes_its_table(tmp_path, monkeypatch, capsys):
     assert subprocess.run(keep, capture_output=True, cwd=root, timeout=300).returncode == 0
     text = report.generate(tmp_path / "kept").split("## The chip model on kept weights", 1)[1]
     line = next(line for line in text.splitlines() if line.startswith("| cycles per sample |"))
-    dense, event = res["chip"]["dense"], res["chip"]["event"]
-    assert line.endswith(
-        f"| {dense['cycles_per_sample'] / 1e9:.3f} +- 0.000 G | {event['cycles_per_sample'] / 1e9:.3f} +- "
-        f"{event['cycles_std'] / 1e9:.3f} G |"
-    ), line
+    dense, event = res["chip"]["dense"]["cycles_per_sample"], res["chip"]["event"]["cycles_per_sample"]
+    (d_scale, d_unit), (e_scale, e_unit) = (chip.units(c, "cycles_per_sample") for c in (dense, event))
+    spread = res["chip"]["event"]["cycles_std"] / e_scale
+    assert line.endswith(f"| {dense / d_scale:.4g} +- 0 {d_unit} | {event / e_scale:.4g} +- {spread:.2g} {e_unit} |"), (
+        line
+    )  # dense mode does not depend on the inputs: no spread over the repeats
     assert "| spikingnav |" in text and "(`smoke`, initial weights)" in text
 
     code, lines = refused(chip.main, ["--preset", "smoke", "--batch", "0", "--out", "x"], tmp_path, monkeypatch, capsys)
