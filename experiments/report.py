@@ -450,8 +450,8 @@ def complexity_section(folder: Path, root: Path) -> list[str]:
         [
             row[at["model"]],
             num(row[at["params_m"]], ".2f"),
-            num(row[at["dense_gmacs"]], ".3f"),
-            num(row[at["effective_gops"]], ".3f"),
+            num(row[at["dense_gmacs"]], ".4g"),
+            num(row[at["effective_gops"]], ".4g"),
             num(row[at["energy_uj"]], ".1f"),
             num(row[at["paper_params_m"]], ".2f"),
             num(row[at["paper_gflops"]], ".2f"),

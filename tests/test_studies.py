@@ -630,7 +630,7 @@ def test_model_scale_table_reads_the_runs_it_finds(work, retention):
     keep_run(work / "cx2", work / "kept_cx", work)
     text = report.generate(work / "kept_cx").split("## Model scale at measured spike rates", 1)[1]
     row = {r["model"]: r for r in rows_of(work / "cx2" / "complexity.csv")}["spikingnav"]
-    want = f"| spikingnav | {float(row['params_m']):.2f} | {float(row['dense_gmacs']):.3f} | "
+    want = f"| spikingnav | {float(row['params_m']):.2f} | {float(row['dense_gmacs']):.4g} | "
     assert any(line.startswith(want) and "trained weights of" in line for line in text.splitlines()), want
 
 
