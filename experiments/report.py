@@ -362,7 +362,10 @@ def chip_section(folder: Path, root: Path) -> list[str]:
         f"measurement's). The core is fitted on the `paper` SSE (efficiency "
         f"{r['core']['efficiency']:.3f} of {r['core']['lanes']} lanes), so the paper-preset dense "
         "row matches the paper by construction; at another preset the rows are that SSE's. The "
-        f"event mode takes {ratio:.1f}x fewer cycles at these spike rates.",
+        f"event mode takes {ratio:.1f}x fewer cycles at these spike rates. Dense FLOPs of this SSE "
+        f"a sample: {r['dense_flops_per_sample'] / 1e9:.4g} G with full kernels, "
+        f"{r['valid_flops_per_sample'] / 1e9:.4g} G without the padding taps, "
+        f"{r['xla_flops_per_sample'] / 1e9:.4g} G by XLA's cost analysis (which adds the element-wise ops).",
         "",
         *_table(["", "paper (measured)", "model, dense", "model, event (prediction)"], rows),
         "",

@@ -586,40 +586,15 @@ def test_qualitative_traces_one_episode(work, retention):
 
 
 def test_model_scale_table_reads_the_runs_it_finds(work, retention):
-    res = last_json(
-        run(
-            "experiments.complexity",
-            "--batch",
-            "1",
-            "--models",
-            "spikingnav",
-            "annnav",
-            "sse_only",
-            "--out",
-            "cx",
-            cwd=work,
-        )
-    )
+    complexity = lambda *args: last_json(run("experiments.complexity", "--batch", "1", *args, cwd=work))
+    res = complexity("--models", "spikingnav", "annnav", "sse_only", "--out", "cx")
     table = {r["model"]: r for r in rows_of(work / "cx" / "complexity.csv")}
     found = json.loads((work / "runs" / "objectnav" / "spikingnav_smoke_seed0" / "results.json").read_text())
     assert float(table["spikingnav"]["objectnav_sr"]) == pytest.approx(found["eval"]["clean"]["sr"])
     assert table["sse_only"]["objectnav_sr"] == "" and table["spikingnav"]["pointnav_sr"] == ""  # no such runs
     assert float(table["annnav"]["params_m"]) == pytest.approx(res["annnav"]["params"]["total"] / 1e6)
     # --trained: the spike rates of the run's trained weights where a run exists, the initial ones elsewhere
-    trained = last_json(
-        run(
-            "experiments.complexity",
-            "--batch",
-            "1",
-            "--models",
-            "spikingnav",
-            "sse_only",
-            "--trained",
-            "--out",
-            "cx2",
-            cwd=work,
-        )
-    )
+    trained = complexity("--models", "spikingnav", "sse_only", "--trained", "--out", "cx2")
     assert trained["spikingnav"]["weights"].startswith("trained weights of runs/objectnav/spikingnav_smoke_seed0")
     assert trained["sse_only"]["weights"] == res["sse_only"]["weights"] and not res["spikingnav"]["weights"].startswith(
         "trained"
