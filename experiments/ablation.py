@@ -1,14 +1,16 @@
 """The ablation: which spiking part buys what. ANNNav (ANN encoder, GRU), SSE-only (spiking
-encoder, GRU), SPN-only (ANN encoder, spiking policy) and SpikingNav (both), on the same
-ObjectNav episodes, clean and averaged over the seven corruptions.
+encoder, GRU), SPN-only (ANN encoder, spiking policy), LIF+GRU (spiking encoder, the
+paper's alternative core) and SpikingNav (both), on the same ObjectNav episodes, clean
+and averaged over the seven corruptions.
 
-    python -m experiments.ablation [--task objectnav] [--models annnav sse_only spn_only spikingnav]
+    python -m experiments.ablation [--task objectnav] [--models annnav sse_only spn_only lif_gru spikingnav]
 
 Runs come from the main job (runs/{task}/{model}_{preset}_seed{seed}/, trained first
 where missing). Every model is checked to have played the same episodes; each row is
 then set against SpikingNav by a paired test per metric: the mean difference, its paired
 bootstrap 95% CI, and a sign-flip randomisation p-value. Writes ablation.csv (the
-paper's table), ablation.png and results.json.
+paper's table), ablation.png and results.json. `python -m experiments.report` tabulates the
+same comparison from the kept runs of the variants.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import numpy as np
 from experiments import cli, figures, navigation, paired
 from spikenav_jax import evaluate
 
-MODELS = ("annnav", "sse_only", "spn_only", "spikingnav")
+MODELS = ("annnav", "sse_only", "spn_only", "lif_gru", "spikingnav")
 REFERENCE = "spikingnav"
 
 

@@ -187,10 +187,11 @@ def main():
     variants = {}
     for model in config.MODELS:
         v_cfg = config.resolve(model, "objectnav", preset)
-        v_run = args.checkpoint and (
-            args.checkpoint if model == cfg.model else navigation.finished("objectnav", model, preset, seed)
-        )
-        v_vars, v_source = navigation.measured_variables(v_cfg, preset, v_run or None, log=lambda *_: None)
+        if model == cfg.model:
+            v_vars, v_source = variables, source
+        else:
+            v_run = navigation.finished("objectnav", model, preset, seed) if args.checkpoint else None
+            v_vars, v_source = navigation.measured_variables(v_cfg, preset, v_run, lambda *_: None, strict=False)
         rgb, goal, depth = (
             inputs[0]
             if v_cfg.depth == cfg.depth

@@ -59,7 +59,7 @@ def main():
     for model in dict.fromkeys(args.models):
         cfg = config.resolve(model, args.task, preset)
         run_dir = navigation.finished(args.task, model, preset, args.seed) if args.trained else None
-        variables, weights = navigation.measured_variables(cfg, preset, run_dir, log=lambda *_: None)
+        variables, weights = navigation.measured_variables(cfg, preset, run_dir, lambda *_: None, strict=False)
         views = observations(cfg, preset, args.batch)
         rows = complexity.inventory(cfg, variables, *views)
         row = {

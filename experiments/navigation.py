@@ -149,13 +149,22 @@ def load_trained(run_dir: Path, log=print) -> tuple[RunConfig, Trained]:
     return run, trained
 
 
-def measured_variables(cfg: config.AgentConfig, preset: str, run_dir: Path | None = None, log=print):
+def measured_variables(
+    cfg: config.AgentConfig, preset: str, run_dir: Path | None = None, log=print, strict: bool = True
+):
     """(variables, source): what a measurement of `cfg` at `preset` (spike rates, operation
     counts, the chip model) runs on. Initial weights with the pretrained backbone where one
     exists for the preset; with `run_dir` (a finished run, in runs/ or kept) that run's
-    trained layers and the backbone it was trained on (a UsageError when it is not a run of
-    `cfg`'s model at `preset`, or its weights are not the current code's). `source` says
-    which weights these are."""
+    trained layers and the backbone it was trained on. When `run_dir` is not a run of
+    `cfg`'s model at `preset`, or its weights are not the current code's: a UsageError, or
+    with `strict` False the initial weights, `source` saying why. `source` says which
+    weights these are."""
+    if run_dir is not None and not strict:
+        try:
+            return measured_variables(cfg, preset, run_dir, log)
+        except cli.UsageError as err:
+            variables, source = measured_variables(cfg, preset, None, log)
+            return variables, f"{source} ({err})"
     variables = agents.init_params(cfg, jax.random.PRNGKey(0))
     spiking = cfg.encoder == "sse"
     found = pretrain.find(pretrain.setup(cfg, spiking, preset)[0], spiking)

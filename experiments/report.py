@@ -31,8 +31,8 @@ import numpy as np
 
 from envs import config as env_config
 from envs import corruptions
+from experiments import ablation, cli, job_results, keep, paired, paper
 from experiments import chip as chip_study
-from experiments import cli, job_results, keep, paired, paper
 from spikenav_jax import config as agent_config
 from spikenav_jax import ppo, stats
 
@@ -627,6 +627,41 @@ def _pooled(per_seed: list[dict]) -> dict:
     }
 
 
+def _over_seeds(runs_of: dict, seeds: list[int], resamples: int, level: float) -> list[list[str]]:
+    """The over-seeds table's rows: per metric each model's seed mean (and its seed scores),
+    the difference of the means (`stats.seed_test`) and the difference paired over the
+    pooled episodes; runs_of: {(model, seed): episodes.json's "runs"}."""
+    rows = []
+    pooled = {m: _pooled([runs_of[m, s] for s in seeds]) for m in PAIR}
+    for name, cond, metric in (*SEED_METRICS, ("retention", None, None)):
+        if cond is None:  # a ratio per seed: over the seeds where both are defined
+            values = {m: [_retention_of(runs_of[m, s]) for s in seeds] for m in PAIR}
+            both = [i for i in range(len(seeds)) if all(values[m][i] is not None for m in PAIR)]
+            values = {m: np.array([values[m][i] for i in both]) for m in PAIR}
+            pooled_cell = "(a ratio: not paired per episode)"
+        else:
+            values = {
+                m: np.array([paired.per_episode(runs_of[m, s], cond, metric).mean() for s in seeds]) for m in PAIR
+            }
+            test = paired.compare(pooled[PAIR[0]], pooled[PAIR[1]], resamples, level, {"d": (cond, metric)})["d"]
+            pooled_cell = f"{_signed(test)}, p = {test['p']:.3f}"
+        if not len(values[PAIR[0]]):
+            rows.append([name, "undefined", "undefined", "", "", pooled_cell])
+            continue
+        test = stats.seed_test(values[PAIR[0]], values[PAIR[1]], level)
+        ci = "" if test["diff_ci"] is None else " [{:+.3f}, {:+.3f}]".format(*test["diff_ci"])
+        rows.append(
+            [
+                name,
+                *(f"{v.mean():.3f} ({', '.join(f'{x:.3f}' for x in v)})" for v in values.values()),
+                f"{test['diff']:+.3f}{ci}",
+                f"{test['p']:.3f} ({test['seeds']} seeds)",
+                pooled_cell,
+            ]
+        )
+    return rows
+
+
 def pair_section(runs: list[Kept]) -> list[str]:
     """SpikingNav against ANNNav for each task and preset with seeds kept for both: per seed,
     the difference paired over the episodes both played; over the seeds, the difference
@@ -667,34 +702,7 @@ def pair_section(runs: list[Kept]) -> list[str]:
                     *(fmt(_retention_of(runs_of[m, s])) for m in PAIR),
                 ]
             )
-        over = []
-        pooled = {m: _pooled([runs_of[m, s] for s in seeds]) for m in PAIR}
-        for name, cond, metric in (*SEED_METRICS, ("retention", None, None)):
-            if cond is None:  # a ratio per seed: over the seeds where both are defined
-                values = {m: [_retention_of(runs_of[m, s]) for s in seeds] for m in PAIR}
-                both = [i for i in range(len(seeds)) if all(values[m][i] is not None for m in PAIR)]
-                values = {m: np.array([values[m][i] for i in both]) for m in PAIR}
-                pooled_cell = "(a ratio: not paired per episode)"
-            else:
-                values = {
-                    m: np.array([paired.per_episode(runs_of[m, s], cond, metric).mean() for s in seeds]) for m in PAIR
-                }
-                test = paired.compare(pooled[PAIR[0]], pooled[PAIR[1]], resamples, level, {"d": (cond, metric)})["d"]
-                pooled_cell = f"{_signed(test)}, p = {test['p']:.3f}"
-            if not len(values[PAIR[0]]):
-                over.append([name, "undefined", "undefined", "", "", pooled_cell])
-                continue
-            test = stats.seed_test(values[PAIR[0]], values[PAIR[1]], level)
-            ci = "" if test["diff_ci"] is None else " [{:+.3f}, {:+.3f}]".format(*test["diff_ci"])
-            over.append(
-                [
-                    name,
-                    *(f"{v.mean():.3f} ({', '.join(f'{x:.3f}' for x in v)})" for v in values.values()),
-                    f"{test['diff']:+.3f}{ci}",
-                    f"{test['p']:.3f} ({test['seeds']} seeds)",
-                    pooled_cell,
-                ]
-            )
+        over = _over_seeds(runs_of, seeds, resamples, level)
         a, b = PAIR
         out += [
             f"### {task}: {a} against {b} (`{preset}`, seeds {', '.join(map(str, seeds))})",
@@ -730,6 +738,63 @@ def pair_section(runs: list[Kept]) -> list[str]:
     return out
 
 
+def ablation_section(runs: list[Kept]) -> list[str]:
+    """The ablation from the kept runs: for each task, preset and seed with SpikingNav and
+    at least one of its single-part variants kept (SSE-only, SPN-only, LIF+GRU), every
+    kept model of `ablation.MODELS`, clean and corrupted SR/SPL with CIs, and its
+    difference from SpikingNav paired over the episodes both played."""
+    found: dict[tuple[str, str, int], dict[str, Kept]] = {}
+    for run in runs:
+        found.setdefault((run[1].preset, run[1].task, run[1].seed), {})[run[1].model] = run
+    parts = {"sse_only", "spn_only", "lif_gru"}
+    out = []
+    for (preset, task, seed), models in sorted(found.items()):
+        if ablation.REFERENCE not in models or not parts & set(models):
+            continue
+        ref_folder, _, ref_config = models[ablation.REFERENCE]
+        ref = json.loads((ref_folder / "episodes.json").read_text())
+        ev = ref_config["config"]["eval"]
+        rows = []
+        for model in (m for m in ablation.MODELS if m in models):
+            folder, results, _ = models[model]
+            mine = json.loads((folder / "episodes.json").read_text())
+            tests = {}
+            if model != ablation.REFERENCE and mine["episode_id"] == ref["episode_id"]:
+                tests = paired.compare(mine["runs"], ref["runs"], ev["bootstrap"], ev["ci"])
+            vs = lambda k: f"{_signed(tests[k])}, p = {tests[k]['p']:.3f}" if k in tests else ""
+            ev_ = results.eval
+            rows.append(
+                [
+                    model,
+                    _cell(ev_.get("clean"), "sr"),
+                    _cell(ev_.get("clean"), "spl"),
+                    _cell(ev_.get("avg"), "sr"),
+                    vs("clean_sr"),
+                    vs("avg_sr"),
+                ]
+            )
+        out += [
+            f"### {task}, seed {seed} (`{preset}`)",
+            "",
+            f"Each kept model on the same {len(ref['episode_id'])} episodes; against {ablation.REFERENCE}: "
+            "the mean difference paired over the episodes, its paired bootstrap CI and a sign-flip p.",
+            "",
+            *_table(
+                [
+                    "model",
+                    "clean SR",
+                    "clean SPL",
+                    "corrupted SR",
+                    f"clean SR - {ablation.REFERENCE}",
+                    f"corrupted SR - {ablation.REFERENCE}",
+                ],
+                rows,
+            ),
+            "",
+        ]
+    return ["## The ablation", "", *out] if out else []
+
+
 def generate(root: Path | None = None) -> str:
     """The generated part of the document (the marker lines included)."""
     root = Path(root or keep.ROOT)
@@ -739,6 +804,7 @@ def generate(root: Path | None = None) -> str:
         "",
         *paper_section(runs),
         *pair_section(runs),
+        *ablation_section(runs),
         "## Kept runs",
         "",
         f"Generated by `python -m experiments.report` from the {len(runs)} run(s) kept under "

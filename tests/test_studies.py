@@ -372,6 +372,24 @@ def test_the_report_sets_the_papers_pair_against_each_other_over_seeds(work, mai
         [success["annnav", s] for s in (0, 1)]
     )
     assert cells[5].startswith(f"{pooled.mean():+.3f} [")
+    assert "## The ablation" not in text  # no single-part variant kept yet
+
+    # a kept SSE-only run of seed 0: the ablation table sets it against SpikingNav on its episodes
+    dest = root / "smoke" / "objectnav" / "sse_only_seed0"
+    shutil.copytree(base, dest)
+    results = json.loads((dest / "results.json").read_text())
+    (dest / "results.json").write_text(json.dumps({**results, "model": "sse_only"}))
+    episodes = json.loads((dest / "episodes.json").read_text())
+    clean = 1 - np.asarray(episodes["runs"]["clean"]["success"], float)
+    episodes["runs"]["clean"]["success"] = clean.tolist()
+    (dest / "episodes.json").write_text(json.dumps(episodes))
+    section = report.generate(root).split("## The ablation", 1)[1].split("\n## ", 1)[0]
+    assert "### objectnav, seed 0 (`smoke`)" in section and "seed 1" not in section
+    rows = {line.split(" | ")[0].strip("| "): line for line in section.splitlines() if line.startswith("| ")}
+    assert list(rows)[2:] == ["annnav", "sse_only", "spikingnav"]  # ablation.MODELS' order, after the header
+    d = clean.mean() - success["spikingnav", 0].mean()
+    assert rows["sse_only"].split(" | ")[4].startswith(f"{d:+.3f} ["), rows["sse_only"]
+    assert [c.strip() for c in rows["spikingnav"].strip("|").split("|")][-2:] == ["", ""]  # the reference itself
 
 
 def np_paired_run(w_r, w_h, r, r_hat, leak, threshold, floor):
