@@ -167,7 +167,7 @@ def run_section(folder: Path, results: job_results.JobResults, config: dict, roo
     baselines = f"baselines {minutes('baselines_s')}" if results.baselines else "no baselines (--no-baselines)"
     title = f"### {results.task}, {results.model}, seed {results.seed} (`{results.preset}`)"
     where = (
-        f"Kept in `{root.name}/{folder.relative_to(root)}`; {_provenance(prov)}. Recipe {recipe}, "
+        f"Kept in `{_kept_at(folder, root)}`; {_provenance(prov)}. Recipe {recipe}, "
         f"{results.env_steps:,} env steps; training {minutes('train_s')}, evaluation "
         f"{minutes('eval_s')}, {baselines}. {results.split} split, "
         f"{'greedy' if results.greedy else 'sampled'} actions, "
@@ -204,12 +204,22 @@ def _provenance(prov: dict) -> str:
     )
 
 
+def _load_study(folder: Path) -> tuple[dict, dict, dict]:
+    """A kept study's (config.json, its "config", results.json)."""
+    config = json.loads((folder / "config.json").read_text())
+    return config, config["config"], json.loads((folder / "results.json").read_text())
+
+
+def _kept_at(folder: Path, root: Path) -> str:
+    """A kept folder's path as the document names it (from the repository root)."""
+    return f"{root.name}/{folder.relative_to(root)}"
+
+
 def recipes_section(folder: Path, root: Path) -> list[str]:
     """A kept recipes study (`experiments.recipes`): each recipe's milestones, evaluated
     clean on the same val episodes, against env steps and training minutes; its figure."""
-    config = json.loads((folder / "config.json").read_text())
-    c, results = config["config"], json.loads((folder / "results.json").read_text())
-    where = f"{root.name}/{folder.relative_to(root)}"
+    config, c, results = _load_study(folder)
+    where = _kept_at(folder, root)
     train = ", ".join(f"{r} {t['train_s'] / 60:.0f} min" for r, t in results["timings"].items())
     rows = [
         [
@@ -241,7 +251,7 @@ def _study_head(folder: Path, root: Path, config: dict, title: str) -> list[str]
     return [
         title,
         "",
-        f"Kept in `{root.name}/{folder.relative_to(root)}`; {_provenance(config.get('provenance', {}))}.",
+        f"Kept in `{_kept_at(folder, root)}`; {_provenance(config.get('provenance', {}))}.",
     ]
 
 
@@ -249,8 +259,7 @@ def robustness_section(folder: Path, root: Path) -> list[str]:
     """A kept Proposition 1 study (`experiments.robustness`): per corruption, the steps the
     bound certifies and those whose spikes were in fact preserved, the median budget and
     margin, the logit change beside its bound; the state norm the budget grows by."""
-    config = json.loads((folder / "config.json").read_text())
-    c, r = config["config"], json.loads((folder / "results.json").read_text())
+    config, c, r = _load_study(folder)
     rows = [
         [
             cond,
@@ -278,7 +287,7 @@ def robustness_section(folder: Path, root: Path) -> list[str]:
         "median logit bound",
         "bound violated",
     ]
-    where = f"{root.name}/{folder.relative_to(root)}"
+    where = _kept_at(folder, root)
     return [
         *_study_head(folder, root, config, f"### {c['task']}, {c['model']}, seed {c['seed']} (`{c['preset']}`)"),
         "",
@@ -300,8 +309,7 @@ def chip_section(folder: Path, root: Path) -> list[str]:
     """A kept chip study (`experiments.chip`): the SSE's cycles, current and energy per
     sample on one core, dense (fitted to the paper's measurement) and event-driven (the
     prediction), and every variant's operations per navigation step."""
-    config = json.loads((folder / "config.json").read_text())
-    c, r = config["config"], json.loads((folder / "results.json").read_text())
+    config, c, r = _load_study(folder)
     paper_, chip = r["paper"], r["chip"]
     rows = []
     for name, key, std in (
@@ -350,7 +358,7 @@ def chip_section(folder: Path, root: Path) -> list[str]:
         for row in r["energy_per_op"]["comparison"]
         if row["ours"]
     ]
-    where = f"{root.name}/{folder.relative_to(root)}"
+    where = _kept_at(folder, root)
     ratio = chip["dense"]["cycles_per_sample"] / chip["event"]["cycles_per_sample"]
     return [
         *_study_head(
@@ -404,8 +412,7 @@ def chip_section(folder: Path, root: Path) -> list[str]:
 def retention_section(folder: Path, root: Path) -> list[str]:
     """A kept retention study (`experiments.retention`): each backbone's recognition and its
     navigator's SR, clean and corrupted, and R_ret with its CI; the figure."""
-    config = json.loads((folder / "config.json").read_text())
-    c, r = config["config"], json.loads((folder / "results.json").read_text())
+    config, c, r = _load_study(folder)
     fmt = lambda v: "undefined" if v is None else f"{v:.3f}"
     rows = []
     for backbone, row in r["rows"].items():
@@ -423,7 +430,7 @@ def retention_section(folder: Path, root: Path) -> list[str]:
                     fmt(p["retention"]) + ci,
                 ]
             )
-    where = f"{root.name}/{folder.relative_to(root)}"
+    where = _kept_at(folder, root)
     return [
         *_study_head(folder, root, config, f"### {c['task']}, seed {c['seed']} (`{c['preset']}`)"),
         "",
@@ -444,8 +451,7 @@ def complexity_section(folder: Path, root: Path) -> list[str]:
     """A kept model-scale study (`experiments.complexity`): per variant, parameters, dense
     MACs and effective operations a navigation step at measured spike rates, 45 nm energy,
     the paper's parameters and FLOPs, and the clean SR/SPL of the runs it found."""
-    config = json.loads((folder / "config.json").read_text())
-    c, r = config["config"], json.loads((folder / "results.json").read_text())
+    config, c, r = _load_study(folder)
     header, table = r["table"]["header"], r["table"]["rows"]
     at = {name: i for i, name in enumerate(header)}
     num = lambda v, f: "" if v == "" else f"{v:{f}}"
@@ -543,12 +549,13 @@ def _retention(folder: Path, config: dict) -> str:
     runs = json.loads((folder / "episodes.json").read_text())["runs"]
     if not all(c in runs for c in ("clean", *corruptions.ALL)):
         return "not evaluated"
-    clean, corrupted = (paired.per_episode(runs, c, "success") for c in ("clean", "avg"))
-    if clean.mean() == 0:
+    value = _retention_of(runs)
+    if value is None:
         return "undefined (no clean success)"
     ev = config["config"]["eval"]
+    clean, corrupted = (paired.per_episode(runs, c, "success") for c in ("clean", "avg"))
     ratio = stats.ratio_ci(corrupted, clean, ev["bootstrap"], ev["ci"])
-    return f"{100 * corrupted.mean() / clean.mean():.1f} [{100 * ratio.lo:.1f}, {100 * ratio.hi:.1f}]"
+    return f"{100 * value:.1f} [{100 * ratio.lo:.1f}, {100 * ratio.hi:.1f}]"
 
 
 def paper_section(runs: list[Kept]) -> list[str]:
@@ -741,8 +748,8 @@ def pair_section(runs: list[Kept]) -> list[str]:
 def ablation_section(runs: list[Kept]) -> list[str]:
     """The ablation from the kept runs: for each task, preset and seed with SpikingNav and
     at least one of its single-part variants kept (SSE-only, SPN-only, LIF+GRU), every
-    kept model of `ablation.MODELS`, clean and corrupted SR/SPL with CIs, and its
-    difference from SpikingNav paired over the episodes both played."""
+    kept model of `ablation.MODELS`, clean SR and SPL and corrupted SR with CIs, and its SR
+    differences from SpikingNav paired over the episodes both played."""
     found: dict[tuple[str, str, int], dict[str, Kept]] = {}
     for run in runs:
         found.setdefault((run[1].preset, run[1].task, run[1].seed), {})[run[1].model] = run

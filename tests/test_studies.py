@@ -414,8 +414,9 @@ def np_paired_run(w_r, w_h, r, r_hat, leak, threshold, floor):
 
 
 def kept_study_in_report(out: Path, cwd: Path, title: str, row: str, table: dict) -> None:
-    """Keeps a robustness study's folder with `experiments.keep` and checks that the report
-    gives its `row` with the certified and preserved fractions of `table`."""
+    """Keeps a Proposition 1 study's folder with `experiments.keep` and checks that the report,
+    under `title`, gives its `row` with the steps and the certified and preserved fractions
+    of `table`."""
     import tempfile
 
     from experiments import report
