@@ -12,11 +12,11 @@ A folder without meta.json is incomplete and never used. The main job and the st
 find a kept run by (task, model, preset, seed) when runs/ lacks it, and use its weights
 only when its fingerprint equals the one the current code computes for that run.
 
-A study (its config.json names it: `recipes`, `robustness`, `chip`) is kept in
-results/studies/<study>/<preset>/<task>/<model>_seed<seed>/: its config.json,
-results.json, tables (.csv) and figures, and, for a study that trains runs of its own
-(`recipes`), each inner training's final params as <training>.msgpack, their
-fingerprints in meta.json (written last, as above).
+A study (its config.json names it: `recipes`, `robustness`, `qualitative`, ...) is kept
+in results/studies/<study>/<preset>/<task>/<model>_seed<seed>/: its config.json,
+results.json, tables (.csv) and the figures its results.json lists, and, for a study
+that trains runs of its own (`recipes`), each inner training's final params as
+<training>.msgpack, their fingerprints in meta.json (written last, as above).
 """
 
 from __future__ import annotations

@@ -16,7 +16,8 @@ condition, paired over the episodes both played. SpikingNav against ANNNav over 
 seeds kept for both (`pair_section`). Per kept study (results/studies/<study>/...,
 `STUDY_SECTIONS`): the recipes study's milestones against env steps and training
 minutes; Proposition 1's certified and preserved fractions per corruption; the chip
-model's table and every variant's operations. Nothing here runs a model: the tables are
+model's table and every variant's operations; one episode's walk under each corruption
+(the qualitative figure); the leak/threshold sweep. Nothing here runs a model: the tables are
 the kept results.json files, formatted.
 """
 
@@ -506,6 +507,82 @@ def complexity_section(folder: Path, root: Path) -> list[str]:
 
 
 # kept studies (results/studies/<study>/...), in the document's order: (title, command, what it measures, section)
+def qualitative_section(folder: Path, root: Path) -> list[str]:
+    """A kept qualitative study (`experiments.qualitative`): one episode played under each
+    condition with the same key, its outcome per condition, the maps side by side and a
+    link to each condition's strip of frames."""
+    config, c, r = _load_study(folder)
+    where = _kept_at(folder, root)
+    won = len(r["clean_successes"])
+    if r["chosen"] == "episode":
+        chosen = "chosen with `--episode`"
+    else:
+        chosen = f"the first of the {won} clean successes" if won else "no episode succeeds clean: the first"
+    rows = [
+        [
+            cond,
+            "success" if p["metrics"]["success"] else "failure",
+            f"{p['metrics']['spl']:.2f}",
+            str(p["steps"]),
+            f"{p['metrics']['path_length']:.2f}",
+            f"[frames](../{where}/strip_{cond}.png)",
+        ]
+        for cond, p in r["conditions"].items()
+    ]
+    return [
+        *_study_head(folder, root, config, f"### {c['task']}, {c['model']}, seed {c['seed']} (`{c['preset']}`)"),
+        "",
+        f"{c['eval']['split']} episode {r['episode']} (scene {r['scene']}, to {r['goal']}; {chosen}), "
+        f"played as the main job's evaluation plays it ({'greedy' if c['eval']['greedy'] else 'sampled'} "
+        "actions, its key and draws): each row is an episode the tables count.",
+        "",
+        *_table(["condition", "outcome", "SPL", "steps", "path (m)", "what it saw"], rows),
+        "",
+        f"![one episode under each condition](../{where}/{r['figures'][0]})",
+        "",
+    ]
+
+
+def sweep_section(folder: Path, root: Path) -> list[str]:
+    """A kept leak/threshold sweep (`experiments.sweep`): per grid point its clean and
+    corrupted SR with CIs, retention and SPN spike rate, or the update it diverged at;
+    the heatmaps."""
+    config, c, r = _load_study(folder)
+    with_ci = lambda v, ci: f"{v:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]"
+    rows = []
+    for p in r["points"]:
+        if p["diverged_at"] is not None:
+            rows.append([f"{p['leak']:g}", f"{p['threshold']:g}", f"diverged at update {p['diverged_at']}", "", "", ""])
+            continue
+        rows.append(
+            [
+                f"{p['leak']:g}",
+                f"{p['threshold']:g}",
+                with_ci(p["clean_sr"], p["clean_sr_ci"]),
+                with_ci(p["corrupted_sr"], p["corrupted_sr_ci"]),
+                "undefined" if p["retention"] is None else f"{p['retention']:.2f}",
+                f"{p['spike_rate']:.3f}",
+            ]
+        )
+    where = _kept_at(folder, root)
+    minutes = lambda k: f"{r['timings'][k] / 60:.0f} min"
+    return [
+        *_study_head(folder, root, config, f"### {c['task']}, seed {c['seed']} (`{c['preset']}`)"),
+        "",
+        f"{len(r['points'])} SpikingNavs, one a point, each trained from the same seed for "
+        f"{r['steps_per_point']:,} env steps (recipe {c['ppo']['recipe']}; training {minutes('train_s')}, "
+        f"evaluation {minutes('eval_s')}); "
+        f"each evaluated on the same {c['eval']['split']} episodes with the same key, clean and under the "
+        "seven corruptions. Retention: the corrupted SR (average of the seven) over the clean; spike "
+        "rate: the SPN's over the last 10% of training.",
+        "",
+        *_table(["leak", "threshold", "clean SR", "corrupted SR", "retention", "spike rate"], rows),
+        "",
+        f"![the sweep's heatmaps](../{where}/{r['figures'][0]})",
+        "",
+    ]
+
+
 STUDY_SECTIONS = {
     "recipes": (
         "PPO alone against imitation with PPO",
@@ -539,6 +616,19 @@ STUDY_SECTIONS = {
         "the SSE on one Thruster-V2 core, calibrated on the paper's measurement, and the operation "
         "accounting of every variant.",
         chip_section,
+    ),
+    "sweep": (
+        "The SPN's leak and threshold",
+        "python -m experiments.sweep",
+        "which constants of the SPN's membrane learn, and how robustly, at one budget for every point.",
+        sweep_section,
+    ),
+    "qualitative": (
+        "One episode under each corruption",
+        "python -m experiments.qualitative",
+        "the same episode, played by the trained agent clean and under each corruption: where it "
+        "walked, and the frames it saw.",
+        qualitative_section,
     ),
 }
 

@@ -1,14 +1,15 @@
 """The SPN's leak/threshold sweep: one SpikingNav per grid point, trained side by side in
 one vmapped program, each evaluated clean and under the seven corruptions.
 
-    python -m experiments.sweep --task objectnav --leak 0.25 0.5 0.75 0.9 --threshold 0.5 1.0 1.5
+    python -m experiments.sweep --task pointnav --leak 0.25 0.5 0.75 --threshold 0.5 1.0 1.5
 
 Every grid point trains from the same seed (common random numbers: the points differ
-only in the SPN's constants) for the preset's budget (`cpu`: 100k env steps a point,
-a fifth of the main job's). Points are trained in groups of `--group` (default: the
-whole grid in one program; smaller groups bound the memory), split over the local
-devices when there are several. Resumable: a point with a result in `points/` is never
-redone, and a group killed mid-training continues from its last checkpoint.
+only in the SPN's constants) for the preset's budget (`cpu`: 65,536 env steps a point,
+an eighth of the main job's: where the default point has learnt PointNav). Points are
+trained in groups of `--group` (default: the whole grid in one program; smaller groups
+bound the memory), split over the local devices when there are several. Resumable: a
+point with a result in `points/` is never redone, and a group killed mid-training
+continues from its last checkpoint.
 
 Writes sweep.csv (one row a point), heatmaps.png (clean SR, corrupted SR, retention
 R = SR_corrupted / SR_clean, and the SPN's spike rate over the last 10% of training),
@@ -195,7 +196,7 @@ def _values(name: str, values: list[float], low: float, high: float | None) -> l
 def main():
     p = cli.parser("sweep", __doc__.splitlines()[0])
     p.add_argument("--task", choices=("objectnav", "pointnav"), default="objectnav")
-    p.add_argument("--leak", type=float, nargs="+", default=[0.25, 0.5, 0.75, 0.9])
+    p.add_argument("--leak", type=float, nargs="+", default=[0.25, 0.5, 0.75])
     p.add_argument("--threshold", type=float, nargs="+", default=[0.5, 1.0, 1.5])
     p.add_argument("--steps", type=int, default=None, help="env steps a point (default: the preset's)")
     p.add_argument(
@@ -273,9 +274,11 @@ def main():
         "leaks": leaks,
         "thresholds": thresholds,
         "points_trained": len(pending),
+        "steps_per_point": budget.num_updates * budget.steps_per_update,
         "matrices": mats,
         "diverged": [[r["leak"], r["threshold"], r["diverged_at"]] for r in rows if r["diverged_at"] is not None],
         "timings": timings,
+        "points": [{k: v for k, v in r.items() if k not in ("curve", "eval", "settings")} for r in rows],
         "figures": ["heatmaps.png"],
         "table": "sweep.csv",
     }
@@ -283,8 +286,11 @@ def main():
         args,
         out,
         {
+            "study": "sweep",
             "task": args.task,
+            "model": "spikingnav",
             "preset": preset,
+            "seed": args.seed,
             "leaks": leaks,
             "thresholds": thresholds,
             "group": group,

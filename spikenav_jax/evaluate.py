@@ -240,23 +240,27 @@ def _first_view(cfg: EnvConfig):
     return jax.jit(jax.vmap(NavEnv(cfg, None).reset_to))
 
 
-def trace(policy: Policy, cfg: EnvConfig, episode: Episode, condition: str, key, severity: int = 5) -> dict:
-    """One episode played step by step under `condition`, for pictures. Host numpy, cut at
-    the episode's end: pos (N + 1, 2) metres and yaw (N + 1,) radians (start included),
-    clean and seen (corrupted) RGB (N, H, W, 3) uint8, action (N,), and the final metrics."""
+def trace(
+    policy: Policy, cfg: EnvConfig, pool: Episode, episode: int, condition: str, key, severity: int = 5
+) -> tuple[dict, dict]:
+    """Episode `episode` of `pool` as the evaluation plays it under `condition`, for
+    pictures: the whole pool stepped with the evaluation's draws (`run_conditions` with the
+    same key plays the same episodes), this one's steps recorded. Returns (its trace, every
+    episode's final metrics (E,) numpy). The trace is host numpy, cut at the episode's end:
+    pos (N + 1, 2) metres and yaw (N + 1,) radians (start included), clean and seen
+    (corrupted) RGB (N, H, W, 3) uint8, action (N,), and the final metrics."""
     ecfg = condition_env(cfg, condition)
-    pool = jax.tree.map(lambda x: x[None], episode)
-    out = _tracer(policy.init, policy.act, ecfg, severity)(
-        pool, key, jnp.int32(condition_index(condition)), policy.args
+    result, out = _tracer(policy.init, policy.act, ecfg, severity)(
+        pool, key, jnp.int32(condition_index(condition)), jnp.int32(episode), policy.args
     )
-    out = jax.tree.map(lambda x: np.asarray(x)[:, 0] if np.ndim(x) > 1 else np.asarray(x), out)
+    out = jax.tree.map(np.asarray, out)
     done = out.pop("done")
     n = int(np.argmax(done)) + 1 if done.any() else len(done)
     metrics = {k: float(v[n - 1]) for k, v in out.pop("metrics").items()}
     steps = {k: out[k][:n] for k in ("clean", "seen", "action")}
     for k in ("pos", "yaw"):  # the poses before each step, then the one after the last
         steps[k] = np.concatenate([out[k][:n], out[f"{k}_after"][n - 1 : n]])
-    return {**steps, "metrics": metrics}
+    return {**steps, "metrics": metrics}, {k: np.asarray(v) for k, v in result.items()}
 
 
 @functools.lru_cache(maxsize=8)
@@ -264,25 +268,27 @@ def _tracer(init, act, cfg: EnvConfig, severity: int):
     env = NavEnv(cfg, pool=None)
     step = _stepper(act, env, severity)
 
-    def record(before, after, out):
-        obs, action = out
-        nav, nav_after = before.env.pipeline_state, after.env.pipeline_state
-        return {
-            "pos": nav.pos,
-            "yaw": nav.yaw,
-            "clean": before.env.obs["rgb"],
-            "seen": obs["rgb"],
-            "action": action,
-            "done": after.env.done > 0,
-            "metrics": after.env.metrics,
-            "pos_after": nav_after.pos,
-            "yaw_after": nav_after.yaw,
-        }
-
     @jax.jit
-    def run(pool: Episode, key, index, args):
+    def run(pool: Episode, key, index, episode, args):
+        def record(before, after, out):  # episode `episode`'s step only: the pool's views would not fit
+            obs, action = out
+            at = lambda x: x[episode]
+            nav, nav_after = before.env.pipeline_state, after.env.pipeline_state
+            return {
+                "pos": at(nav.pos),
+                "yaw": at(nav.yaw),
+                "clean": at(before.env.obs["rgb"]),
+                "seen": at(obs["rgb"]),
+                "action": at(action),
+                "done": at(after.env.done > 0),
+                "metrics": jax.tree.map(at, after.env.metrics),
+                "pos_after": at(nav_after.pos),
+                "yaw_after": at(nav_after.yaw),
+            }
+
         start = episode_loop.start(env, pool, key, init)
-        return episode_loop.recorded(step(args, index), start, cfg.task.max_steps, record)[1]
+        end, rec = episode_loop.recorded(step(args, index), start, cfg.task.max_steps, record, evaluation_keys=True)
+        return end.result, rec
 
     return run
 

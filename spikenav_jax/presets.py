@@ -125,4 +125,7 @@ PROBE = {
 }
 
 ROBUSTNESS_STEPS = {"smoke": 12, "cpu": 100, "paper": 300}  # steps followed per episode
-SWEEP_STEPS = {"smoke": None, "cpu": 100_000, "paper": None}  # env steps a point (None: the PPO preset's)
+# env steps a sweep point trains (None: the PPO preset's). `cpu`: 32 updates, where the
+# default SpikingNav has learnt PointNav (recipes study: SR 0.35 against the blind agent's
+# 0.21 at eight times the budget); ObjectNav learns at no budget that fits this machine
+SWEEP_STEPS = {"smoke": None, "cpu": 65_536, "paper": None}

@@ -585,23 +585,56 @@ def test_ablation_rows_are_paired_on_the_same_episodes(work, retention):
     assert float(table["annnav"]["clean_sr"]) == pytest.approx(res["table"]["annnav"]["clean"]["sr"])
 
 
-def test_qualitative_traces_one_episode(work, retention):
-    res = last_json(run("experiments.qualitative", "--corruption", "spatter", "--out", "qual", cwd=work))
-    assert (work / "qual" / "qualitative.png").stat().st_size > 1000
+def test_qualitative_plays_the_evaluations_episode_under_each_condition(work, main_job, tmp_path):
+    """The episode pictured is the main job's first clean success, and under each condition
+    it plays as the job's evaluation played it (episodes.json: success, length, path; the
+    whole pool's SR); each path moves only on MoveAhead and sums to its path length, each
+    GIF lasts the episode, and the kept study's report rows are the results'."""
     from PIL import Image
 
-    gif = Image.open(work / "qual" / "episode.gif")
-    assert gif.size[0] == 2 * gif.size[1]  # clean | corrupted
-    duration = 0  # identical frames may be merged into one longer frame: count time, not frames
-    for k in range(gif.n_frames):
-        gif.seek(k)
-        duration += gif.info["duration"]
-    assert duration == 150 * res["steps"]
-    assert len(res["path"]) == res["steps"] + 1 and len(res["actions"]) == res["steps"]
-    step = np.linalg.norm(np.diff(np.asarray(res["path"]), axis=0), axis=1)
-    moved = np.asarray(res["actions"]) == 0  # MoveAhead: at most 0.25 m; anything else: no motion
-    assert np.all(step[~moved] < 1e-6) and np.all(step[moved] <= 0.25 + 1e-5)
-    assert res["metrics"]["path_length"] == pytest.approx(step.sum(), abs=1e-4)
+    from experiments import report
+
+    out, job = main_job
+    saved = json.loads((out / "episodes.json").read_text())["runs"]
+    conditions = ["clean", "spatter", "lower_fov"]
+    res = last_json(run("experiments.qualitative", "--corruption", *conditions, "--out", "qual", cwd=work))
+    assert list(res["conditions"]) == conditions
+    won = np.flatnonzero(np.asarray(saved["clean"]["success"]) > 0)
+    assert res["clean_successes"] == won.tolist()
+    assert res["episode"] == (won[0] if len(won) else 0) and res["chosen"] == "first clean success"
+    i = res["episode"]
+    for cond, played in res["conditions"].items():
+        assert played["metrics"]["success"] == saved[cond]["success"][i]
+        assert played["steps"] == saved[cond]["episode_length"][i]
+        assert played["metrics"]["path_length"] == pytest.approx(saved[cond]["path_length"][i], abs=1e-5)
+        assert played["evaluation_sr"] == pytest.approx(job["eval"][cond]["sr"])
+        path, actions = np.asarray(played["path"]), np.asarray(played["actions"])
+        assert len(path) == played["steps"] + 1 and len(actions) == played["steps"]
+        step = np.linalg.norm(np.diff(path, axis=0), axis=1)
+        moved = actions == 0  # MoveAhead: at most 0.25 m; anything else: no motion
+        assert np.all(step[~moved] < 1e-6) and np.all(step[moved] <= 0.25 + 1e-5)
+        assert played["metrics"]["path_length"] == pytest.approx(step.sum(), abs=1e-4)
+        gif = Image.open(work / "qual" / f"episode_{cond}.gif")
+        assert gif.size[0] == 2 * gif.size[1]  # clean | seen
+        duration = 0  # identical frames may be merged into one longer frame: count time, not frames
+        for k in range(gif.n_frames):
+            gif.seek(k)
+            duration += gif.info["duration"]
+        assert duration == 150 * played["steps"]
+    assert res["figures"] == ["trajectories.png", *(f"strip_{c}.png" for c in conditions)]
+    assert all((work / "qual" / f).stat().st_size > 1000 for f in res["figures"])
+
+    root = tmp_path / "results"
+    keep_run(work / "qual", root, work)
+    kept = root / "studies" / "qualitative" / "smoke" / "objectnav" / "spikingnav_seed0"
+    assert not list(kept.glob("*.gif"))  # the animations stay in runs/
+    text = report.generate(root).split("## One episode under each corruption", 1)[1]
+    for cond, played in res["conditions"].items():
+        line = next(line for line in text.splitlines() if line.startswith(f"| {cond} |"))
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        outcome = "success" if played["metrics"]["success"] else "failure"
+        assert cells[1:4] == [outcome, f"{played['metrics']['spl']:.2f}", str(played["steps"])], line
+    assert f"({'../' + str(Path('results') / kept.relative_to(root) / 'trajectories.png')})" in text
 
 
 def test_model_scale_table_reads_the_runs_it_finds(work, retention):
@@ -628,16 +661,30 @@ def test_model_scale_table_reads_the_runs_it_finds(work, retention):
     assert any(line.startswith(want) and "trained weights of" in line for line in text.splitlines()), want
 
 
-def test_sweep_heatmaps_match_the_csv_and_resume_skips_done_points(work):
+def test_sweep_heatmaps_match_the_csv_and_resume_skips_done_points(work, tmp_path):
+    """The CSV, the matrices and the kept study's report rows say the same of each point;
+    run again, the sweep redoes no finished point."""
+    from experiments import report
+
     args = ("experiments.sweep", "--leak", "0.5", "0.9", "--threshold", "0.75", "--out", "sw")
     res = last_json(run(*args, cwd=work))
     rows = rows_of(work / "sw" / "sweep.csv")
     assert len(rows) == 2 and res["points_trained"] == 2 and (work / "sw" / "heatmaps.png").exists()
+    root = tmp_path / "results"
+    keep_run(work / "sw", root, work)
+    text = report.generate(root).split("## The SPN's leak and threshold", 1)[1]
     for r in rows:
         i, j = res["leaks"].index(float(r["leak"])), res["thresholds"].index(float(r["threshold"]))
         for m in ("clean_sr", "corrupted_sr", "retention", "spike_rate"):
             cell = res["matrices"][m][i][j]  # None (undefined or diverged) is a blank CSV field
             assert (r[m] == "") == (cell is None) and (cell is None or float(r[m]) == pytest.approx(cell))
+        line = next(line for line in text.splitlines() if line.startswith(f"| {r['leak']} | {r['threshold']} |"))
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if r["diverged_at"]:
+            assert cells[2] == f"diverged at update {r['diverged_at']}", line
+        else:
+            ci = f"{float(r['clean_sr']):.3f} [{float(r['clean_sr_lo']):.3f}, {float(r['clean_sr_hi']):.3f}]"
+            assert cells[2] == ci and cells[5] == f"{float(r['spike_rate']):.3f}", line
     points = sorted((work / "sw" / "points").iterdir())
     stamps = [p.stat().st_mtime_ns for p in points]
     again = last_json(run(*args, cwd=work))
@@ -651,6 +698,7 @@ def test_sweep_heatmaps_match_the_csv_and_resume_skips_done_points(work):
         ("sweep", ("--leak", "1.2"), "--leak values must be in (0, 1)"),
         ("sweep", ("--threshold", "0.5", "0.5"), "--threshold values must be distinct"),
         ("qualitative", ("--corruption", "fog"), "--corruption: invalid choice"),
+        ("qualitative", ("--episode", "100000"), "--episode must be in [0, "),
         ("ablation", ("--models", "annnav"), "--models must include spikingnav"),
         ("robustness", ("--corruptions", "fog"), "--corruptions: 'fog' is not one of"),
     ],
