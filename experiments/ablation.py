@@ -10,7 +10,8 @@ where missing). Every model is checked to have played the same episodes; each ro
 then set against SpikingNav by a paired test per metric: the mean difference, its paired
 bootstrap 95% CI, and a sign-flip randomisation p-value. Writes ablation.csv (the
 paper's table), ablation.png and results.json. `python -m experiments.report` tabulates the
-same comparison from the kept runs of the variants.
+same comparison from the kept runs of the variants, with the figure of the kept ablation
+(`python -m experiments.keep runs/ablation/objectnav_cpu_seed0`) beside it.
 """
 
 from __future__ import annotations
@@ -108,7 +109,8 @@ def main():
         "figures": ["ablation.png"],
         "csv": "ablation.csv",
     }
-    cli.finish(args, out, {"task": args.task, "preset": preset, "models": models, "eval": eval_cfg}, results)
+    study = {"study": "ablation", "task": args.task, "model": "all", "preset": preset, "seed": args.seed}
+    cli.finish(args, out, {**study, "models": models, "eval": eval_cfg}, results)
 
 
 if __name__ == "__main__":

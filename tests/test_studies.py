@@ -550,7 +550,7 @@ def test_retention_is_the_ratio_of_the_reported_performances(work, retention):
         assert any(line.startswith(want) for line in text.splitlines()), want
 
 
-def test_ablation_rows_are_paired_on_the_same_episodes(work, retention):
+def test_ablation_rows_are_paired_on_the_same_episodes(work, retention, tmp_path):
     res = last_json(run("experiments.ablation", "--models", "spikingnav", "annnav", "--out", "abl", cwd=work))
     table = {r["model"]: r for r in rows_of(work / "abl" / "ablation.csv")}
     assert set(table) == {"spikingnav", "annnav"} and (work / "abl" / "ablation.png").exists()
@@ -583,6 +583,20 @@ def test_ablation_rows_are_paired_on_the_same_episodes(work, retention):
         assert float(table["annnav"][f"{name}_minus_spikingnav_p"]) == pytest.approx(test["p"])
         assert float(table["annnav"][f"{name}_minus_spikingnav"]) == pytest.approx(test["diff"], abs=1e-12)
     assert float(table["annnav"]["clean_sr"]) == pytest.approx(res["table"]["annnav"]["clean"]["sr"])
+
+    # kept, the study is found by task, preset and seed, and the report draws its figure,
+    # saying which models it draws when the table has others
+    from experiments import keep, report
+
+    root = tmp_path / "results"
+    keep_run(work / "abl", root, work)
+    kept = keep.study_path("ablation", "objectnav", "all", "smoke", 0, root)
+    assert {"ablation.png", "ablation.csv", "meta.json"} <= {p.name for p in kept.iterdir()}
+    assert keep.studies("ablation", root) == [kept]
+    figure = "![ablation](../results/studies/ablation/smoke/objectnav/all_seed0/ablation.png)"
+    assert figure in report._ablation_figure(kept, {"annnav", "spikingnav"}, root)
+    more = report._ablation_figure(kept, {"annnav", "sse_only", "spikingnav"}, root)
+    assert "which draws annnav, spikingnav" in more[0]
 
 
 def test_qualitative_plays_the_evaluations_episode_under_each_condition(work, main_job, tmp_path):
