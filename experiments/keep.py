@@ -14,9 +14,10 @@ only when its fingerprint equals the one the current code computes for that run.
 
 A study (its config.json names it: `recipes`, `robustness`, `qualitative`, ...) is kept
 in results/studies/<study>/<preset>/<task>/<model>_seed<seed>/: its config.json,
-results.json, tables (.csv) and the figures its results.json lists, and, for a study
-that trains runs of its own (`recipes`), each inner training's final params as
-<training>.msgpack, their fingerprints in meta.json (written last, as above).
+results.json, tables (.csv), the figures and records (the sweep's points) its
+results.json lists, and, for a study that trains runs of its own (`recipes`), each
+inner training's final params as <training>.msgpack, their fingerprints in meta.json
+(written last, as above).
 """
 
 from __future__ import annotations
@@ -71,6 +72,7 @@ def _write(dest: Path, copies: dict[str, Path], params: dict[str, dict], meta: d
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     for name, source in copies.items():
+        (tmp / name).parent.mkdir(parents=True, exist_ok=True)  # a record in a subfolder
         shutil.copy2(source, tmp / name)
     for name, tree in params.items():
         (tmp / name).write_bytes(serialization.to_bytes(jax.device_get(tree)))
@@ -93,7 +95,8 @@ def keep_study(study_dir: Path, root: Path | None = None) -> Path:
     c = config["config"]
     names = ["config.json", "results.json"]
     if (study_dir / "results.json").exists():
-        names += json.loads((study_dir / "results.json").read_text())["figures"]
+        results = json.loads((study_dir / "results.json").read_text())
+        names += results["figures"] + results.get("records", [])
     names += sorted(p.name for p in study_dir.glob("*.csv"))
     trainings = c[TRAININGS[c["study"]]] if c["study"] in TRAININGS else []
     last = {name: checkpoints.latest(study_dir / name) for name in trainings}
@@ -152,7 +155,7 @@ def main() -> None:
         config = run_dir / "config.json"
         study = config.exists() and "study" in json.loads(config.read_text())["config"]
         dest = (keep_study if study else keep)(run_dir, args.root)
-        size = sum(f.stat().st_size for f in dest.iterdir())
+        size = sum(f.stat().st_size for f in dest.rglob("*") if f.is_file())
         print(f"kept {run_dir} in {dest} ({size / 1e6:.1f} MB)", file=sys.stderr)
 
 

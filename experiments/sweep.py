@@ -9,11 +9,16 @@ an eighth of the main job's: where the default point has learnt PointNav). Point
 trained in groups of `--group` (default: the whole grid in one program; smaller groups
 bound the memory), split over the local devices when there are several. Resumable: a
 point with a result in `points/` is never redone, and a group killed mid-training
-continues from its last checkpoint.
+continues from its last checkpoint. A point the kept sweep of the same task, preset and
+seed holds (results/studies/sweep/..., `python -m experiments.keep OUT`), made under the
+same settings, is taken from it instead of trained: a grid grows over several runs, each
+kept as it finishes (`--leak 0.25` today, the whole grid tomorrow).
 
 Writes sweep.csv (one row a point), heatmaps.png (clean SR, corrupted SR, retention
 R = SR_corrupted / SR_clean, and the SPN's spike rate over the last 10% of training),
-results.json (the same matrices, and timings).
+points/NAME.json (each point's record: its curve, evaluation, settings and seconds),
+results.json (the same matrices, and the grid's training and evaluation time, summed
+over its points wherever they were made).
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ import numpy as np
 
 from envs import corruptions
 from envs.episodes import eval_set
-from experiments import cli, figures, navigation
+from experiments import cli, figures, keep, navigation
 from spikenav_jax import evaluate, ppo, presets, run_config
 from spikenav_jax.run_config import RunConfig
 
@@ -86,24 +91,39 @@ def matrices(rows: list[dict], leaks, thresholds) -> dict:
     return {m: [[at[(l, t)][m] for t in thresholds] for l in leaks] for m in METRICS}
 
 
-def pending_points(grid: list[tuple[float, float]], out: Path, settings: str) -> list[tuple[float, float]]:
+def pending_points(
+    grid: list[tuple[float, float]], out: Path, settings: str, kept: Path | None = None, log=print
+) -> list[tuple[float, float]]:
     """The grid points without a result in out/points/; a result made under other
-    settings there is refused (one sweep folder never mixes two)."""
-    pending = []
+    settings there is refused (one sweep folder never mixes two). A point that the kept
+    sweep `kept` holds under the same settings is first copied into out/points/ (a kept
+    point made under other settings is stale: it is trained again)."""
+    pending, reused = [], []
     for pt in grid:
         path = out / "points" / f"{point_name(*pt)}.json"
+        found = kept / "points" / path.name if kept is not None else None
+        if not path.exists() and found is not None and found.exists():
+            row = json.loads(found.read_text())
+            if row.get("settings") == settings:
+                cli.write_json(path, row)
+                reused.append(pt)
         if not path.exists():
             pending.append(pt)
         elif json.loads(path.read_text()).get("settings") != settings:
             raise cli.UsageError(
                 f"--out {out} holds a sweep made with other settings ({path.name}); choose another --out"
             )
+    if reused:
+        log(f"{len(reused)} grid point(s) taken from the kept sweep {kept}")
     return pending
 
 
-def point_row(leak, threshold, curve: list[dict], diverged_at, settings: str, table: dict | None) -> dict:
-    """One point's record (points/NAME.json): its curve and, unless it diverged (`table`
-    None), its clean and corrupted SR/SPL with CIs and the retention."""
+def point_row(
+    leak, threshold, curve: list[dict], diverged_at, settings: str, table: dict | None, seconds: dict
+) -> dict:
+    """One point's record (points/NAME.json): its curve, its share of its group's
+    training time and its evaluation time (`seconds`: {"train_s", "eval_s"}) and, unless
+    it diverged (`table` None), its clean and corrupted SR/SPL with CIs and the retention."""
     row = {
         "leak": leak,
         "threshold": threshold,
@@ -111,6 +131,7 @@ def point_row(leak, threshold, curve: list[dict], diverged_at, settings: str, ta
         "env_steps": curve[-1]["steps"] if curve else 0,
         "curve": curve,
         "settings": settings,
+        **seconds,
         **dict.fromkeys(("clean_sr", "corrupted_sr", "clean_spl", "corrupted_spl", "retention", "eval"), None),
         "clean_sr_ci": [None, None],
         "corrupted_sr_ci": [None, None],
@@ -232,32 +253,33 @@ def main():
     # the world, the agent, the budget, the evaluation and the corruptions' version: a point
     # trained in another world or evaluated under older corruptions is not mixed in
     settings = run.fingerprint(cli.to_jsonable(eval_cfg), corruptions.VERSION)
-    pending = pending_points(grid, out, settings)
+    kept = keep.study_path("sweep", args.task, "spikingnav", preset, args.seed)
+    pending = pending_points(grid, out, settings, kept if (kept / "meta.json").exists() else None)
     if len(pending) < len(grid):
         print(f"{len(grid) - len(pending)} of {len(grid)} grid points already done in {out}/points")
-    timings = {"train_s": 0.0, "eval_s": 0.0}
     key = navigation.eval_rng(args.seed)
     pool = None
     for g0 in range(0, len(pending), group):
         points = pending[g0 : g0 + group]
         t0 = time.perf_counter()
         agent_cfg, env_cfg, frozen, result = train_group(run, points, out)
-        timings["train_s"] += time.perf_counter() - t0
-        t0 = time.perf_counter()
+        train_s = (time.perf_counter() - t0) / len(points)
         if pool is None:
             pool = evaluate.subset(eval_set(env_cfg, eval_cfg.split), eval_cfg.episodes_per_scene)
         params = jax.device_get(result.state.params)
         for g, (leak, threshold) in enumerate(points):
-            table = None
+            t0, table = time.perf_counter(), None
             if result.diverged[g] is None:  # a diverged point has no policy to evaluate
                 print(f"evaluating leak {leak:g}, threshold {threshold:g}")
                 point_params = jax.tree.map(lambda x: x[g], params)
                 table = evaluate_point(agent_cfg, env_cfg, point_params, frozen, leak, threshold, eval_cfg, pool, key)
-            row = point_row(leak, threshold, result.curve[g], result.diverged[g], settings, table)
+            seconds = {"train_s": train_s, "eval_s": time.perf_counter() - t0}
+            row = point_row(leak, threshold, result.curve[g], result.diverged[g], settings, table, seconds)
             cli.write_json(out / "points" / f"{point_name(leak, threshold)}.json", row)
-        timings["eval_s"] += time.perf_counter() - t0
 
     rows = [json.loads((out / "points" / f"{point_name(*pt)}.json").read_text()) for pt in grid]
+    # what the grid cost, wherever its points were made (a point of before the seconds were recorded: 0)
+    timings = {k: sum(r.get(k, 0.0) for r in rows) for k in ("train_s", "eval_s")}
     mats = matrices(rows, leaks, thresholds)
     write_csv(out / "sweep.csv", rows)
     title = (
@@ -265,7 +287,7 @@ def main():
         f"{budget.num_updates * budget.steps_per_update:,} steps a point; n/a: undefined or diverged)"
     )
     figures.sweep_heatmaps(mats, TITLES, leaks, thresholds, out / "heatmaps.png", title)
-    timings["total_s"] = time.perf_counter() - t_start
+    timings["wall_s"] = time.perf_counter() - t_start  # this run's, points taken from elsewhere included
     print_table(rows)
     results = {
         "task": args.task,
@@ -279,6 +301,7 @@ def main():
         "diverged": [[r["leak"], r["threshold"], r["diverged_at"]] for r in rows if r["diverged_at"] is not None],
         "timings": timings,
         "points": [{k: v for k, v in r.items() if k not in ("curve", "eval", "settings")} for r in rows],
+        "records": [f"points/{point_name(*pt)}.json" for pt in grid],
         "figures": ["heatmaps.png"],
         "table": "sweep.csv",
     }

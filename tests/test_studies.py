@@ -677,8 +677,11 @@ def test_model_scale_table_reads_the_runs_it_finds(work, retention):
 
 def test_sweep_heatmaps_match_the_csv_and_resume_skips_done_points(work, tmp_path):
     """The CSV, the matrices and the kept study's report rows say the same of each point;
-    run again, the sweep redoes no finished point."""
-    from experiments import report
+    run again, the sweep redoes no finished point; a grid grown by one point, in another
+    folder, takes the others from the kept sweep and trains only the new one."""
+    import shutil
+
+    from experiments import keep, report
 
     args = ("experiments.sweep", "--leak", "0.5", "0.9", "--threshold", "0.75", "--out", "sw")
     res = last_json(run(*args, cwd=work))
@@ -704,6 +707,23 @@ def test_sweep_heatmaps_match_the_csv_and_resume_skips_done_points(work, tmp_pat
     again = last_json(run(*args, cwd=work))
     assert again["points_trained"] == 0 and again["matrices"] == res["matrices"]
     assert [p.stat().st_mtime_ns for p in points] == stamps  # finished points are not redone
+
+    kept = keep.study_path("sweep", "objectnav", "spikingnav", "smoke", 0, work / keep.ROOT)
+    try:
+        keep_run(work / "sw", work / keep.ROOT, work)  # where the sweep looks, from its working folder
+        assert sorted(p.name for p in (kept / "points").iterdir()) == [p.name for p in points]
+        grown = last_json(
+            run("experiments.sweep", "--leak", "0.5", "0.9", "0.7", "--threshold", "0.75", "--out", "sw2", cwd=work)
+        )
+    finally:
+        shutil.rmtree(kept.parents[2])  # results/studies/sweep: other tests share `work`
+    assert grown["points_trained"] == 1
+    for p in points:
+        assert json.loads((work / "sw2" / "points" / p.name).read_text()) == json.loads(p.read_text())
+    records = [json.loads((work / "sw2" / r).read_text()) for r in grown["records"]]
+    assert len(records) == 3 and all(r["train_s"] > 0 for r in records)
+    assert grown["timings"]["train_s"] == pytest.approx(sum(r["train_s"] for r in records))
+    assert grown["matrices"]["clean_sr"][:2] == res["matrices"]["clean_sr"]  # leaks 0.5 and 0.9, as kept
 
 
 @pytest.mark.parametrize(
