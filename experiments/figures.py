@@ -13,10 +13,12 @@ import numpy as np  # noqa: E402
 
 
 def save(fig, path: Path, title: str | None = None, fontsize: int = 10, dpi: int = 110) -> None:
-    """Titles, lays out, writes and closes a figure."""
+    """Titles, lays out (unless the figure brought its own layout engine), writes and
+    closes a figure."""
     if title is not None:
         fig.suptitle(title, fontsize=fontsize)
-    fig.tight_layout()
+    if fig.get_layout_engine() is None:
+        fig.tight_layout()
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
 

@@ -76,7 +76,8 @@ def trajectories_figure(ep, traces: dict[str, dict], env_cfg, path, title: str) 
 
     cols = min(COLUMNS, len(traces))
     rows = -(-len(traces) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 3.6 * rows), squeeze=False)
+    # tight_layout ignores the insets and lets a row's titles overlap the row above
+    fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 3.6 * rows), squeeze=False, layout="constrained")
     for ax, (cond, tr) in zip(axes.flat, traces.items()):
         draw_trace(ax, ep, tr, env_cfg)
         inset = ax.inset_axes((0.0, 0.0, 0.3, 0.3))  # what the agent saw at its last step
