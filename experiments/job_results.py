@@ -15,7 +15,9 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-SCHEMA = 2  # 2: the schema is stored; 1: results.json as written before
+SCHEMA = 3  # 3: the test split's sections; 2: the schema is stored; 1: results.json as written before
+# the parts holding score rows; a record older than schema 3 has no test sections ({})
+SCORES = ("eval", "baselines", "test", "test_greedy", "test_baselines")
 
 
 class SchemaError(ValueError):
@@ -57,11 +59,16 @@ class JobResults:
     figures: list[str]
     # one row per milestone, evaluated clean (`navigation.milestone_curve`); [] unless asked
     val_curve: list[dict] = field(default_factory=list, repr=False)
+    # the test split, which nothing is chosen on (`navigation.held_out`): the layout of
+    # `eval` (sampled actions), argmax actions clean, and the baselines clean
+    test: dict[str, Score] = field(default_factory=dict)
+    test_greedy: dict[str, Score] = field(default_factory=dict)
+    test_baselines: dict[str, Score] = field(default_factory=dict)
     schema: int = SCHEMA
 
     def to_json(self) -> dict:
         out = dataclasses.asdict(self)
-        for part in ("eval", "baselines"):
+        for part in SCORES:
             out[part] = {k: {**v, "sr_ci": list(v["sr_ci"]), "spl_ci": list(v["spl_ci"])} for k, v in out[part].items()}
         return out
 
@@ -71,12 +78,14 @@ class JobResults:
         if schema > SCHEMA:
             raise SchemaError(f"results schema {schema} is newer than this code's ({SCHEMA}): update the code")
         names = {f.name for f in dataclasses.fields(cls)}
-        d = {"corruptions_version": 1, "baselines": {}, "val_curve": [], **d, "schema": schema}
+        # what older records lack: no versioned corruptions (1), no baselines, no test split
+        optional = {"corruptions_version": 1, "val_curve": [], **{part: {} for part in SCORES[1:]}}
+        d = {**optional, **d, "schema": schema}
         missing = sorted(names - set(d) - {"schema"})
         if missing:
             raise SchemaError(f"results lack {', '.join(missing)}")
         fields = {k: v for k, v in d.items() if k in names}
-        for part in ("eval", "baselines"):
+        for part in SCORES:
             fields[part] = {k: Score.from_json(v) for k, v in (fields[part] or {}).items()}
         return cls(**fields)
 

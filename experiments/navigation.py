@@ -238,6 +238,44 @@ def blind_baseline(run: RunConfig, eval_cfg, pool, key, log=print) -> dict:
     return runs["clean"]
 
 
+def evaluate_split(trained: Trained, eval_cfg, split: str, conditions, key, greedy: bool, log=print):
+    """(pool, per-episode runs, table) of the trained policy on `split`'s fixed episodes
+    (`eval_cfg.episodes_per_scene` of each scene) under `conditions`, with `key`."""
+    pool = evaluate.subset(eval_set(trained.env_cfg, split), eval_cfg.episodes_per_scene)
+    policy = evaluate.trained_policy(trained.agent_cfg, trained.params, trained.frozen, greedy)
+    runs = evaluate.run_conditions(policy, trained.env_cfg, pool, conditions, key, eval_cfg.severity, log=log)
+    return pool, runs, evaluate.summarise(runs, eval_cfg.bootstrap, eval_cfg.ci)
+
+
+def baselines_on(run: RunConfig, trained: Trained, eval_cfg, pool, key, log=print) -> tuple[dict, dict]:
+    """The random and the blind agent on `pool`, clean, with `key`: ({name: score row},
+    {name: per-episode metrics})."""
+    rand = evaluate.run_conditions(
+        evaluate.random_policy(run.agent.num_actions), trained.env_cfg, pool, ("clean",), key, log=log
+    )["clean"]
+    runs = {"random": rand, "blind": blind_baseline(run, eval_cfg, pool, key, log=log)}
+    rows = {
+        name: evaluate.summarise({"clean": m}, eval_cfg.bootstrap, eval_cfg.ci)["clean"] for name, m in runs.items()
+    }
+    return rows, runs
+
+
+def held_out(run: RunConfig, trained: Trained, key, baselines: bool = True, log=print) -> tuple[dict, dict]:
+    """The policy on the test split, which nothing is chosen on: sampled actions clean and
+    under the seven corruptions, argmax actions clean, and (with `baselines`) the random
+    and blind agents clean, all on the same episodes with `key`. Returns (the results'
+    sections {"test", "test_greedy", "test_baselines"}: score rows as in "eval"; the
+    episodes' record {"episode_id", "runs", "greedy", "baselines"}: per-episode metrics)."""
+    eval_cfg = run.eval
+    log(f"evaluating on the test split ({eval_cfg.episodes_per_scene or 'all'} episodes a scene)")
+    pool, runs, table = evaluate_split(trained, eval_cfg, "test", evaluate.CONDITIONS, key, False, log)
+    _, greedy_runs, greedy = evaluate_split(trained, eval_cfg, "test", ("clean",), key, True, log)
+    rows, base_runs = baselines_on(run, trained, eval_cfg, pool, key, log) if baselines else ({}, {})
+    sections = {"test": table, "test_greedy": greedy, "test_baselines": rows}
+    record = {"episode_id": np.asarray(pool.episode_id), "runs": runs, "greedy": greedy_runs, "baselines": base_runs}
+    return sections, record
+
+
 def add_arguments(p) -> None:
     p.add_argument("--model", choices=config.MODELS, default="spikingnav")
     p.add_argument("--steps", type=int, default=None, help="env steps to train (default: the preset's)")
@@ -350,16 +388,14 @@ def job(
     )
 
     t0 = time.perf_counter()
-    pool = evaluate.subset(eval_set(trained.env_cfg, eval_cfg.split), eval_cfg.episodes_per_scene)
     key = eval_rng(seed)
     log(
-        f"evaluating on {int(pool.episode_id.shape[0])} {eval_cfg.split} episodes "
-        f"({'greedy' if eval_cfg.greedy else 'sampled'} actions), clean and under "
-        f"{len(corruptions.ALL)} corruptions at severity {eval_cfg.severity}"
+        f"evaluating on the {eval_cfg.split} episodes ({'greedy' if eval_cfg.greedy else 'sampled'} actions), "
+        f"clean and under {len(corruptions.ALL)} corruptions at severity {eval_cfg.severity}"
     )
-    policy = evaluate.trained_policy(trained.agent_cfg, trained.params, trained.frozen, eval_cfg.greedy)
-    runs = evaluate.run_conditions(policy, trained.env_cfg, pool, evaluate.CONDITIONS, key, eval_cfg.severity, log=log)
-    table = evaluate.summarise(runs, eval_cfg.bootstrap, eval_cfg.ci)
+    pool, runs, table = evaluate_split(
+        trained, eval_cfg, eval_cfg.split, evaluate.CONDITIONS, key, eval_cfg.greedy, log
+    )
     timings = dict(trained.timings, eval_s=time.perf_counter() - t0)
     milestones = []
     if val_curve:
@@ -371,28 +407,29 @@ def job(
     found = {}
     if baselines:
         t0 = time.perf_counter()
-        rand = evaluate.run_conditions(
-            evaluate.random_policy(agent_cfg.num_actions), trained.env_cfg, pool, ("clean",), key, log=log
-        )["clean"]
-        blind = blind_baseline(run, eval_cfg, pool, key, log=log)
-        found = {
-            name: evaluate.summarise({"clean": m}, eval_cfg.bootstrap, eval_cfg.ci)["clean"]
-            for name, m in (("random", rand), ("blind", blind))
-        }
+        found, _ = baselines_on(run, trained, eval_cfg, pool, key, log)
         timings["baselines_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    test, test_record = held_out(run, trained, key, baselines, log)
+    timings["test_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
 
     ci = lambda row, m: f"{row[m]:.3f} [{row[m + '_ci'][0]:.3f}, {row[m + '_ci'][1]:.3f}]"
     log(f"\n{model} on {task} ({preset}, seed {seed}, {trained.curve[-1]['steps']:,} steps):")
-    for cond, row in list(table.items()) + [(f"[{k}]", v) for k, v in found.items()]:
-        log(f"  {cond:<16} SR {ci(row, 'sr')}   SPL {ci(row, 'spl')}")
+    for split, rows, base in ((eval_cfg.split, table, found), ("test", test["test"], test["test_baselines"])):
+        log(f" {split}:")
+        for cond, row in list(rows.items()) + [(f"[{k}]", v) for k, v in base.items()]:
+            log(f"  {cond:<16} SR {ci(row, 'sr')}   SPL {ci(row, 'spl')}")
+    log(f"  {'clean, argmax':<16} SR {ci(test['test_greedy']['clean'], 'sr')}")
     log("  times: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()))
 
     out.mkdir(parents=True, exist_ok=True)
     title = f"{model} {task} ({preset}, seed {seed})"
     figures.training_curve(trained.curve, out / "training_curve.png", title, milestones)
     figures.robustness(table, found, out / "robustness.png", title)
-    cli.write_json(out / "episodes.json", {"episode_id": np.asarray(pool.episode_id), "runs": runs})
+    cli.write_json(
+        out / "episodes.json", {"episode_id": np.asarray(pool.episode_id), "runs": runs, "test": test_record}
+    )
     score = lambda rows: {name: job_results.Score.from_json(row) for name, row in rows.items()}
     results = job_results.JobResults(
         task=task,
@@ -412,6 +449,7 @@ def job(
         curve=trained.curve,
         figures=["training_curve.png", "robustness.png"],
         val_curve=milestones,
+        **{name: score(rows) for name, rows in test.items()},
     )
     cli.finish(
         None,

@@ -161,7 +161,7 @@ def run_section(folder: Path, results: job_results.JobResults, config: dict, roo
     """One kept run: where it came from, then a table of every condition and baseline."""
     ppo_cfg, prov = config["config"]["ppo"], config.get("provenance", {})
     recipe = ppo_cfg.get("recipe", "ppo")
-    if recipe == "dagger":
+    if recipe != "ppo":
         recipe += f" (expert {ppo_cfg.get('expert', 'shortest')})"
     timings = results.timings
     minutes = lambda key: f"{timings[key] / 60:.0f} min" if key in timings else "?"

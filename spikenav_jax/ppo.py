@@ -19,16 +19,23 @@ Time-limit truncation is treated as termination (as AllenAct does).
 Leak and threshold live in the TrainState as arrays: `jax.vmap(algo.init)` over keys,
 leaks and thresholds, then `jax.vmap` of the update, trains many SPNs in one program.
 
-Two recipes (`PPOConfig.recipe`), the same update either way:
+Three recipes (`PPOConfig.recipe`), the same update each way:
 - `ppo`: the paper's, PPO from scratch.
 - `dagger`: imitation of the world's expert, then PPO. The env labels every state with
   the expert's action (`envs.wrappers.Expert`); the loss adds the cross-entropy to the
   labels of every visited state (the core re-run from the rollout's carry, as PPO's).
   `recipe_schedule` sets, from the update index: the teacher forcing probability p (the
-  executed action is the expert's with probability p: DAgger's mixture, annealed 1 -> 0),
-  whether the PPO terms are on (off while imitating alone), and the imitation weight
-  (constant while imitating alone, then decaying linearly to 0 at the end of the run, so
-  the final policy is an RL policy given a good start). The critic learns throughout.
+  executed action is the expert's with probability p: DAgger's mixture, held at 1 up to
+  `forcing_hold`, then annealed to 0), whether the PPO terms are on (off while imitating
+  alone), and the imitation weight (constant while imitating alone, then decaying
+  linearly to 0 at the end of the run, so the final policy is an RL policy given a good
+  start). The critic learns throughout.
+- `bc_ppo`: behaviour cloning with the expert driving every step up to `imitation_frac`,
+  then PPO alone with PIRLNav's hand-over (Ramrakhya et al., CVPR 2023): the critic's
+  last layer restarts at zero and learns alone with the actor frozen for `critic_frac` of
+  the RL phase, then the actor's step size warms up from 0 over `actor_warmup_frac` while
+  the critic's decays, both reaching `rl_lr_scale` of the learning rate. The step sizes
+  scale Adam's updates per part (`step_scales`: the critic's head, the rest).
 """
 
 from __future__ import annotations
@@ -76,10 +83,18 @@ class PPOConfig:
     # a student fitting many epochs to few scenes memorises them (docs/results.md)
     pool_every: int = 0
     flip: bool = True  # mirror-world augmentation
-    # the imitation recipe (module docstring): fractions of the run's updates
-    recipe: str = "ppo"  # "ppo" | "dagger"
+    # the imitation recipes (module docstring): fractions of the run's updates
+    recipe: str = "ppo"  # "ppo" | "dagger" | "bc_ppo"
     forcing_frac: float = 0.2  # teacher forcing anneals 1 -> 0 over this first part
+    forcing_hold: float = 0.0  # ... after holding at 1 up to here (AllenAct's RoboTHOR DAgger holds it)
     imitation_frac: float = 0.3  # imitation alone (PPO's terms off) up to here
+    # bc_ppo's hand-over, as fractions of the RL phase (the updates after imitation_frac)
+    # and of the learning rate: PIRLNav's 50k-update ObjectNav runs hold the actor for
+    # 1,500 updates (3%), warm it up by 3,000 (6%), and fine-tune at 1.5e-5 against an
+    # imitation learning rate of 1e-3 (1.5%)
+    critic_frac: float = 0.03
+    actor_warmup_frac: float = 0.03
+    rl_lr_scale: float = 0.015
     imitation_coef: float = 1.0  # the cross-entropy's weight, decaying to 0 after imitation_frac
     # the teacher (envs.wrappers.Expert): "shortest" (the shortest-path follower), for
     # PointNav "optimistic" (the shortest path on the map as seen) and "bug" (wall
@@ -102,7 +117,7 @@ class PPOConfig:
     @property
     def imitation_updates(self) -> int:
         """Updates of imitation alone (0 under `ppo`): the first part of the run."""
-        return math.ceil(self.imitation_frac * self.num_updates) if self.recipe == "dagger" else 0
+        return math.ceil(self.imitation_frac * self.num_updates) if self.recipe in IMITATION_RECIPES else 0
 
     def epochs_at(self, update: int) -> int:
         """Epochs of update `update` (0-based)."""
@@ -113,7 +128,7 @@ class PPOConfig:
         """Optimiser steps over the run (the learning rate decays to 0 over them), the replay
         passes' included (update u while imitating alone replays min(u, replay) rollouts)."""
         first = self.imitation_updates
-        replayed = sum(min(u, self.replay) for u in range(first)) if self.recipe == "dagger" else 0
+        replayed = sum(min(u, self.replay) for u in range(first)) if self.recipe in IMITATION_RECIPES else 0
         return (first * self.imitation_epochs + (self.num_updates - first) * self.epochs + replayed) * self.minibatches
 
     @property
@@ -132,13 +147,22 @@ class PPOConfig:
 
 PRESETS = {name: PPOConfig(**presets.PPO[name]) for name in presets.NAMES}  # cpu's recipe: presets.py says why
 TOTAL_STEPS = presets.PPO_TOTAL_STEPS
-RECIPES = ("ppo", "dagger")
+RECIPES = ("ppo", "dagger", "bc_ppo")
+IMITATION_RECIPES = ("dagger", "bc_ppo")  # the env labels every state with the teacher's action
 CORE_STATS = ("spike_rate", "membrane_max")  # what the SPN sows (spn.py), per agent and step
 
 
 # Fields added after runs were kept, with the value that leaves training as it was: left
 # out of a run's identity while they hold it, so runs kept before them stay loadable.
-ADDED_OFF = {"replay": 0, "reach_coef": 0.0, "pool_every": 0}
+ADDED_OFF = {
+    "replay": 0,
+    "reach_coef": 0.0,
+    "pool_every": 0,
+    "forcing_hold": 0.0,
+    "critic_frac": 0.03,
+    "actor_warmup_frac": 0.03,
+    "rl_lr_scale": 0.015,
+}
 
 
 def identity(cfg: PPOConfig) -> dict:
@@ -149,26 +173,69 @@ def identity(cfg: PPOConfig) -> dict:
 def recipe_schedule(cfg: PPOConfig, update: jax.Array) -> dict:
     """The recipe's weights at `update` (0-based, traced): {"forcing": teacher forcing
     probability, "ppo": 1.0 with PPO's terms on, else 0.0, "imitation": the cross-entropy's
-    weight}. `ppo`: always (0, 1, 0)."""
+    weight, "actor_step" / "critic_step": the factors on Adam's step for the critic's head
+    and for every other trained layer}. `ppo`: always (0, 1, 0, 1, 1)."""
     u = jnp.asarray(update, jnp.float32)
+    one, zero = jnp.float32(1), jnp.float32(0)
     if cfg.recipe == "ppo":
-        return {"forcing": jnp.float32(0), "ppo": jnp.float32(1), "imitation": jnp.float32(0)}
-    n = cfg.num_updates
-    forcing_end, imitation_end = cfg.forcing_frac * n, cfg.imitation_updates
-    forcing = jnp.clip(1 - u / max(forcing_end, 1e-9), 0, 1) if forcing_end > 0 else jnp.float32(0)
+        return {"forcing": zero, "ppo": one, "imitation": zero, "actor_step": one, "critic_step": one}
+    n, imitation_end = cfg.num_updates, cfg.imitation_updates
     rl = u >= imitation_end
+    if cfg.recipe == "bc_ppo":
+        critic_end, warm_end = handover_updates(cfg)
+        ramp = lambda start, end: jnp.clip((u - start) / max(end - start, 1e-9), 0, 1)
+        scale = cfg.rl_lr_scale
+        return {
+            "forcing": jnp.where(rl, zero, one),
+            "ppo": rl.astype(jnp.float32),
+            "imitation": jnp.where(rl, zero, jnp.float32(cfg.imitation_coef)),
+            "actor_step": jnp.where(rl, scale * ramp(critic_end, warm_end), one),
+            "critic_step": jnp.where(rl, 1 - (1 - scale) * ramp(imitation_end, warm_end), one),
+        }
+    hold, forcing_end = cfg.forcing_hold * n, cfg.forcing_frac * n
+    anneal = jnp.clip(1 - (u - hold) / max(forcing_end - hold, 1e-9), 0, 1)
+    forcing = jnp.where(u < hold, one, anneal) if forcing_end > 0 else zero
     decay = jnp.clip(1 - (u - imitation_end) / max(n - imitation_end, 1e-9), 0, 1)
     return {
         "forcing": forcing,
         "ppo": rl.astype(jnp.float32),
         "imitation": cfg.imitation_coef * jnp.where(rl, decay, 1.0),
+        "actor_step": one,
+        "critic_step": one,
     }
+
+
+def handover_updates(cfg: PPOConfig) -> tuple[int, int]:
+    """bc_ppo's hand-over (0-based updates): (the first update the actor learns again,
+    the first at the end of its warm-up)."""
+    start, rl = cfg.imitation_updates, cfg.num_updates - cfg.imitation_updates
+    critic_end = start + math.ceil(cfg.critic_frac * rl)
+    return critic_end, critic_end + math.ceil(cfg.actor_warmup_frac * rl)
+
+
+def is_critic(path) -> bool:
+    """A param path (`jax.tree_util` keys) inside the value head (`agents.Heads`' critic)."""
+    return any(getattr(k, "key", None) == "critic" for k in path)
+
+
+def step_scales(updates, weights: dict):
+    """Adam's updates with the critic's head scaled by weights["critic_step"] and every
+    other layer by weights["actor_step"] (`recipe_schedule`)."""
+    pick = lambda path, x: x * (weights["critic_step"] if is_critic(path) else weights["actor_step"])
+    return jax.tree_util.tree_map_with_path(pick, updates)
+
+
+def zero_critic(params):
+    """The params with the value head's last layer at zero (PIRLNav's critic restart)."""
+    return jax.tree_util.tree_map_with_path(lambda p, x: jnp.zeros_like(x) if is_critic(p) else x, params)
 
 
 def resolve(preset: str, task: str, **overrides) -> PPOConfig:
     if preset not in PRESETS:
         raise ConfigError(f"preset must be one of {tuple(PRESETS)}, got {preset!r}")
     base = PRESETS[preset]
+    departures = presets.PPO_RECIPES[preset].get(overrides.get("recipe", base.recipe), {})
+    base = dataclasses.replace(base, **departures)
     if (preset, task) in TOTAL_STEPS:
         base = dataclasses.replace(base, total_steps=TOTAL_STEPS[preset, task])
     names = {f.name for f in dataclasses.fields(PPOConfig)}
@@ -192,10 +259,16 @@ def resolve(preset: str, task: str, **overrides) -> PPOConfig:
         (cfg.chunk >= 1 and cfg.checkpoint_every >= 1, "chunk/checkpoint_every", ">= 1"),
         (cfg.recipe in RECIPES, "recipe", f"one of {RECIPES}"),
         (
-            0 <= cfg.forcing_frac <= cfg.imitation_frac <= 1,
-            "forcing_frac/imitation_frac",
-            "0 <= forcing_frac <= imitation_frac <= 1",
+            0 <= cfg.forcing_hold <= cfg.forcing_frac <= cfg.imitation_frac <= 1,
+            "forcing_hold/forcing_frac/imitation_frac",
+            "0 <= forcing_hold <= forcing_frac <= imitation_frac <= 1",
         ),
+        (
+            0 <= cfg.critic_frac and 0 <= cfg.actor_warmup_frac and cfg.critic_frac + cfg.actor_warmup_frac <= 1,
+            "critic_frac/actor_warmup_frac",
+            ">= 0, summing to at most 1",
+        ),
+        (0 < cfg.rl_lr_scale <= 1, "rl_lr_scale", "in (0, 1]"),
         (cfg.imitation_coef >= 0, "imitation_coef", ">= 0"),
         (cfg.replay >= 0, "replay", "an integer >= 0"),
         (cfg.reach_coef >= 0, "reach_coef", ">= 0"),
@@ -313,7 +386,7 @@ class PPO:
             raise ConfigError("the agent reads depth (agent.depth): the camera must render it (camera depth)")
         if env_cfg.task.task != agent_cfg.task:
             raise ConfigError(f"env task {env_cfg.task.task!r} != agent task {agent_cfg.task!r}")
-        if cfg.recipe == "dagger":  # the env labels states with the teacher's actions
+        if cfg.recipe in IMITATION_RECIPES:  # the env labels states with the teacher's actions
             env_cfg = dataclasses.replace(env_cfg, task=dataclasses.replace(env_cfg.task, expert=cfg.expert))
         self.env_cfg, self.agent_cfg, self.cfg = env_cfg, agent_cfg, cfg
         self.agent = agents.make_agent(agent_cfg)
@@ -529,6 +602,10 @@ class PPO:
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
         weights = recipe_schedule(c, state.update)
         grad_fn = jax.value_and_grad(self.loss, has_aux=True)
+        params0 = state.params
+        if c.recipe == "bc_ppo":  # the critic restarts where RL begins (its targets were the teacher's)
+            handover = state.update == c.imitation_updates
+            params0 = jax.tree.map(lambda z, p: jnp.where(handover, z, p), zero_critic(params0), params0)
 
         def minibatch(carry, idx):
             params, opt_state = carry
@@ -545,16 +622,14 @@ class PPO:
             )
             updates, opt_state = self.tx.update(grads, opt_state, params)
             aux = {**aux, "loss": total, "grad_norm": optax.tree.norm(grads)}
-            return (optax.apply_updates(params, updates), opt_state), aux
+            return (optax.apply_updates(params, step_scales(updates, weights)), opt_state), aux
 
         def epoch(carry, key):
             perm = jax.random.permutation(key, c.num_envs).reshape(c.minibatches, -1)
             return jax.lax.scan(minibatch, carry, perm)
 
         key, k_perm = jax.random.split(state.key)
-        (params, opt_state), aux = jax.lax.scan(
-            epoch, (state.params, state.opt_state), jax.random.split(k_perm, epochs)
-        )
+        (params, opt_state), aux = jax.lax.scan(epoch, (params0, state.opt_state), jax.random.split(k_perm, epochs))
         replay = state.replay
         if replay is not None:  # one pass over the stored rollouts while imitating alone, then store this one
             k_replay = jax.random.fold_in(k_perm, 1)  # off, replay leaves the key stream as it was

@@ -10,7 +10,7 @@ each part's `resolve` builds its frozen dataclass from them:
     world            envs.config.EnvConfig              ENV
     recognition set  envs.recognition.RecognitionConfig  RECOGNITION
     agents           spikenav_jax.config.AgentConfig    AGENT
-    training         spikenav_jax.ppo.PPOConfig         PPO, PPO_TOTAL_STEPS
+    training         spikenav_jax.ppo.PPOConfig         PPO, PPO_RECIPES, PPO_TOTAL_STEPS
     evaluation       spikenav_jax.evaluate.EvalConfig   EVAL
     pretraining      spikenav_jax.pretrain.PretrainConfig  PRETRAIN
     probe            experiments.probe.ProbeConfig      PROBE
@@ -104,6 +104,16 @@ PPO = {
     "cpu": dict(num_envs=32, rollout=64, minibatches=4, total_steps=500_000, chunk=8, checkpoint_every=4, **DAGGER_CPU),
     "paper": dict(),
 }
+# what a recipe other than the preset's own departs from the preset's PPO table by
+# (`ppo.resolve`). bc_ppo clones the expert over the first half and hands over to PPO for
+# the second (ADVISOR's and PIRLNav's imitation-then-RL; PIRLNav's constants in
+# ppo.PPOConfig). Scaled to a budget ~400x smaller in gradient steps than PIRLNav's
+# fine-tuning (200k): at PIRLNav's 1.5% of the imitation learning rate, annealed, the
+# actor would not move from the clone, so RL runs at AllenAct's PPO rate (3e-4 = 0.3 of
+# cpu's 1e-3) without annealing; the critic starts at the full rate, as PIRLNav's (2.5e-4)
+# is its PPO rate
+BC_PPO = dict(imitation_frac=0.5, anneal_lr=False, rl_lr_scale=0.3)
+PPO_RECIPES = {name: {"bc_ppo": BC_PPO} for name in NAMES}
 PPO_TOTAL_STEPS = {("paper", "objectnav"): 300_000_000, ("paper", "pointnav"): 75_000_000}  # AllenAct's
 
 EVAL = {

@@ -124,13 +124,16 @@ def _keep(old: TrainState, new: TrainState, frozen_points: np.ndarray) -> TrainS
 
 
 def summary_line(rows: list[dict], window: int = 10) -> str:
-    """Reward and SR/SPL over the episodes of the last `window` updates."""
+    """Reward and SR/SPL over the training episodes that ended in the last `window`
+    updates: those favour short episodes and, while the teacher forces actions, the
+    teacher's, so they are labelled as such (learning is judged on the fixed val and
+    test episodes)."""
     last = rows[-window:]
     eps = sum(r["episodes"] for r in last)
     sr = sum((r["success"] or 0) * r["episodes"] for r in last) / eps if eps else float("nan")
     spl = sum((r["spl"] or 0) * r["episodes"] for r in last) / eps if eps else float("nan")
     reward = np.mean([r["reward"] for r in last])
-    line = f"reward/step {reward:+.4f}  SR {sr:.3f}  SPL {spl:.3f} ({eps} episodes)"
+    line = f"reward/step {reward:+.4f}  train-episode SR {sr:.3f}  SPL {spl:.3f} ({eps} episodes)"
     mean = lambda k: np.mean([r[k] for r in last])
     if "agreement" in last[-1]:  # the imitation recipe: agreement with the expert (in the rollout, in the fit), p
         line += (

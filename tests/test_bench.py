@@ -73,3 +73,35 @@ def test_the_device_check_reports_each_part():
         assert row["xla_memory_mb"] > 0 and row["epochs"] == p_cfg.epochs_at(0)
     assert out["platform"] == "cpu" and out["device_memory"] is None  # XLA's CPU client keeps no counters
     assert out["wall_s"] > 0
+
+
+def test_the_training_benchmark_times_every_part_of_an_rgbd_update():
+    """`bench train` at smoke with a depth camera (the cpu preset's input): a row for each
+    model and recipe, each part's share of the update within it, the ceiling's FLOPs those
+    of the layer inventory; the random frames it feeds the backbone are shaped as the
+    env's observations, depth included."""
+    import jax
+
+    from experiments.bench import train
+
+    args = argparse.Namespace(task="pointnav", seconds=0.05, expert=None, agent=["depth=true"])
+    res = train.run(args, "smoke")
+    assert set(res["models"]) == {"spikingnav/ppo", "spikingnav/dagger", "annnav/dagger"}
+    for row in res["models"].values():
+        parts = row["split_s"]
+        assert all(v >= 0 for v in parts.values()) and parts["env"] > 0 and parts["backbone"] > 0
+        assert sum(parts.values()) <= row["update_s"] * 1.5  # parts timed apart, noise allowed
+        assert row["env_steps_per_s"] == pytest.approx(row["num_envs"] * row["rollout"] / row["update_s"])
+        c = row["ceiling"]
+        assert c["update_gflop"] == pytest.approx(
+            row["num_envs"]
+            * row["rollout"]
+            * (c["frozen_mflop_per_step"] + c["trained_mflop_per_step"] * (1 + 3 * row["epochs"]))
+            / 1e3
+        )
+    algo, state, _, _ = train.build("spikingnav", "pointnav", "smoke", "ppo", agent={"depth": True})
+    obs = state.env_state.obs
+    frames = train.random_frames(obs, 3, jax.random.PRNGKey(0))
+    assert set(frames) == {"rgb", "depth"}
+    for k, x in frames.items():
+        assert x.shape == (3,) + obs[k].shape and x.dtype == obs[k].dtype

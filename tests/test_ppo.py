@@ -211,8 +211,52 @@ def test_recipe_schedule_worked_by_hand():
     ]
     for g, (forcing, rl, imitation) in zip(got, want):
         assert (g["forcing"], g["ppo"]) == pytest.approx((forcing, rl)) and g["imitation"] == pytest.approx(imitation)
+    assert all((g["actor_step"], g["critic_step"]) == (1.0, 1.0) for g in got)
     plain = ppo.recipe_schedule(dataclasses.replace(cfg, recipe="ppo"), 0)
-    assert {k: float(v) for k, v in plain.items()} == {"forcing": 0.0, "ppo": 1.0, "imitation": 0.0}
+    assert {k: float(v) for k, v in plain.items()} == {
+        "forcing": 0.0,
+        "ppo": 1.0,
+        "imitation": 0.0,
+        "actor_step": 1.0,
+        "critic_step": 1.0,
+    }
+    # forcing held at 1 up to update 1, then annealed to 0 at update 3
+    held = dataclasses.replace(cfg, forcing_hold=0.1, forcing_frac=0.3)
+    assert [float(ppo.recipe_schedule(held, u)["forcing"]) for u in range(4)] == pytest.approx([1, 1, 0.5, 0])
+
+
+def test_bc_ppo_schedule_worked_by_hand():
+    """20 updates: the expert drives the first 10 (imitation alone), then RL: the critic
+    alone for ceil(0.1 * 10) = 1 update, the actor warmed up over the next 2 while the
+    critic's step decays from 1 to 0.2 over those 3, both at 0.2 from update 13 on."""
+    cfg = dataclasses.replace(
+        ppo.resolve("smoke", "pointnav"),
+        total_steps=20 * 32,
+        recipe="bc_ppo",
+        imitation_frac=0.5,
+        critic_frac=0.1,
+        actor_warmup_frac=0.2,
+        rl_lr_scale=0.2,
+    )
+    assert ppo.handover_updates(cfg) == (11, 13)
+    got = [{k: float(v) for k, v in ppo.recipe_schedule(cfg, u).items()} for u in range(20)]
+    for g in got[:10]:
+        assert g == pytest.approx({"forcing": 1, "ppo": 0, "imitation": 1, "actor_step": 1, "critic_step": 1})
+    actor = [g["actor_step"] for g in got[10:14]]
+    critic = [g["critic_step"] for g in got[10:14]]
+    assert actor == pytest.approx([0, 0, 0.1, 0.2]) and critic == pytest.approx([1, 1 - 0.8 / 3, 1 - 1.6 / 3, 0.2])
+    for g in got[10:]:
+        assert (g["forcing"], g["ppo"], g["imitation"]) == (0, 1, 0)
+    assert all(g["actor_step"] == pytest.approx(0.2) == g["critic_step"] for g in got[13:])
+
+
+def test_step_scales_split_the_critic_head_from_the_rest():
+    params = {"heads": {"critic": {"kernel": jnp.ones(2)}, "actor": {"kernel": jnp.ones(2)}}, "core": jnp.ones(3)}
+    scaled = ppo.step_scales(params, {"actor_step": 0.0, "critic_step": 0.5})
+    assert scaled["heads"]["critic"]["kernel"].tolist() == [0.5, 0.5]
+    assert scaled["heads"]["actor"]["kernel"].tolist() == [0, 0] and scaled["core"].tolist() == [0, 0, 0]
+    zeroed = ppo.zero_critic(params)
+    assert zeroed["heads"]["critic"]["kernel"].tolist() == [0, 0] and zeroed["core"].tolist() == [1, 1, 1]
 
 
 @pytest.mark.parametrize(

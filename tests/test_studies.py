@@ -136,6 +136,15 @@ def test_main_job_trains_evaluates_and_writes_results(work, main_job):
     for cond, row in results["eval"].items():
         if cond != "avg":
             assert sum(saved["runs"][cond]["spl"]) == pytest.approx(row["spl"] * n)
+    # the test split: the same layout as val's, on other episodes; argmax actions clean
+    assert set(results["test"]) == set(results["eval"]) and set(results["test_greedy"]) == {"clean"}
+    assert set(results["test_baselines"]) == {"random", "blind"}
+    held = saved["test"]
+    assert not set(held["episode_id"]) & set(saved["episode_id"])  # held-out episodes, none of val's
+    assert len(held["episode_id"]) == results["test"]["clean"]["episodes"]
+    for part, runs in (("test", held["runs"]), ("test_greedy", held["greedy"]), ("test_baselines", held["baselines"])):
+        for cond, m in runs.items():
+            assert np.mean(m["success"]) == pytest.approx(results[part][cond]["sr"]), (part, cond)
     again = subprocess.run(
         [sys.executable, "-m", "experiments.objectnav", "--preset", "smoke", "--out", str(out)],
         capture_output=True,
@@ -214,6 +223,34 @@ def test_a_kept_run_gives_its_weights_without_training(work, main_job, monkeypat
         env={**os.environ, "PYTHONPATH": str(ROOT)},
     )
     assert bad.returncode == 2 and "not a finished run" in bad.stderr and len(bad.stderr.splitlines()) == 1
+
+
+def test_backfilled_test_sections_are_the_jobs_own(work, main_job, tmp_path):
+    """A run finished before the job evaluated the test split (its results and episodes
+    without the test sections, schema 2) gets, from experiments.backfill_test, exactly the
+    sections the job itself writes (same weights, episodes and key), and nothing else in
+    its files changes; a second call leaves it as it is."""
+    import shutil
+
+    out, results = main_job
+    old = tmp_path / "old"
+    shutil.copytree(out, old)
+    parts = ("test", "test_greedy", "test_baselines")
+    record = {k: v for k, v in results.items() if k not in parts} | {"schema": 2}
+    (old / "results.json").write_text(json.dumps(record))
+    episodes = json.loads((out / "episodes.json").read_text())
+    (old / "episodes.json").write_text(json.dumps({k: v for k, v in episodes.items() if k != "test"}))
+    cmd = [sys.executable, "-m", "experiments.backfill_test", str(old)]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=work, env=env, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    filled = json.loads((old / "results.json").read_text())
+    for part in parts:
+        assert filled[part] == results[part], part
+    assert {k: v for k, v in filled.items() if k != "timings"} == {k: v for k, v in results.items() if k != "timings"}
+    assert json.loads((old / "episodes.json").read_text()) == episodes
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=work, env=env, timeout=900)
+    assert r.returncode == 0 and "left as it is" in r.stderr
 
 
 def keep_run(run_dir: Path, root: Path, cwd: Path) -> None:
@@ -856,22 +893,22 @@ def test_studies_evaluate_again_a_run_made_on_other_episodes(tmp_path, monkeypat
             assert calls[0]["resume"] and calls[0]["baselines"]
 
 
-def test_recipes_study_evaluates_every_milestone_of_both_recipes(work):
-    """Both recipes trained on the same budget, each milestone (every chunk at smoke)
+def test_recipes_study_evaluates_every_milestone_of_every_recipe(work):
+    """Every recipe trained on the same budget, each milestone (every chunk at smoke)
     evaluated on the same episodes; the last milestone is the trained run's final params,
     and its row is that run's clean SR evaluated again here; a second call evaluates
     nothing anew (cached) and writes the same table."""
     res = last_json(run("experiments.recipes", "--task", "pointnav", "--out", "rec", cwd=work))
     rows = res["rows"]
-    assert [r["recipe"] for r in rows] == ["ppo", "ppo", "dagger", "dagger"]
-    assert [r["update"] for r in rows] == [2, 4, 2, 4] and rows[1]["steps"] == rows[3]["steps"] == 4 * 4 * 8
+    assert [r["recipe"] for r in rows] == ["ppo", "ppo", "dagger", "dagger", "bc_ppo", "bc_ppo"]
+    assert [r["update"] for r in rows] == [2, 4] * 3 and rows[1]["steps"] == rows[3]["steps"] == 4 * 4 * 8
     assert rows_of(work / "rec" / "recipes.csv")[3]["sr"] == str(rows[3]["sr"])
     import jax
 
     from envs.episodes import eval_set
     from spikenav_jax import checkpoints, evaluate
 
-    for recipe in ("ppo", "dagger"):
+    for recipe in ("ppo", "dagger", "bc_ppo"):
         run_dir = work / "rec" / recipe
         last = checkpoints.latest(run_dir)
         meta = json.loads((last / "meta.json").read_text())
@@ -879,7 +916,7 @@ def test_recipes_study_evaluates_every_milestone_of_both_recipes(work):
         kept = checkpoints.load_milestone(checkpoints.milestones(run_dir)[-1]["path"], state["params"])
         for a, b in zip(jax.tree.leaves(kept), jax.tree.leaves(state["params"])):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-        assert ("forcing" in meta["curve"][-1]) == (recipe == "dagger")
+        assert ("forcing" in meta["curve"][-1]) == (recipe != "ppo")
     # the dagger row again: its final params on the preset's val episodes, the main job's key
     from spikenav_jax import agents, config, pretrain
 
@@ -901,10 +938,10 @@ def test_recipes_study_evaluates_every_milestone_of_both_recipes(work):
     dest = work / "kept_recipes" / "studies" / "recipes" / "smoke" / "pointnav" / "spikingnav_seed0"
     assert {p.name for p in dest.iterdir()} == {
         *("config.json", "results.json", "recipes.csv", "recipes.png", "meta.json"),
-        *("ppo.msgpack", "dagger.msgpack"),
+        *("ppo.msgpack", "dagger.msgpack", "bc_ppo.msgpack"),
     }
     meta = json.loads((dest / "meta.json").read_text())
-    for recipe in ("ppo", "dagger"):
+    for recipe in ("ppo", "dagger", "bc_ppo"):
         last = checkpoints.latest(work / "rec" / recipe)
         fp = json.loads((last / "meta.json").read_text())["fingerprint"]
         assert meta["trainings"][recipe] == {"fingerprint": fp, "update": 4}

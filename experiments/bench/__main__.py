@@ -26,6 +26,13 @@ def main():
         default=None,
         help="train: the imitation recipe's teacher (default: the preset's; the task decides which are allowed)",
     )
+    p.add_argument(
+        "--agent",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="train: any agent option (a field of spikenav_jax.config.AgentConfig), e.g. depth=false; repeatable",
+    )
     p.add_argument("--memory-gb", type=float, default=80.0, help="plan: the device memory to fit (default an H100's)")
     p.add_argument(
         "--plan-envs",

@@ -35,14 +35,27 @@ def compute_ceiling(a_cfg, p_cfg, peak: dict) -> dict:
     }
 
 
-def build(model: str, task: str, preset: str, recipe: str, expert: str | None = None):
+def random_frames(obs: dict, length: int, key) -> dict:
+    """`length` steps of random camera observations shaped as `obs`'s (B, H, W, C) ones:
+    RGB (uint8), and depth where the camera renders it, as the backbone reads them."""
+    k_rgb, k_depth = jax.random.split(key)
+    rgb = obs["rgb"]
+    frames = {"rgb": jax.random.randint(k_rgb, (length,) + rgb.shape, 0, 256).astype(rgb.dtype)}
+    if "depth" in obs:
+        depth = obs["depth"]
+        frames["depth"] = jax.random.uniform(k_depth, (length,) + depth.shape, depth.dtype)
+    return frames
+
+
+def build(model: str, task: str, preset: str, recipe: str, expert: str | None = None, agent: dict | None = None):
     """(algo, state, pool, frozen) of one training update of `model` under `recipe` at the
     preset (its agents, rollout, epochs; `expert` the imitation's teacher, default the
-    preset's); backbones with initial weights (the cost of dense compute does not depend
-    on them)."""
+    preset's; `agent` AgentConfig fields over the preset's); backbones with initial
+    weights (the cost of dense compute does not depend on them)."""
     from spikenav_jax import agents, ppo, run_config, training
 
     overrides = {"ppo.recipe": recipe} | ({"ppo.expert": expert} if expert else {})
+    overrides |= {f"agent.{k}": v for k, v in (agent or {}).items()}
     run = run_config.resolve(task, model, preset, overrides=overrides)
     algo = ppo.PPO(run.env, run.agent, run.ppo)
     pool = training.pool_for(run.env, 0, 0)  # cached: one pool for every recipe (minutes at paper)
@@ -75,13 +88,15 @@ def time_update(algo, state, pool, frozen) -> tuple[dict, object]:
 
 
 def run(args, preset: str) -> dict:
-    """One training update of SpikingNav (under each recipe: PPO alone, and imitation with
-    PPO, whose env also labels every state with the expert's action) and of ANNNav (the
-    preset's recipe) at the preset, end to end (`time_update`), and its parts timed apart on
-    the same inputs: the env alone (random actions), the frozen backbone alone over the
-    rollout's frames, and the epochs (loss, gradients, Adam) on the stored rollout. Rows are
-    named model/recipe (model/dagger/EXPERT with `--expert`)."""
-    from spikenav_jax import ppo
+    """One training update of SpikingNav (under PPO alone and under the preset's recipe,
+    whose env also labels every state with the expert's action) and of ANNNav (the
+    preset's recipe) at the preset (`args.agent`: AgentConfig fields over it), end to end
+    (`time_update`), and its parts timed apart on the same inputs: the env alone (random
+    actions, every frame rendered), the frozen backbone alone over the rollout's frames,
+    and the epochs (loss, gradients, Adam) on the stored rollout. Rows are named
+    model/recipe (model/RECIPE/EXPERT with `--expert`)."""
+    from experiments import cli
+    from spikenav_jax import agents, config, ppo
 
     peak = timing.peak_gflops(args.seconds)
     print(f"  peak: matmul {peak['matmul_gflops']:.1f} GFLOP/s, conv {peak['conv_gflops']:.1f} GFLOP/s", flush=True)
@@ -90,10 +105,11 @@ def run(args, preset: str) -> dict:
     expert = getattr(args, "expert", None)
     if expert is not None:
         ppo.resolve(preset, args.task, expert=expert)  # a teacher the task lacks: exit 2 before any work
-    for model, recipe in [("spikingnav", r) for r in ppo.RECIPES] + [("annnav", default)]:
-        algo, state, pool, frozen = build(model, args.task, preset, recipe, expert if recipe == "dagger" else None)
+    agent = cli.field_overrides(getattr(args, "agent", []), config.AgentConfig, "--agent")
+    # PPO alone and the preset's recipe (their epochs differ); ANNNav under the preset's
+    for model, recipe in [("spikingnav", r) for r in dict.fromkeys(("ppo", default))] + [("annnav", default)]:
+        algo, state, pool, frozen = build(model, args.task, preset, recipe, expert if recipe != "ppo" else None, agent)
         a_cfg, p_cfg = algo.agent_cfg, algo.cfg
-        size = a_cfg.backbone.input_size
         whole, state = time_update(algo, state, pool, frozen)
         total = whole["update_s"]
 
@@ -101,12 +117,16 @@ def run(args, preset: str) -> dict:
         n, L = p_cfg.num_envs, p_cfg.rollout
 
         def env_only(s, key):
-            body = lambda s, k: (env.step(s, jax.random.randint(k, (n,), 0, a_cfg.num_actions)), None)
-            return jax.lax.scan(body, s, jax.random.split(key, L))[0].reward
+            def body(s, k):
+                s = env.step(s, jax.random.randint(k, (n,), 0, a_cfg.num_actions))
+                # every frame is read, or XLA drops the renders no later step depends on
+                return s, sum(jnp.sum(x, dtype=jnp.float32) for x in agents.sensed(s.obs) if x is not None)
+
+            return jax.lax.scan(body, s, jax.random.split(key, L))[1]
 
         env_s = timing.best_seconds(jax.jit(env_only), (state.env_state, jax.random.PRNGKey(2)))
-        frames = jax.random.randint(jax.random.PRNGKey(3), (L, n, size, size, 3), 0, 256).astype(jnp.uint8)
-        backbone = jax.jit(lambda fr: jax.lax.map(lambda x: algo.features(frozen, {"rgb": x}), fr))
+        frames = random_frames(state.env_state.obs, L, jax.random.PRNGKey(3))
+        backbone = jax.jit(lambda fr: jax.lax.map(lambda x: algo.features(frozen, x), fr))
         jax.block_until_ready(backbone(frames))
         backbone_s = timing.best_seconds(backbone, (frames,))
         rollout = jax.jit(algo.rollout)
@@ -128,7 +148,7 @@ def run(args, preset: str) -> dict:
             "minibatches": p_cfg.minibatches,
             "ceiling": compute_ceiling(a_cfg, p_cfg, peak),
         }
-        model = f"{model}/{recipe}" + (f"/{expert}" if expert and recipe == "dagger" else "")
+        model = f"{model}/{recipe}" + (f"/{expert}" if expert and recipe != "ppo" else "")
         results["models"][model] = row
         split = ", ".join(f"{k} {v / total:.0%}" for k, v in row["split_s"].items())
         print(
