@@ -14,7 +14,8 @@ import json
 import math
 from dataclasses import dataclass, field
 
-from spikenav_jax import presets as _presets
+from envs import presets as _presets
+from envs.config_tools import ConfigError, require
 
 TASKS = ("pointnav", "objectnav")
 PRESETS = _presets.NAMES
@@ -22,8 +23,6 @@ PRESETS = _presets.NAMES
 EXPERTS = {"pointnav": ("shortest", "optimistic", "bug"), "objectnav": ("shortest", "search")}
 EXPERT_NAMES = sorted({e for names in EXPERTS.values() for e in names})  # every task's, for CLI choices
 EXPERT_ENDS = ("visible", "sighted")  # when the ObjectNav expert calls End (`TaskConfig.expert_end`)
-# TaskConfig fields added after runs were kept, with the value that leaves the world as it was
-ADDED_OFF = {"expert_commit_turns": 0, "expert_end": "visible"}
 SPLITS = ("train", "val", "test")
 
 # Disjoint scene-seed ranges per split: a scene's seed is its id.
@@ -31,17 +30,6 @@ SPLIT_SEED_BASE = {"train": 0, "val": 1_000_000, "test": 2_000_000}
 SPLIT_SEED_SPAN = 1_000_000
 # Names the geodesic rule in the episode sets' hash (`envs.geodesic`: 40 directions).
 DISTANCE_RULE = "any-angle-40, clear hops"
-
-
-class ConfigError(ValueError):
-    """A configuration value is unknown or out of range (the message names it)."""
-
-
-def identity(fields: dict, added_off: dict) -> dict:
-    """A config's `fields` as they enter a run's fingerprint: a field added after runs were
-    kept is left out while it holds the value that leaves things as they were
-    (`added_off`: name -> that value), so the runs kept before it stay loadable."""
-    return {k: v for k, v in fields.items() if not (k in added_off and v == added_off[k])}
 
 
 @dataclass(frozen=True)
@@ -179,10 +167,9 @@ class EnvConfig:
     pool: PoolConfig = field(default_factory=PoolConfig)
 
     def to_dict(self) -> dict:
-        """The config as runs record and fingerprint it: fields added after runs were kept
-        are left out while they hold the value that leaves the world as it was."""
-        out = dataclasses.asdict(self)
-        return {**out, "task": identity(out["task"], ADDED_OFF)}
+        """The config as nested dicts (a run's record and fingerprint leave out the fields
+        added since runs were kept: `spikenav_jax.checkpoints.env_identity`)."""
+        return dataclasses.asdict(self)
 
     @property
     def success_camera(self) -> CameraConfig:
@@ -248,26 +235,6 @@ def _check(cfg: EnvConfig) -> EnvConfig:
     ]
     require(rules)
     return cfg
-
-
-def from_preset(presets: dict, preset: str, overrides: dict, what: str):
-    """`presets[preset]` (a frozen dataclass) with `overrides` applied; an unknown preset
-    or field raises `ConfigError` naming it (`what`: "evaluation", "pretraining", ...)."""
-    if preset not in presets:
-        raise ConfigError(f"preset must be one of {tuple(presets)}, got {preset!r}")
-    base = presets[preset]
-    names = {f.name for f in dataclasses.fields(base)}
-    bad = sorted(set(overrides) - names)
-    if bad:
-        raise ConfigError(f"unknown {what} option {bad[0]!r}; allowed: {sorted(names)}")
-    return dataclasses.replace(base, **overrides)
-
-
-def require(rules: list[tuple[bool, str, str]]) -> None:
-    """Raises `ConfigError("NAME must be ALLOWED")` for the first (ok, NAME, ALLOWED) not ok."""
-    for ok, name, allowed in rules:
-        if not ok:
-            raise ConfigError(f"{name} must be {allowed}")
 
 
 def resolve(task: str = "objectnav", preset: str = "cpu", **overrides) -> EnvConfig:

@@ -13,10 +13,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs import catalog, render
+from envs import catalog, presets, render
 from envs import scene as scene_lib
 from envs.config import EnvConfig, split_seed
-from spikenav_jax import presets
 
 NONE = catalog.NUM_CATEGORIES  # the 13th class
 LABELS = catalog.CATEGORIES + ("none",)

@@ -63,7 +63,8 @@ def main() -> None:
         if not (run_dir / "results.json").exists() or not (run_dir / "episodes.json").exists():
             raise cli.UsageError(f"runs: {run_dir} is not a finished run (no results.json and episodes.json)")
     for run_dir in args.runs:
-        backfill(run_dir, args.again, log=lambda *a: print(*a, file=sys.stderr, flush=True))
+        with cli.about("runs"):
+            backfill(run_dir, args.again, log=lambda *a: print(*a, file=sys.stderr, flush=True))
 
 
 if __name__ == "__main__":

@@ -210,7 +210,8 @@ def main():
     )
     p.add_argument("--json", action="store_true", help="end the output with results.json's object as one line")
     args = p.parse_args()
-    loaded = [navigation.load_trained(d, log=lambda *_: None) for d in args.runs]  # every run refused before any work
+    with cli.about("runs"):  # every run refused before any work
+        loaded = [navigation.load_trained(d, log=lambda *_: None) for d in args.runs]
     greedy = ACTIONS[args.actions]
     found = [behaviour(d, one, greedy=greedy) for d, one in zip(args.runs, loaded)]
     for b in found:

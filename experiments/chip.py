@@ -132,7 +132,8 @@ def main():
         raise cli.UsageError("--batch and --repeats must be >= 1")
     preset = cli.resolve_preset(args)
     cfg = config.resolve("spikingnav", "objectnav", preset)
-    variables, source = navigation.measured_variables(cfg, preset, args.checkpoint)  # checks --checkpoint first
+    with cli.about("--checkpoint"):  # checked before any work
+        variables, source = navigation.measured_variables(cfg, preset, args.checkpoint)
     seed = job_results.load(args.checkpoint).seed if args.checkpoint else args.seed
     out = args.out or cli.default_out("chip", preset, f"seed{seed}")
     fitted, calibration = calibrated_core()

@@ -10,6 +10,7 @@ and one line on stderr naming the parameter and what is allowed.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import os
@@ -18,12 +19,23 @@ import sys
 import time
 from pathlib import Path
 
-from envs.config import PRESETS, ConfigError
+from envs.config import PRESETS
+from envs.config_tools import ConfigError
 from spikenav_jax.checkpoints import to_jsonable  # noqa: F401  (the commands' cli.to_jsonable)
 
 
 class UsageError(ConfigError):
     """Bad command-line input: reported in one line, exit status 2."""
+
+
+@contextlib.contextmanager
+def about(parameter: str):
+    """Refusals raised inside name `parameter` (a flag, or a positional argument's name):
+    a loader that knows only the folder it was given says which input it was."""
+    try:
+        yield
+    except UsageError as err:
+        raise UsageError(f"{parameter}: {err}") from None
 
 
 class Parser(argparse.ArgumentParser):

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 import envs
-from envs import episodes, oracle
+from envs import episodes, experts
 from experiments import cli
 
 
@@ -52,21 +52,21 @@ def main():
                 # the searching expert's episodes carry room fields: built again
                 given = {} if name == "search" else {"pool": pool}
                 env = envs.make(task, preset, split=split, expert=name, **given)
-                played = oracle.solve(env)
+                played = experts.solve(env)
                 s[name] = {
                     "sr": float(played["success"].mean()),
                     "spl": float(played["spl"].mean()),
                     "failed": [int(i) for i in (played["success"] < 1).nonzero()[0]],
                 }
             results[f"{task}_{split}"] = s
-            experts = "; ".join(
+            by_expert = "; ".join(
                 f"{n} expert SR {s[n]['sr']:.3f} SPL {s[n]['spl']:.3f}" for n in envs.config.EXPERTS[task]
             )
             print(
                 f"{task:9s} {split:4s}: {s['episodes']} episodes in {s['scenes']} scenes; shortest path "
                 f"median {s['median_m']:.2f} m (IQR {s['q25_m']:.2f}-{s['q75_m']:.2f}, "
                 f"max {s['max_m']:.2f}); per metre: {list(s['histogram_1m'].values())}; "
-                f"{experts}  [{path.name}]"
+                f"{by_expert}  [{path.name}]"
             )
     out = args.out or cli.default_out("episodes", preset)
     cli.finish(args, out, {"preset": preset, "tasks": args.tasks}, results)

@@ -25,7 +25,8 @@ import jax
 import orbax.checkpoint as ocp
 from flax import serialization
 
-from envs.config import ConfigError
+from envs import config_tools
+from envs.config_tools import ConfigError
 from spikenav_jax import distributed
 
 
@@ -50,6 +51,45 @@ def to_jsonable(obj):
 def fingerprint(*configs) -> str:
     """A short hash of JSON-able config objects (dicts of the resolved configs)."""
     return hashlib.sha1(json.dumps(configs, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+# Per config part, the fields added after runs were kept, with the value that leaves a
+# run as it was: left out of its identity while they hold it (`identity`), so the runs kept
+# before them keep their fingerprints; a record made before a field existed ran with it
+# (`run_config.from_record`). The one table: a new field that changes nothing while off
+# goes here, at that value.
+ADDED_OFF = {
+    "agent": {
+        "prev_action": False,
+        "action_dim": 32,
+        "depth": False,
+        "depth_bins": (0.3, 0.45, 0.6, 0.8, 1.0, 1.5, 2.0, 3.0),
+    },
+    "ppo": {
+        "replay": 0,
+        "reach_coef": 0.0,
+        "pool_every": 0,
+        "forcing_hold": 0.0,
+        "critic_frac": 0.03,
+        "actor_warmup_frac": 0.03,
+        "rl_lr_scale": 0.015,
+    },
+    "pretrain": {"depth_coef": 0.0},
+    "env.task": {"expert_commit_turns": 0, "expert_end": "visible"},
+}
+
+
+def identity(part: str, cfg) -> dict:
+    """A config of `part` (a key of ADDED_OFF; a dataclass or a dict) as it enters a
+    fingerprint: its fields, the added ones left out while they hold their ADDED_OFF value."""
+    fields = dataclasses.asdict(cfg) if dataclasses.is_dataclass(cfg) else dict(cfg)
+    return config_tools.identity(fields, ADDED_OFF[part])
+
+
+def env_identity(env_cfg) -> dict:
+    """An EnvConfig as runs record and fingerprint it (its task's added fields left out while off)."""
+    out = env_cfg.to_dict()
+    return {**out, "task": identity("env.task", out["task"])}
 
 
 def _root(run_dir: Path) -> Path:

@@ -5,8 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-from envs.config import ConfigError
-from envs.config import identity as _identity
+from envs.config_tools import ConfigError
 from spikenav_jax import presets
 from spikenav_jax.neurons import DEFAULT_ALPHA, SURROGATES
 
@@ -133,16 +132,6 @@ def check(cfg: AgentConfig) -> AgentConfig:
                 else f"{name} must be {allowed}"
             )
     return cfg
-
-
-# fields added after runs were kept, with the value that leaves the agent as it was: left
-# out of a run's identity while they hold it, so runs kept before them stay loadable
-ADDED_OFF = {"prev_action": False, "action_dim": 32, "depth": False, "depth_bins": AgentConfig.depth_bins}
-
-
-def identity(cfg: AgentConfig) -> dict:
-    """The config as it enters a run's fingerprint (`checkpoints.fingerprint`)."""
-    return _identity(dataclasses.asdict(cfg), ADDED_OFF)
 
 
 def resolve(model: str = "spikingnav", task: str = "objectnav", preset: str = "cpu", **overrides) -> AgentConfig:

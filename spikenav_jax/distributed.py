@@ -26,7 +26,7 @@ import jax
 import numpy as np
 from jax.experimental import multihost_utils
 
-from envs.config import ConfigError
+from envs.config_tools import ConfigError
 
 _group = {"joined": False, "left": False}
 

@@ -25,7 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs import corruptions
-from envs.config import ConfigError, EnvConfig, from_preset, require
+from envs.config import EnvConfig
+from envs.config_tools import ConfigError, from_preset, require
 from envs.episodes import Episode, pool_size, take
 from envs.tasks import NavEnv
 from spikenav_jax import agents, episode_loop, presets, stats

@@ -50,8 +50,8 @@ import optax
 from flax import struct
 
 from envs import wrappers
-from envs.config import EXPERTS, ConfigError, EnvConfig, require
-from envs.config import identity as _identity
+from envs.config import EXPERTS, EnvConfig
+from envs.config_tools import ConfigError, require
 from envs.tasks import NavEnv
 from spikenav_jax import agents, presets
 from spikenav_jax.config import AgentConfig
@@ -150,24 +150,6 @@ TOTAL_STEPS = presets.PPO_TOTAL_STEPS
 RECIPES = ("ppo", "dagger", "bc_ppo")
 IMITATION_RECIPES = ("dagger", "bc_ppo")  # the env labels every state with the teacher's action
 CORE_STATS = ("spike_rate", "membrane_max")  # what the SPN sows (spn.py), per agent and step
-
-
-# Fields added after runs were kept, with the value that leaves training as it was: left
-# out of a run's identity while they hold it, so runs kept before them stay loadable.
-ADDED_OFF = {
-    "replay": 0,
-    "reach_coef": 0.0,
-    "pool_every": 0,
-    "forcing_hold": 0.0,
-    "critic_frac": 0.03,
-    "actor_warmup_frac": 0.03,
-    "rl_lr_scale": 0.015,
-}
-
-
-def identity(cfg: PPOConfig) -> dict:
-    """The config as it enters a run's fingerprint (`checkpoints.fingerprint`)."""
-    return _identity(dataclasses.asdict(cfg), ADDED_OFF)
 
 
 def recipe_schedule(cfg: PPOConfig, update: jax.Array) -> dict:

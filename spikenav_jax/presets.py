@@ -1,14 +1,13 @@
-"""Every preset in one place: what `smoke`, `cpu` and `paper` change from each config's defaults.
+"""The agents' and the training's presets: what `smoke`, `cpu` and `paper` change from their configs' defaults.
 
 `smoke` is for tests (seconds), `cpu` for this project's 2-core machine (a job within an
 hour), `paper` the paper's scale on an accelerator. Each table maps a preset to the
-fields it departs from the config's defaults; a config nested in another (the env's
-scene, camera, task and pool; the agent's backbone) is a dict of its own departures.
-Data only, with no imports, so the world (`envs`) and the agents read the same tables;
-each part's `resolve` builds its frozen dataclass from them:
+fields it departs from the config's defaults; a config nested in another (the agent's
+backbone) is a dict of its own departures.
+Data only; the world's presets (the env, the recognition set) and the preset names are
+the world's own, in `envs.presets`. Each part's `resolve` builds its frozen dataclass
+from its table:
 
-    world            envs.config.EnvConfig              ENV
-    recognition set  envs.recognition.RecognitionConfig  RECOGNITION
     agents           spikenav_jax.config.AgentConfig    AGENT
     training         spikenav_jax.ppo.PPOConfig         PPO, PPO_RECIPES, PPO_TOTAL_STEPS
     evaluation       spikenav_jax.evaluate.EvalConfig   EVAL
@@ -17,43 +16,7 @@ each part's `resolve` builds its frozen dataclass from them:
     studies          steps of the robustness streams, the sweep's budget a point
 """
 
-NAMES = ("smoke", "cpu", "paper")
-
-ENV = {
-    "smoke": dict(
-        scene=dict(
-            size_m=4.0,
-            min_rooms=2,
-            max_rooms=3,
-            min_room_m=1.5,
-            max_objects=12,
-            furniture_per_room=(0, 1),
-            categories_per_scene=(3, 5),
-            distractors=(1, 2),
-        ),
-        camera=dict(width=28, height=28),  # the smoke backbone's input
-        task=dict(success_view_px=28),
-        pool=dict(scenes=2, episodes_per_scene=4, min_geodesic_m=0.75, eval_scenes=2, eval_episodes_per_scene=4),
-    ),
-    "cpu": dict(
-        scene=dict(size_m=6.0, min_rooms=3, max_rooms=4, max_objects=20, categories_per_scene=(5, 8)),
-        camera=dict(width=56, height=56),
-        task=dict(success_view_px=56, expert_commit_turns=2),
-        pool=dict(scenes=16, episodes_per_scene=8),
-    ),
-    "paper": dict(
-        scene=dict(),
-        camera=dict(width=224, height=224),
-        task=dict(success_view_px=224),
-        pool=dict(scenes=64, episodes_per_scene=16),
-    ),
-}
-
-RECOGNITION = {
-    "smoke": dict(scenes={"train": 2, "val": 1, "test": 1}, views_per_scene=16),
-    "cpu": dict(scenes={"train": 48, "val": 8, "test": 15}, views_per_scene=64),
-    "paper": dict(scenes={"train": 400, "val": 15, "test": 15}, views_per_scene=64),
-}
+from envs.presets import NAMES  # noqa: F401  (the presets are the world's: every part has each)
 
 AGENT = {
     "smoke": dict(

@@ -26,8 +26,7 @@ import numpy as np
 import optax
 
 from envs import recognition
-from envs.config import ConfigError, from_preset, require
-from envs.config import identity as _identity
+from envs.config_tools import ConfigError, from_preset, require
 from spikenav_jax import backbones, checkpoints, distributed, presets
 from spikenav_jax.config import AgentConfig
 
@@ -46,7 +45,6 @@ class PretrainConfig:
 
 
 # fields added after backbones were shipped, with the value that leaves pretraining as it was
-ADDED_OFF = {"depth_coef": 0.0}
 
 
 PRESETS = {name: PretrainConfig(**presets.PRETRAIN[name]) for name in presets.NAMES}
@@ -99,7 +97,7 @@ def checkpoint_key(cfg: AgentConfig, spiking: bool, env_key: str, rec: str, pre:
         "spiking": spiking,
         "env": env_key,
         "rec": rec,
-        "pretrain": _identity(dataclasses.asdict(pre), ADDED_OFF),
+        "pretrain": checkpoints.identity("pretrain", pre),
     }
     if spiking:
         what.update(

@@ -25,7 +25,8 @@ from collections.abc import Mapping
 from typing import Any
 
 import envs
-from envs.config import ConfigError, EnvConfig
+from envs.config import EnvConfig
+from envs.config_tools import ConfigError
 from spikenav_jax import checkpoints, config, evaluate, ppo, pretrain
 from spikenav_jax.config import AgentConfig
 from spikenav_jax.evaluate import EvalConfig
@@ -56,7 +57,11 @@ class RunConfig:
         `extra` (what else the caller's run depends on: the backbone checkpoint's name,
         which stands for the pretraining)."""
         return checkpoints.fingerprint(
-            config.identity(self.agent), self.env.to_dict(), ppo.identity(self.ppo), self.seed, *extra
+            checkpoints.identity("agent", self.agent),
+            checkpoints.env_identity(self.env),
+            checkpoints.identity("ppo", self.ppo),
+            self.seed,
+            *extra,
         )
 
     def for_model(self, model: str) -> RunConfig:
@@ -109,15 +114,10 @@ def resolve(
     )
 
 
-# per part: the fields added after runs were kept, with the value that leaves things as
-# they were: what a record made before a field existed ran with
-_ADDED_OFF = {
-    "agent": config.ADDED_OFF,
-    "ppo": ppo.ADDED_OFF,
-    "pretrain": pretrain.ADDED_OFF,
-    "eval": {},
-    "env": envs.config.ADDED_OFF,
-}
+# a record's parts (the env's flat, as envs.resolve takes it) -> the fields added after
+# runs were kept (`checkpoints.ADDED_OFF`): what a record made before a field existed ran with
+_ADDED_OFF = {**{part: checkpoints.ADDED_OFF[part] for part in ("agent", "ppo", "pretrain")}, "eval": {}}
+_ADDED_OFF["env"] = checkpoints.ADDED_OFF["env.task"]
 
 
 def record(run: RunConfig, backbone: str | None) -> dict:
@@ -127,7 +127,7 @@ def record(run: RunConfig, backbone: str | None) -> dict:
     return checkpoints.to_jsonable(
         {
             "agent": run.agent,
-            "env": run.env.to_dict(),
+            "env": checkpoints.env_identity(run.env),
             "ppo": run.ppo,
             "pretrain": run.pretrain if backbone else None,
             "backbone": backbone,

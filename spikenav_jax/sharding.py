@@ -38,7 +38,7 @@ def place(state, mesh_: Mesh):
     n = mesh_.devices.size
     num_envs = state.first.shape[0]
     if num_envs % n:
-        from envs.config import ConfigError
+        from envs.config_tools import ConfigError
 
         raise ConfigError(f"num_envs ({num_envs}) must be a multiple of the device count ({n})")
     split, whole = NamedSharding(mesh_, P("data")), NamedSharding(mesh_, P())
@@ -64,7 +64,7 @@ def place_grid(state, mesh_: Mesh):
     n = mesh_.devices.size
     points = state.update.shape[0]
     if points % n:
-        from envs.config import ConfigError
+        from envs.config_tools import ConfigError
 
         raise ConfigError(f"the grid's {points} points must be a multiple of the device count ({n})")
     split = NamedSharding(mesh_, P("data"))

@@ -6,7 +6,7 @@ import jax
 import numpy as np
 import pytest
 
-from envs import bug, experts, oracle, tasks
+from envs import bug, experts, tasks
 from tests.conftest import map_env, play_expert
 from tests.test_optimistic import DOORS
 
@@ -117,5 +117,5 @@ def test_it_wins_every_smoke_val_episode():
     import envs
 
     env = envs.make("pointnav", "smoke", split="val", expert="bug")
-    played = oracle.solve(env)
+    played = experts.solve(env)
     assert played["success"].mean() == 1.0 and played["spl"].mean() > 0.7

@@ -319,4 +319,5 @@ def test_chip_command_writes_its_table(tmp_path, monkeypatch, capsys):
         monkeypatch,
         capsys,
     )
-    assert code == 2 and "not a finished run" in lines[0] and not (tmp_path / "y").exists()
+    assert code == 2 and len(lines) == 1 and not (tmp_path / "y").exists()
+    assert "--checkpoint" in lines[0] and "not a finished run" in lines[0]

@@ -105,7 +105,7 @@ def test_plan_is_the_distance_on_the_seen_map(tmp_path):
 
 def test_it_wins_every_smoke_val_episode():
     env = envs.make("pointnav", "smoke", split="val", expert="optimistic")
-    played = oracle.solve(env)
+    played = experts.solve(env)
     assert played["success"].mean() == 1.0 and played["spl"].mean() > 0.8
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import envs
-from envs import oracle, tasks
+from envs import experts, oracle, tasks
 from envs.tasks import END, LOOK_DOWN
 from tests.conftest import map_env
 
@@ -52,7 +52,7 @@ def test_follower_solves_the_corridor_by_the_shortest_path(task, tmp_path):
     actions, state = follow(env)
     assert actions[-1] == END and float(state.metrics["success"]) == 1.0
     assert float(state.metrics["spl"]) > 0.95
-    metrics = oracle.solve(env)  # the batched solver agrees with the step-by-step run
+    metrics = experts.solve(env)  # the batched solver agrees with the step-by-step run
     assert metrics["success"][0] == 1.0 and metrics["spl"][0] == pytest.approx(float(state.metrics["spl"]))
 
 
@@ -85,7 +85,7 @@ def test_a_sighted_end_is_called_at_the_sighting_view(tmp_path):
     assert end_view(BALL, 0.5, "sighted") == (True, True)
     # the default ends at the mug's first pixels, still at the start horizon (30 degrees below the centring one)
     assert end_view(CORRIDOR, 1.0, "visible") == (True, False)
-    metrics = oracle.solve(envs.make("objectnav", "smoke", split="val", expert_end="sighted"))
+    metrics = experts.solve(envs.make("objectnav", "smoke", split="val", expert_end="sighted"))
     assert metrics["success"].mean() == 1.0
     with pytest.raises(envs.config.ConfigError, match="expert_end must be one of"):
         envs.resolve("objectnav", "smoke", expert_end="centred")
@@ -93,7 +93,7 @@ def test_a_sighted_end_is_called_at_the_sighting_view(tmp_path):
 
 @pytest.mark.parametrize("task", ["pointnav", "objectnav"])
 def test_follower_wins_every_smoke_val_episode(task):
-    metrics = oracle.solve(envs.make(task, "smoke", split="val"))
+    metrics = experts.solve(envs.make(task, "smoke", split="val"))
     assert metrics["success"].mean() == 1.0 and metrics["spl"].min() > 0.8
 
 
@@ -112,7 +112,7 @@ def test_follower_never_turns_back_and_forth_at_a_wall_contact():
     sc = envs.scene.generate(row["scene"], cfg.scene, cfg.task)
     built = episodes.scene_episodes(sc, cfg, np.random.default_rng(0), 1, 0, fixed=[row])
     env = envs.make("pointnav", "cpu", split="test", pool=envs.stack(built), width=8, height=8, depth=False)
-    played = oracle.solve(env, batch=1)
+    played = experts.solve(env, batch=1)
     assert played["success"][0] == 1.0 and played["spl"][0] > 0.9
 
 

@@ -419,15 +419,18 @@ def test_the_replay_ring_holds_the_last_rollouts_and_each_is_replayed(tmp_path):
 
 
 def test_a_runs_identity_leaves_out_added_options_while_they_are_off():
-    """Runs kept before `replay`, `reach_coef` and `pool_every` existed keep their
-    fingerprint while those are off; on, each is part of the identity (a checkpoint made
-    with it is another run's)."""
+    """Runs kept before the PPO fields of ADDED_OFF existed keep their fingerprint while
+    those are off; on, each is part of the identity (a checkpoint made with it is another
+    run's)."""
+    from spikenav_jax import checkpoints
+
     cfg = ppo.resolve("smoke", "pointnav")
-    off = {"replay": 0, "reach_coef": 0.0, "pool_every": 0}
-    assert not set(off) & set(ppo.identity(cfg))
-    assert {**ppo.identity(cfg), **off} == dataclasses.asdict(cfg)
-    for name, on in (("replay", 2), ("reach_coef", 0.5), ("pool_every", 1)):
-        assert ppo.identity(dataclasses.replace(cfg, **{name: on}))[name] == on
+    off = checkpoints.ADDED_OFF["ppo"]
+    assert {k: getattr(cfg, k) for k in off} == off  # the preset leaves every one off
+    assert not set(off) & set(checkpoints.identity("ppo", cfg))
+    assert {**checkpoints.identity("ppo", cfg), **off} == dataclasses.asdict(cfg)
+    for name, on in (("replay", 2), ("reach_coef", 0.5), ("pool_every", 1), ("forcing_hold", 0.1)):
+        assert checkpoints.identity("ppo", dataclasses.replace(cfg, **{name: on}))[name] == on
 
 
 def test_balanced_logistic_by_hand():

@@ -6,7 +6,7 @@ import dataclasses
 import pytest
 
 from envs.config import ConfigError
-from spikenav_jax import config, evaluate, pretrain, run_config
+from spikenav_jax import checkpoints, config, evaluate, pretrain, run_config
 
 
 def test_dotted_overrides_reach_each_part():
@@ -39,7 +39,7 @@ def test_the_camera_is_the_backbones_input():
     assert rgbd.env.camera.depth and rgbd.env.camera.width == rgbd.agent.backbone.input_size
     plain = run_config.resolve("pointnav", "spikingnav", "smoke")
     assert rgbd.fingerprint() != plain.fingerprint()
-    assert "depth" not in config.identity(plain.agent)  # off: runs kept before it keep their hash
+    assert "depth" not in checkpoints.identity("agent", plain.agent)  # off: runs kept before it keep their hash
     blind = run_config.resolve("objectnav", "blind", "smoke")
     assert blind.env.camera.width == blind.env.camera.height == run_config.BLIND_CAMERA_PX
     # the cpu agents read RGB-D; the blind baseline of the same run has no camera to read

@@ -5,7 +5,7 @@ import jax
 import numpy as np
 import pytest
 
-from envs import oracle, search, tasks
+from envs import experts, search, tasks
 from envs.scene import OPAQUE
 from tests.conftest import map_env, play_expert
 
@@ -60,7 +60,7 @@ def test_the_search_sweeps_rooms_and_its_path_is_longer_than_the_shortest(played
     swept, has_floor = search.coverage(state.pipeline_state.episode.scene, memory.seen, 3)
     assert np.asarray(has_floor).all()
     assert (np.asarray(swept)[:2] >= env.cfg.task.search_coverage).all()  # A and B swept on the way
-    shortest = oracle.solve(map_env("objectnav", PLACES["north"], tmp_path))
+    shortest = experts.solve(map_env("objectnav", PLACES["north"], tmp_path))
     assert shortest["success"][0] == 1.0
     assert float(state.metrics["path_length"]) >= float(shortest["path_length"][0])
     assert float(state.metrics["spl"]) <= float(shortest["spl"][0]) + 1e-6

@@ -95,7 +95,7 @@ def test_behaviour_replays_the_main_jobs_clean_evaluation(work, main_job, tmp_pa
     for k in ("success", "episode_length", "path_length"):
         np.testing.assert_array_equal(np.asarray(g["episode"][k]), np.asarray(clean[k]), err_msg=k)
     code, lines = refused(behaviour.main, [str(out), str(tmp_path)], tmp_path, monkeypatch, capsys)
-    assert code == 2 and len(lines) == 1 and "not a finished run" in lines[0]
+    assert code == 2 and len(lines) == 1 and "runs: " in lines[0] and "not a finished run" in lines[0]
 
 
 @pytest.fixture(scope="module")
@@ -846,6 +846,27 @@ def test_the_kept_default_runs_are_what_the_default_command_trains():
         run = run_config.resolve(results.task, results.model, results.preset, results.seed)
         _, name, _ = navigation.backbone(run, log=lambda *_: None)
         assert json.loads(meta.read_text())["fingerprint"] == navigation.fingerprint(run, name), meta.parent
+
+
+def test_every_kept_runs_fingerprint_is_what_its_record_gives_today():
+    """Each kept run, the defaults and the variants alike: its config.json rebuilt into a
+    run (`run_config.from_record`) has, with the backbone it records, the fingerprint its
+    weights were kept under, so a change of the configs' identity cannot pass unseen."""
+    from experiments import job_results, navigation
+
+    metas = sorted((ROOT / "results").glob("*/*/*/meta.json")) + sorted(
+        (ROOT / "results" / "variants").glob("*/*/*/*/meta.json")
+    )
+    assert len(metas) >= 12
+    shipped = ROOT / "spikenav_jax" / "data" / "backbones"
+    for meta in metas:
+        r = job_results.load(meta.parent)
+        record = json.loads((meta.parent / "config.json").read_text())["config"]
+        run = run_config.from_record(r.task, r.model, r.preset, r.seed, record)
+        # records older than the pretraining's do not name their backbone: one of those shipped
+        names = [record["backbone"]] if record.get("backbone") else [p.name for p in shipped.iterdir()]
+        made = {navigation.fingerprint(run, name) for name in names}
+        assert json.loads(meta.read_text())["fingerprint"] in made, meta
 
 
 def test_studies_evaluate_again_a_run_made_on_other_episodes(tmp_path, monkeypatch):
