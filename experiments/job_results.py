@@ -17,7 +17,7 @@ from pathlib import Path
 
 SCHEMA = 3  # 3: the test split's sections; 2: the schema is stored; 1: results.json as written before
 # the parts holding score rows; a record older than schema 3 has no test sections ({})
-SCORES = ("eval", "baselines", "test", "test_greedy", "test_baselines")
+SCORES = ("eval", "baselines", "test", "test_greedy", "test_baselines", "test_last")
 
 
 class SchemaError(ValueError):
@@ -64,6 +64,11 @@ class JobResults:
     test: dict[str, Score] = field(default_factory=dict)
     test_greedy: dict[str, Score] = field(default_factory=dict)
     test_baselines: dict[str, Score] = field(default_factory=dict)
+    # with --val-curve: the milestone kept and evaluated (`navigation.best_milestone`:
+    # update, steps, val_sr, last_update, last_val_sr), and the last params' test SR
+    # clean where it is another ({} otherwise)
+    chosen: dict = field(default_factory=dict)
+    test_last: dict[str, Score] = field(default_factory=dict)
     schema: int = SCHEMA
 
     def to_json(self) -> dict:
@@ -79,7 +84,7 @@ class JobResults:
             raise SchemaError(f"results schema {schema} is newer than this code's ({SCHEMA}): update the code")
         names = {f.name for f in dataclasses.fields(cls)}
         # what older records lack: no versioned corruptions (1), no baselines, no test split
-        optional = {"corruptions_version": 1, "val_curve": [], **{part: {} for part in SCORES[1:]}}
+        optional = {"corruptions_version": 1, "val_curve": [], "chosen": {}, **{part: {} for part in SCORES[1:]}}
         d = {**optional, **d, "schema": schema}
         missing = sorted(names - set(d) - {"schema"})
         if missing:

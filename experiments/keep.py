@@ -129,10 +129,11 @@ def find(task: str, model: str, preset: str, seed: int, root: Path | None = None
 
 
 def final_params(run_dir: Path, fingerprint: str, target=None) -> dict | None:
-    """A finished run's final trained params, when they were made under `fingerprint`
-    (else None: the code or the configs have changed since, or there is no checkpoint):
-    a kept folder's params.msgpack, or a runs/ folder's latest checkpoint. Shaped like
-    `target` (params of the same agent), or as saved (a state dict) when it is None."""
+    """A finished run's trained params, when they were made under `fingerprint` (else
+    None: the code or the configs have changed since, or there is no checkpoint): a kept
+    folder's params.msgpack, or a runs/ folder's latest checkpoint, or the milestone its
+    results.json chose (`--val-curve`: "chosen"). Shaped like `target` (params of the
+    same agent), or as saved (a state dict) when it is None."""
     run_dir = Path(run_dir)
     if (run_dir / "meta.json").exists():  # a kept folder
         if json.loads((run_dir / "meta.json").read_text())["fingerprint"] != fingerprint:
@@ -142,6 +143,13 @@ def final_params(run_dir: Path, fingerprint: str, target=None) -> dict | None:
     last = checkpoints.latest(run_dir)
     if last is None or json.loads((last / "meta.json").read_text())["fingerprint"] != fingerprint:
         return None
+    chosen = job_results.load(run_dir).chosen if (run_dir / "results.json").exists() else {}
+    if chosen and chosen["update"] != json.loads((last / "meta.json").read_text())["update"]:
+        found = [m for m in checkpoints.milestones(run_dir) if m["update"] == chosen["update"]]
+        saved = Path(found[0]["path"]).read_bytes() if found else None
+        if saved is None:
+            return None
+        return serialization.msgpack_restore(saved) if target is None else serialization.from_bytes(target, saved)
     state, _ = checkpoints.load(last, None, fingerprint)
     return state["params"] if target is None else serialization.from_state_dict(target, state["params"])
 

@@ -65,11 +65,12 @@ def eval_rng(seed: int) -> jax.Array:
     return jax.random.PRNGKey(10_000 + seed)
 
 
-def fit(run: RunConfig, frozen: dict, run_dir: Path, fp: str, resume: bool, log=print, **grid):
+def fit(run: RunConfig, frozen: dict, run_dir: Path, fp: str, resume: bool, log=print, on_milestone=None, **grid):
     """`training.run` of `run` over its frozen backbone, the one trainer of the main job
     and the sweep: checkpoints in run_dir under the fingerprint `fp`, a new training pool every
     `ppo.pool_chunks` chunks, the params kept every `ppo.checkpoint_every` chunks (single
-    runs); `grid` (leak=, threshold=: (G,) arrays) trains G points in one vmapped program."""
+    runs; `on_milestone` called with each, `training.run`); `grid` (leak=, threshold=: (G,)
+    arrays) trains G points in one vmapped program."""
     c = run.ppo
     return training.run(
         ppo.PPO(run.env, run.agent, c),
@@ -81,6 +82,7 @@ def fit(run: RunConfig, frozen: dict, run_dir: Path, fp: str, resume: bool, log=
         pool_every=c.pool_chunks,
         log=log,
         milestone_every=c.checkpoint_every,
+        on_milestone=on_milestone,
         **grid,
     )
 
@@ -91,11 +93,13 @@ def params_template(agent_cfg: config.AgentConfig) -> dict:
     return agents.split_frozen(agents.init_params(agent_cfg, jax.random.PRNGKey(0)))[0]
 
 
-def train_agent(run: RunConfig, run_dir: Path, resume: bool, log=print, reuse_kept: bool = True) -> Trained:
+def train_agent(run: RunConfig, run_dir: Path, resume: bool, log=print, reuse_kept: bool = True, watch=None) -> Trained:
     """Trains (or resumes, or reloads a finished) `run`; checkpoints in run_dir. With
     no checkpoint in run_dir, a kept run of the same fingerprint (`experiments.keep`)
     gives the trained weights without training, unless `reuse_kept` is False (a study
-    that needs the training's milestones, which a kept run does not hold)."""
+    that needs the training's milestones, which a kept run does not hold). `watch(frozen)`
+    gives the function each milestone is handed to as training goes (`training.run`'s
+    `on_milestone`)."""
     task, model, preset, seed = run.task, run.model, run.preset, run.seed
     agent_cfg, env_cfg, ppo_cfg = run.agent, run.env, run.ppo
     frozen, name, pretrain_s = backbone(run, log)
@@ -113,7 +117,7 @@ def train_agent(run: RunConfig, run_dir: Path, resume: bool, log=print, reuse_ke
         f"training {model} on {task}: {ppo_cfg.num_updates} updates of {ppo_cfg.num_envs} agents x "
         f"{ppo_cfg.rollout} steps ({ppo_cfg.num_updates * ppo_cfg.steps_per_update:,} env steps)"
     )
-    result = fit(run, frozen, run_dir, fp, resume, log)
+    result = fit(run, frozen, run_dir, fp, resume, log, on_milestone=watch(frozen) if watch else None)
     timings = {"pretrain_s": pretrain_s, **result.timings}
     params = jax.device_get(result.state.params)
     return Trained(agent_cfg, env_cfg, ppo_cfg, params, frozen, result.curve, timings, fp, name)
@@ -190,27 +194,74 @@ def measured_variables(
     return variables, source
 
 
+def milestone_score(agent_cfg, env_cfg, frozen, params, update: int, run_dir: Path, pool, eval_cfg, key) -> dict:
+    """A milestone's clean evaluation on `pool` with `key`: {sr, sr_ci, spl, spl_ci,
+    episodes}, cached in run_dir per evaluation config and episodes (and update), so each
+    is played once whether during training or after it."""
+    cache = Path(run_dir) / f"milestone_evals_{evaluation_key(eval_cfg, pool)}.json"
+    done = json.loads(cache.read_text()) if cache.exists() else {}
+    if str(update) not in done:
+        policy = evaluate.trained_policy(agent_cfg, params, frozen, eval_cfg.greedy)
+        runs = evaluate.run_conditions(policy, env_cfg, pool, ("clean",), key)
+        row = evaluate.summarise(runs, eval_cfg.bootstrap, eval_cfg.ci)["clean"]
+        done[str(update)] = {k: row[k] for k in ("sr", "sr_ci", "spl", "spl_ci", "episodes")}
+        cli.write_json(cache, done)
+    return done[str(update)]
+
+
+def milestone_watch(run: RunConfig, run_dir: Path, pool, key):
+    """`train_agent`'s `watch` for a job with `--val-curve`: each milestone evaluated clean
+    on `pool` as training goes (`milestone_score`), its SR on the progress lines after it."""
+
+    def watch(frozen):
+        def on_milestone(params, meta):
+            row = milestone_score(run.agent, run.env, frozen, params, meta["update"], run_dir, pool, run.eval, key)
+            return f"val SR {row['sr']:.3f} at update {meta['update']}"
+
+        return on_milestone
+
+    return watch
+
+
+def best_milestone(trained: Trained, run_dir: Path, rows: list[dict], log=print) -> tuple[Trained, dict]:
+    """The policy a job with `--val-curve` keeps: the milestone of best val SR (the first of
+    equals) among `rows` (`milestone_curve`), as (the trained agent with its params, the
+    record {"update", "steps", "val_sr", "last_update", "last_val_sr"}); without
+    milestones (a kept run's weights), the agent as it is and {}."""
+    if not rows:
+        return trained, {}
+    best, last = max(rows, key=lambda r: r["sr"]), rows[-1]
+    chosen = {
+        "update": best["update"],
+        "steps": best["steps"],
+        "val_sr": best["sr"],
+        "last_update": last["update"],
+        "last_val_sr": last["sr"],
+    }
+    log(
+        f"keeping the milestone of best val SR: update {best['update']} (SR {best['sr']:.3f}; "
+        f"the last, update {last['update']}: {last['sr']:.3f})"
+    )
+    if best is last:
+        return trained, chosen
+    return dataclasses.replace(
+        trained, params=checkpoints.load_milestone_at(run_dir, best["update"], trained.params)
+    ), chosen
+
+
 def milestone_curve(trained: Trained, run_dir: Path, pool, eval_cfg, key, log=print) -> list[dict]:
     """The evaluation SR against training: rows {update, steps, train_min, sr, sr_ci, spl,
     spl_ci, episodes}, one per milestone of the run in `run_dir` (its params every
     `ppo.checkpoint_every` chunks and at the end), each evaluated clean on `pool` with
-    `key`, so the last row is the main job's clean evaluation. Cached in run_dir per
-    evaluation config and episodes: a killed job goes on where it stopped."""
-    episodes = evaluation_key(eval_cfg, pool)
-    cache = Path(run_dir) / f"milestone_evals_{episodes}.json"
-    done = json.loads(cache.read_text()) if cache.exists() else {}
+    `key` (`milestone_score`: once, cached), so the last row is the final params' clean
+    evaluation. A killed job goes on where it stopped."""
     rows = []
     for m in checkpoints.milestones(run_dir):
-        name = str(m["update"])
-        if name not in done:
-            params = checkpoints.load_milestone(m["path"], trained.params)
-            policy = evaluate.trained_policy(trained.agent_cfg, params, trained.frozen, eval_cfg.greedy)
-            runs = evaluate.run_conditions(policy, trained.env_cfg, pool, ("clean",), key)
-            row = evaluate.summarise(runs, eval_cfg.bootstrap, eval_cfg.ci)["clean"]
-            done[name] = {k: row[k] for k in ("sr", "sr_ci", "spl", "spl_ci", "episodes")}
-            cli.write_json(cache, done)
-            log(f"  milestone {m['update']:5d} ({m['steps']:,} steps): SR {row['sr']:.3f}  SPL {row['spl']:.3f}")
-        rows.append({"update": m["update"], "steps": m["steps"], "train_min": m["train_s"] / 60, **done[name]})
+        params = checkpoints.load_milestone(m["path"], trained.params)
+        args = (trained.agent_cfg, trained.env_cfg, trained.frozen, params, m["update"])
+        row = milestone_score(*args, run_dir, pool, eval_cfg, key)
+        log(f"  milestone {m['update']:5d} ({m['steps']:,} steps): SR {row['sr']:.3f}  SPL {row['spl']:.3f}")
+        rows.append({"update": m["update"], "steps": m["steps"], "train_min": m["train_s"] / 60, **row})
     return rows
 
 
@@ -364,16 +415,22 @@ def job(
     run: RunConfig, out: Path, *, resume: bool = False, baselines: bool = True, val_curve: bool = False, log=print
 ) -> job_results.JobResults | None:
     """Train (or resume) `run`, evaluate it as `run.eval` says, clean and under the
-    corruptions (beside the random and blind agents unless `baselines` is off; with
-    `val_curve`, every milestone clean too: `milestone_curve`), write results.json,
-    episodes.json (per-episode metrics of every condition, for paired comparisons) and
-    the figures into `out`. Returns the results."""
+    corruptions (beside the random and blind agents unless `baselines` is off), then on
+    the test split (`held_out`); write results.json, episodes.json (per-episode metrics of
+    every condition, for paired comparisons) and the figures into `out`. With
+    `val_curve`, every milestone is evaluated clean on the val episodes as training goes
+    (its SR on the progress lines), and the policy evaluated and kept is the milestone of
+    best val SR (`best_milestone`; results "chosen"), the last one's test SR beside it
+    ("test_last"). Returns the results."""
     t_start = time.perf_counter()
     started = cli.provenance()
     task, model, preset, seed, agent_cfg = run.task, run.model, run.preset, run.seed, run.agent
     eval_cfg = run.eval
+    key = eval_rng(seed)
+    pool = evaluate.subset(eval_set(run.env, eval_cfg.split), eval_cfg.episodes_per_scene)
+    watch = milestone_watch(run, out, pool, key) if val_curve else None
     try:
-        trained = train_agent(run, out, resume, log=log)
+        trained = train_agent(run, out, resume, log=log, watch=watch)
     except training.TrainingDiverged as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(1) from None
@@ -387,22 +444,21 @@ def job(
         trained.curve[-1]["steps"] / max(trained.timings["train_s"], 1e-9) if trained.timings["train_s"] > 0 else None
     )
 
+    timings = dict(trained.timings)
+    milestones, chosen, last = [], {}, trained
+    if val_curve:
+        t0 = time.perf_counter()
+        log("the milestones, clean (evaluated as training went, else now)")
+        milestones = milestone_curve(trained, out, pool, eval_cfg, key, log=log)
+        trained, chosen = best_milestone(trained, out, milestones, log)
+        timings["val_curve_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    key = eval_rng(seed)
     log(
         f"evaluating on the {eval_cfg.split} episodes ({'greedy' if eval_cfg.greedy else 'sampled'} actions), "
         f"clean and under {len(corruptions.ALL)} corruptions at severity {eval_cfg.severity}"
     )
-    pool, runs, table = evaluate_split(
-        trained, eval_cfg, eval_cfg.split, evaluate.CONDITIONS, key, eval_cfg.greedy, log
-    )
-    timings = dict(trained.timings, eval_s=time.perf_counter() - t0)
-    milestones = []
-    if val_curve:
-        t0 = time.perf_counter()
-        log("evaluating the milestones, clean")
-        milestones = milestone_curve(trained, out, pool, eval_cfg, key, log=log)
-        timings["val_curve_s"] = time.perf_counter() - t0
+    _, runs, table = evaluate_split(trained, eval_cfg, eval_cfg.split, evaluate.CONDITIONS, key, eval_cfg.greedy, log)
+    timings["eval_s"] = time.perf_counter() - t0
 
     found = {}
     if baselines:
@@ -411,6 +467,8 @@ def job(
         timings["baselines_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     test, test_record = held_out(run, trained, key, baselines, log)
+    if chosen and chosen["update"] != chosen["last_update"]:  # the last policy's test SR, beside the chosen one's
+        test["test_last"] = evaluate_split(last, eval_cfg, "test", ("clean",), key, False, log)[2]
     timings["test_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
 
@@ -449,6 +507,7 @@ def job(
         curve=trained.curve,
         figures=["training_curve.png", "robustness.png"],
         val_curve=milestones,
+        chosen=chosen,
         **{name: score(rows) for name, rows in test.items()},
     )
     cli.finish(

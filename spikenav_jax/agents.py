@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 
 from spikenav_jax.config import AgentConfig
+from spikenav_jax.gru import GRU
 from spikenav_jax.lif_gru import LIFGRU
 from spikenav_jax.spn import SPN
 from spikenav_jax.sse import Encoder
@@ -49,15 +50,18 @@ class ActionCarry(NamedTuple):
 
 
 class Heads(nn.Module):
-    """Linear actor (logits; orthogonal init, gain 0.01) and critic on h_t."""
+    """Linear actor (logits; orthogonal init, gain 0.01) and critic on h_t; with `aux`, also
+    ADVISOR's auxiliary actor (`PPOConfig.recipe = "advisor"`: trained on the teacher's
+    labels alone, its params exist only in agents trained with it, `init_aux_actor`)."""
 
     num_actions: int
 
     @nn.compact
-    def __call__(self, h):
-        logits = nn.Dense(self.num_actions, kernel_init=nn.initializers.orthogonal(0.01), name="actor")(h)
+    def __call__(self, h, aux: bool = False):
+        actor = lambda name: nn.Dense(self.num_actions, kernel_init=nn.initializers.orthogonal(0.01), name=name)
+        logits = actor("actor")(h)
         value = nn.Dense(1, kernel_init=nn.initializers.orthogonal(1.0), name="critic")(h)[..., 0]
-        return logits, value
+        return (logits, value, actor("aux_actor")(h)) if aux else (logits, value)
 
 
 class Agent(nn.Module):
@@ -71,7 +75,7 @@ class Agent(nn.Module):
         elif c.core == "lif_gru":
             self.core = LIFGRU(c.hidden, c.surrogate, c.alpha)
         else:
-            self.core = nn.GRUCell(c.hidden)
+            self.core = GRU(c.hidden)
         self.heads = Heads(c.num_actions)
         if c.prev_action:
             self.action_embed = nn.Dense(c.action_dim)
@@ -86,22 +90,27 @@ class Agent(nn.Module):
         """One navigation step for B agents. Returns (carry, (logits (B, A), value (B,)))."""
         return self._core_step(carry, self.encoder.fuse(feats, goal), reset, leak, threshold)
 
-    def _core_step(self, carry, r, reset, leak, threshold):
+    def _core_step(self, carry, r, reset, leak, threshold, sensed: bool = False, aux: bool = False):
+        """`sensed`: r is already the core's input term (`unroll_fused`); `aux`: the heads
+        give the auxiliary actor's logits too."""
         c = self.cfg
         leak = c.leak if leak is None else leak
         threshold = c.threshold if threshold is None else threshold
         carry = jax.tree.map(lambda x: jnp.where(reset[:, None], 0.0, x), carry)
-        r = self.core_input(carry, r)
+        r = r if sensed else self.core_input(carry, r)
         if c.prev_action:
             carry, last = carry
         if c.core == "gru":
-            carry, h = self.core(carry, r)
+            carry, h = self.core(carry, r, sensed=sensed)
+        elif sensed:
+            carry, out = self.core(carry, r, leak, threshold, sensed=True)
+            h = out[2]
         else:
             carry, out = self.core(carry, r, leak, threshold)
             h = out[2] if c.core == "spn" else out
         if c.prev_action:
             carry = ActionCarry(carry, last)
-        return carry, self.heads(h)
+        return carry, self.heads(h, aux)
 
     def core_input(self, carry, r):
         """What the core reads: the encoder's output r (B, D_in), and with
@@ -130,14 +139,21 @@ class Agent(nn.Module):
         r = self.encoder.fuse(f, merge(goal))
         return r.reshape((length, batch) + r.shape[1:])
 
-    def unroll_fused(self, carry, r, reset, leak=None, threshold=None, actions=None):
-        """`unroll` from the fused input r (L, B, D_in)."""
+    def unroll_fused(self, carry, r, reset, leak=None, threshold=None, actions=None, aux: bool = False):
+        """`unroll` from the fused input r (L, B, D_in); with `aux`, (logits, values, the
+        auxiliary actor's logits)."""
         c = self.cfg
         if c.prev_action and actions is None:
             raise ValueError("an agent with prev_action unrolls over the executed actions: pass actions")
 
+        # the input terms of the SPN and the GRU do not depend on their state: one product
+        # for all L steps, outside the scan (not with prev_action: its input reads the carry)
+        sensed = c.core in ("spn", "gru") and not c.prev_action
+        if sensed:
+            r = self.core.sense(r)
+
         def body(mdl, carry, xs):  # xs: (r_t, reset_t) and with prev_action a_t
-            carry, out = mdl._core_step(carry, xs[0], xs[1], leak, threshold)
+            carry, out = mdl._core_step(carry, xs[0], xs[1], leak, threshold, sensed, aux)
             return (noted(c, carry, xs[2]) if c.prev_action else carry), out
 
         scan = nn.scan(body, variable_broadcast="params", split_rngs={"params": False})
@@ -205,6 +221,12 @@ def init_reach(cfg: AgentConfig, key: jax.Array) -> dict:
     """The auxiliary head's params, {"reach_head": ...}, to merge into the agent's."""
     width = cfg.goal_dim if cfg.encoder == "none" else cfg.d_in  # r's size
     return make_agent(cfg).init(key, jnp.zeros((1, width)), method=Agent.reach)["params"]
+
+
+def init_aux_actor(cfg: AgentConfig, key: jax.Array) -> dict:
+    """ADVISOR's auxiliary actor's params: the heads' "aux_actor" entry, to merge into an agent's."""
+    h = jnp.zeros((1, cfg.hidden))
+    return make_agent(cfg).init(key, h, method=lambda m, h: m.heads(h, True))["params"]["heads"]["aux_actor"]
 
 
 def count_params(cfg: AgentConfig) -> dict:

@@ -73,6 +73,7 @@ ADDED_OFF = {
         "critic_frac": 0.03,
         "actor_warmup_frac": 0.03,
         "rl_lr_scale": 0.015,
+        "advisor_alpha": 20.0,
     },
     "pretrain": {"depth_coef": 0.0},
     "env.task": {"expert_commit_turns": 0, "expert_end": "visible"},
@@ -195,3 +196,12 @@ def milestones(run_dir: Path) -> list[dict]:
 def load_milestone(path: Path, target):
     """The params of a milestone, shaped like `target` (params of the same agent)."""
     return serialization.from_bytes(target, Path(path).read_bytes())
+
+
+def load_milestone_at(run_dir: Path, update: int, target):
+    """The params of a run's milestone at `update`, shaped like `target` (CheckpointError
+    if the run has none there)."""
+    found = [m for m in milestones(run_dir) if m["update"] == update]
+    if not found:
+        raise CheckpointError(f"{run_dir} has no milestone at update {update}")
+    return load_milestone(found[0]["path"], target)

@@ -36,6 +36,11 @@ Three recipes (`PPOConfig.recipe`), the same update each way:
   the RL phase, then the actor's step size warms up from 0 over `actor_warmup_frac` while
   the critic's decays, both reaching `rl_lr_scale` of the learning rate. The step sizes
   scale Adam's updates per part (`step_scales`: the critic's head, the rest).
+- `advisor`: ADVISOR (Weihs et al., NeurIPS 2021): PPO and imitation from the start, mixed
+  per step. An auxiliary actor head learns the teacher's labels alone; where it gives the
+  teacher's action probability p, the policy's step weighs the cross-entropy to the label
+  by w = p^alpha (`advisor_alpha`) and PPO's terms by 1 - w: it imitates where imitation
+  is possible from what the student sees, and learns from reward where it is not.
 """
 
 from __future__ import annotations
@@ -95,6 +100,9 @@ class PPOConfig:
     critic_frac: float = 0.03
     actor_warmup_frac: float = 0.03
     rl_lr_scale: float = 0.015
+    # advisor's exponent on the auxiliary actor's probability of the label (ADVISOR's
+    # lighthouse experiments: 20); larger: imitation only where the label is near certain
+    advisor_alpha: float = 20.0
     imitation_coef: float = 1.0  # the cross-entropy's weight, decaying to 0 after imitation_frac
     # the teacher (envs.wrappers.Expert): "shortest" (the shortest-path follower), for
     # PointNav "optimistic" (the shortest path on the map as seen) and "bug" (wall
@@ -147,8 +155,8 @@ class PPOConfig:
 
 PRESETS = {name: PPOConfig(**presets.PPO[name]) for name in presets.NAMES}  # cpu's recipe: presets.py says why
 TOTAL_STEPS = presets.PPO_TOTAL_STEPS
-RECIPES = ("ppo", "dagger", "bc_ppo")
-IMITATION_RECIPES = ("dagger", "bc_ppo")  # the env labels every state with the teacher's action
+RECIPES = ("ppo", "dagger", "bc_ppo", "advisor")
+IMITATION_RECIPES = ("dagger", "bc_ppo", "advisor")  # the env labels every state with the teacher's action
 CORE_STATS = ("spike_rate", "membrane_max")  # what the SPN sows (spn.py), per agent and step
 
 
@@ -156,7 +164,8 @@ def recipe_schedule(cfg: PPOConfig, update: jax.Array) -> dict:
     """The recipe's weights at `update` (0-based, traced): {"forcing": teacher forcing
     probability, "ppo": 1.0 with PPO's terms on, else 0.0, "imitation": the cross-entropy's
     weight, "actor_step" / "critic_step": the factors on Adam's step for the critic's head
-    and for every other trained layer}. `ppo`: always (0, 1, 0, 1, 1)."""
+    and for every other trained layer}. `ppo`: always (0, 1, 0, 1, 1). `advisor` takes
+    only "forcing" of dagger's schedule: its loss weighs each step itself."""
     u = jnp.asarray(update, jnp.float32)
     one, zero = jnp.float32(1), jnp.float32(0)
     if cfg.recipe == "ppo":
@@ -251,6 +260,7 @@ def resolve(preset: str, task: str, **overrides) -> PPOConfig:
             ">= 0, summing to at most 1",
         ),
         (0 < cfg.rl_lr_scale <= 1, "rl_lr_scale", "in (0, 1]"),
+        (cfg.advisor_alpha > 0, "advisor_alpha", "> 0"),
         (cfg.imitation_coef >= 0, "imitation_coef", ">= 0"),
         (cfg.replay >= 0, "replay", "an integer >= 0"),
         (cfg.reach_coef >= 0, "reach_coef", ">= 0"),
@@ -435,6 +445,9 @@ class PPO:
             params, _ = agents.split_frozen(agents.init_params(a, k_params))
         if c.reach_coef > 0 and "reach_head" not in params:  # folded: off, the key stream is as before
             params = {**params, **agents.init_reach(a, jax.random.fold_in(k_params, 1))}
+        if c.recipe == "advisor" and "aux_actor" not in params["heads"]:
+            aux_actor = agents.init_aux_actor(a, jax.random.fold_in(k_params, 2))
+            params = {**params, "heads": {**params["heads"], "aux_actor": aux_actor}}
         env_state = self.env(pool).reset(jax.random.split(k_env, c.num_envs))
         f32 = lambda x, default: jnp.asarray(default if x is None else x, jnp.float32)
         carry = agents.initial_carry(a, c.num_envs)
@@ -529,26 +542,38 @@ class PPO:
 
     def _unroll(self, params, carry0, seq, leak, threshold):
         """The agent over stored (L, b) sequences from carry0: (logits, values, the fused
-        input r (L, b, D_in))."""
+        input r (L, b, D_in), the auxiliary actor's logits under `advisor`, else None)."""
         r = self.agent.apply({"params": params}, self.unstore(seq.feats, 1), seq.goal, method=self.agent.fused)
-        _, (logits, values) = self.agent.apply(
-            {"params": params}, carry0, r, seq.first, leak, threshold, seq.action, method=self.agent.unroll_fused
+        advisor = self.cfg.recipe == "advisor"
+        _, out = self.agent.apply(
+            {"params": params},
+            carry0,
+            r,
+            seq.first,
+            leak,
+            threshold,
+            seq.action,
+            advisor,
+            method=self.agent.unroll_fused,
         )
-        return logits, values, r
+        logits, values, aux_logits = out if advisor else (*out, None)
+        return logits, values, r, aux_logits
 
     def loss(self, params, carry0, traj: Transition, adv, target, leak, threshold, weights=None):
         """The clipped PPO objective on (L, b) sequences, re-running the core from carry0;
         under the imitation recipe, weighted by `weights` (`recipe_schedule`) and with the
         cross-entropy to the expert's labels added."""
         c = self.cfg
-        logits, value, r = self._unroll(params, carry0, traj, leak, threshold)
+        logits, value, r, aux_logits = self._unroll(params, carry0, traj, leak, threshold)
         logp_all = jax.nn.log_softmax(logits)
         logp = jnp.take_along_axis(logp_all, traj.action[..., None], -1)[..., 0]
         ratio = jnp.exp(logp - traj.logp)
-        pg = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - c.clip, 1 + c.clip) * adv).mean()
+        pg_steps = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - c.clip, 1 + c.clip) * adv)
+        pg = pg_steps.mean()
         v_clipped = traj.value + jnp.clip(value - traj.value, -c.clip, c.clip)
         v_loss = 0.5 * jnp.maximum((value - target) ** 2, (v_clipped - target) ** 2).mean()
-        entropy = -(jnp.exp(logp_all) * logp_all).sum(-1).mean()
+        entropy_steps = -(jnp.exp(logp_all) * logp_all).sum(-1)
+        entropy = entropy_steps.mean()
         aux = {
             "policy_loss": pg,
             "value_loss": v_loss,
@@ -566,6 +591,19 @@ class PPO:
             return pg + c.value_coef * v_loss - c.entropy_coef * entropy + extra, aux
         imitation = cross_entropy(logp_all, traj.expert)
         aux.update(imitation_loss=imitation, agreement=(logits.argmax(-1) == traj.expert).mean())
+        if aux_logits is not None:  # advisor: the mix per step, from the auxiliary actor
+            ce_aux = -jnp.take_along_axis(jax.nn.log_softmax(aux_logits), traj.expert[..., None], -1)[..., 0]
+            w = jax.lax.stop_gradient(jnp.exp(-c.advisor_alpha * ce_aux))  # p_aux(label)^alpha
+            ce = -jnp.take_along_axis(logp_all, traj.expert[..., None], -1)[..., 0]
+            aux.update(advisor_weight=w.mean(), aux_agreement=(aux_logits.argmax(-1) == traj.expert).mean())
+            total = (
+                ce_aux.mean()
+                + (w * ce).mean()
+                + ((1 - w) * (pg_steps - c.entropy_coef * entropy_steps)).mean()
+                + c.value_coef * v_loss
+                + extra
+            )
+            return total, aux
         total = (
             weights["ppo"] * (pg - c.entropy_coef * entropy)
             + c.value_coef * v_loss
@@ -657,7 +695,7 @@ class PPO:
         c = self.cfg
 
         def ce(p, carry0, seq):
-            logits, _, _ = self._unroll(p, carry0, seq, state.leak, state.threshold)
+            logits = self._unroll(p, carry0, seq, state.leak, state.threshold)[0]
             return weights["imitation"] * cross_entropy(jax.nn.log_softmax(logits), seq.expert)
 
         def minibatch(po, xs):

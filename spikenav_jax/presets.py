@@ -76,7 +76,10 @@ PPO = {
 # cpu's 1e-3) without annealing; the critic starts at the full rate, as PIRLNav's (2.5e-4)
 # is its PPO rate
 BC_PPO = dict(imitation_frac=0.5, anneal_lr=False, rl_lr_scale=0.3)
-PPO_RECIPES = {name: {"bc_ppo": BC_PPO} for name in NAMES}
+# advisor mixes imitation and PPO per step from the first update, without teacher
+# forcing (ADVISOR's own recipe): PPO's epochs throughout
+ADVISOR = dict(imitation_frac=0.0, forcing_frac=0.0)
+PPO_RECIPES = {name: {"bc_ppo": BC_PPO, "advisor": ADVISOR} for name in NAMES}
 PPO_TOTAL_STEPS = {("paper", "objectnav"): 300_000_000, ("paper", "pointnav"): 75_000_000}  # AllenAct's
 
 EVAL = {

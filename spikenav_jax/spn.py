@@ -47,7 +47,11 @@ def spn_cell(
 
 
 class SPN(nn.Module):
-    """The SPN as a recurrent cell: carry u (..., hidden), input r (..., D_in)."""
+    """The SPN as a recurrent cell: carry u (..., hidden), input r (..., D_in).
+
+    Over a whole sequence the input current W_r r_t does not depend on the state: `sense`
+    computes it for every step at once (one large product instead of one small one a
+    step, and so in the gradient), and the cell then takes it with `sensed=True`."""
 
     hidden: int = 512
     surrogate: str = "atan"
@@ -55,11 +59,21 @@ class SPN(nn.Module):
     floor: float | None = 1.0  # the membrane's lower bound, in thresholds (None: none)
 
     @nn.compact
-    def __call__(self, u_prev: jax.Array, r_t: jax.Array, leak, threshold):
-        w_r = self.param("w_r", nn.initializers.lecun_normal(), (r_t.shape[-1], self.hidden))
-        w_h = self.param("w_h", nn.initializers.orthogonal(scale=0.5), (self.hidden, self.hidden))
-        v, s, u = spn_cell(w_r, w_h, r_t, u_prev, leak, threshold, self.surrogate, self.alpha, self.floor)
+    def __call__(self, u_prev: jax.Array, r_t: jax.Array, leak, threshold, sensed: bool = False):
+        """One step; with `sensed`, r_t is already the input current W_r r_t (`sense`)."""
+        if sensed:  # the params exist: only an initialised cell is given currents
+            w_h = self.param("w_h", nn.initializers.orthogonal(scale=0.5), (self.hidden, self.hidden))
+            bound = None if self.floor is None else -self.floor * threshold
+            v, s, u = neurons.lif_step(u_prev, r_t + u_prev @ w_h, leak, threshold, self.surrogate, self.alpha, bound)
+        else:  # w_r first: the order the params are drawn in
+            w_r = self.param("w_r", nn.initializers.lecun_normal(), (r_t.shape[-1], self.hidden))
+            w_h = self.param("w_h", nn.initializers.orthogonal(scale=0.5), (self.hidden, self.hidden))
+            v, s, u = spn_cell(w_r, w_h, r_t, u_prev, leak, threshold, self.surrogate, self.alpha, self.floor)
         self.sow("intermediates", "spike_rate", s.mean(-1))  # (...,): read by PPO's logs
         # the largest |u|: what ran away before the floor (and still can without one)
         self.sow("intermediates", "membrane_max", jnp.abs(u).max(-1))
         return u, (v, s, u)
+
+    def sense(self, r: jax.Array) -> jax.Array:
+        """The input current W_r r of every step: r (..., D_in) -> (..., hidden)."""
+        return r @ self.get_variable("params", "w_r")

@@ -3,6 +3,8 @@
     rgb (B, H, W, 3) uint8 --backbone--> features --compressor (1x1: 128, 32)-->
     concat(goal feature tiled to 7x7: 32) --fusion (1x1: 128, 32)--> flatten r (B, 1568)
 
+(the fusion's first layer takes the goal's part once a step: `Encoder._fusion_in`)
+
 (1x1 convolutions are per-position Dense layers: the same map, faster on XLA's CPU.)
 The blind baseline (encoder "none") has no backbone: r is the goal feature alone.
 With `cfg.depth` (RGB-D) the features gain the depth code (`depth_code`) as extra
@@ -118,11 +120,23 @@ class Encoder(nn.Module):
         if self.blind:
             return self.goal(goal)
         x = self._act(pointwise(self.compress[1], self._act(pointwise(self.compress[0], feats))))
-        x = jnp.concatenate([x, _tile(self.goal(goal), x)], -1)
-        x = pointwise(self.fusion[1], self._act(pointwise(self.fusion[0], x)))
+        x = pointwise(self.fusion[1], self._act(self._fusion_in(x, self.goal(goal))))
         if self.spiking:
             x = x.mean(0)  # collapse T: rate readout of the last (non-spiking) layer
         return x.reshape(x.shape[0], -1)
+
+    def _fusion_in(self, x, g):
+        """The fusion's first 1x1 layer over concat(x, g tiled over the map): x
+        (..., B, 7, 7, C), g (B, D_q) -> (..., B, 7, 7, F). The layer is linear, so the
+        goal's part, the same at every position and time step, is one product a step,
+        added to each position's (the tiled concatenation costs it 7 x 7 x T products)."""
+        dense = self.fusion[0]
+        if self.is_initializing():  # the layer's params are made for the whole input
+            return pointwise(dense, jnp.concatenate([x, _tile(g, x)], -1))
+        kernel, bias = dense.variables["params"]["kernel"], dense.variables["params"]["bias"]
+        c = x.shape[-1]
+        own = (x.reshape(-1, c) @ kernel[:c]).reshape(x.shape[:-1] + kernel.shape[-1:])
+        return own + (g @ kernel[c:] + bias)[..., None, None, :]
 
     def __call__(self, rgb, goal, depth=None, train: bool = False):
         return self.fuse(self.features(rgb, depth, train), goal)

@@ -75,6 +75,7 @@ PPO_LOGS = (
     "membrane_max",
 )
 IMITATION_LOGS = ("imitation_loss", "agreement", "rollout_agreement", "forcing", "imitation_weight")  # dagger's
+ADVISOR_LOGS = ("advisor_weight", "aux_agreement")  # advisor's: the mean weight on imitation, its head's agreement
 REACH_LOGS = ("reach_loss", "reach_accuracy", "reached_rate")  # the auxiliary head's (reached_rate: always)
 
 
@@ -93,7 +94,7 @@ def curve_rows(logs: dict, first_update: int, steps_per_update: int) -> list[dic
                 "success": ratio("success_sum"),
                 "spl": ratio("spl_sum"),
                 "return": ratio("return_sum"),
-                **{k: float(logs[k][i]) for k in PPO_LOGS + IMITATION_LOGS + REACH_LOGS if k in logs},
+                **{k: float(logs[k][i]) for k in PPO_LOGS + IMITATION_LOGS + ADVISOR_LOGS + REACH_LOGS if k in logs},
             }
         )
     return rows
@@ -140,6 +141,8 @@ def summary_line(rows: list[dict], window: int = 10) -> str:
             f"  agreement {mean('rollout_agreement'):.3f} (fit {mean('agreement'):.3f})"
             f"  forcing {last[-1]['forcing']:.2f}"
         )
+    if "advisor_weight" in last[-1]:  # advisor: the share of imitation in the policy's loss
+        line += f"  imitation weight {mean('advisor_weight'):.3f}"
     if "reach_accuracy" in last[-1]:  # the auxiliary head's balanced accuracy (in the fit)
         line += f"  reach {mean('reach_accuracy'):.3f}"
     return line
@@ -159,6 +162,7 @@ def run(
     stop_after: int | None = None,
     devices=None,
     milestone_every: int = 0,
+    on_milestone=None,
 ) -> Result:
     """Trains to `algo.cfg.num_updates` updates. With `run_dir`, checkpoints every
     `checkpoint_every` chunks and at the end; `resume` continues from the newest
@@ -167,7 +171,9 @@ def run(
     devices, or a process group's; see `sharding`, `distributed`). With
     `milestone_every` (chunks; single runs with a `run_dir`), the params alone are kept
     at those chunks and at the end (`checkpoints.save_milestone`: learning curves
-    evaluated afterwards).
+    evaluated afterwards); `on_milestone(params, meta)`, called with each (a function of
+    the caller's: the job evaluates it on the val episodes), returns a short note that the
+    progress lines carry from then on (the last milestone's val SR).
 
     Grid mode: `leak` and `threshold` of shape (G,) train G agents in one vmapped program,
     all from the same seed (common random numbers: the points differ only in the SPN's
@@ -233,6 +239,7 @@ def run(
     )
     say = progress.write if log is print and not progress.disable else log
     session = {"updates": 0, "seconds": 0.0}  # this process's chunks: the ETA's rate
+    note = ""  # the last milestone's note (`on_milestone`), on every line after it
     try:
         for index, (first, length) in enumerate(plan):
             if first + length <= start_update:
@@ -280,16 +287,20 @@ def run(
             say(
                 f"[{bar:<20}] update {done}/{c.num_updates}  steps {done * c.steps_per_update:,}"
                 f"{f' x {points} points' if grid else ''}  {speed:,.0f} steps/s  ETA {eta_min:.0f} min  "
-                f"{summary_line(sum(curve, []) if grid else curve)}"
+                f"{summary_line(sum(curve, []) if grid else curve)}{note}"
             )
             progress.update(length)
             last = index == len(plan) - 1
             if run_dir is not None and milestone_every and not grid and ((index + 1) % milestone_every == 0 or last):
-                checkpoints.save_milestone(
-                    run_dir,
-                    state.params,
-                    {"update": done, "steps": done * c.steps_per_update, "wall_s": wall, "train_s": timings["train_s"]},
-                )
+                meta = {
+                    "update": done,
+                    "steps": done * c.steps_per_update,
+                    "wall_s": wall,
+                    "train_s": timings["train_s"],
+                }
+                checkpoints.save_milestone(run_dir, state.params, meta)
+                if on_milestone is not None:
+                    note = f"  {on_milestone(state.params, meta)}"
             if run_dir is not None and ((index + 1) % c.checkpoint_every == 0 or last):
                 checkpoints.save(
                     run_dir,

@@ -218,8 +218,11 @@ def test_done_resets_only_the_agents_that_are_done(built, model):
         np.testing.assert_allclose(np.asarray(m[1]), np.asarray(k[1]), atol=1e-6)  # untouched
 
 
-def test_unroll_equals_stepping(built):
-    cfg, agent, params, rgb = built["spikingnav", "objectnav"]
+@pytest.mark.parametrize("model", ["spikingnav", "annnav", "lif_gru"])
+def test_unroll_equals_stepping(built, model):
+    """An unroll (the cores' input terms for all steps at once, where they allow it) gives
+    the logits, the carry and every param's gradient that stepping gives."""
+    cfg, agent, params, rgb = built[model, "objectnav"]
     feats = agent.apply(params, rgb, method=agent.features)
     seq = jnp.stack([feats, feats[:, ::-1], feats])  # (L=3, T, B, ...)
     goals = jnp.array([[1, 2]] * 3)
@@ -229,7 +232,25 @@ def test_unroll_equals_stepping(built):
     for t in range(3):
         c, (lg, v) = agent.apply(params, c, seq[t], goals[t], resets[t], method=agent.step)
         np.testing.assert_allclose(np.asarray(logits[t]), np.asarray(lg), atol=1e-5)
-    np.testing.assert_allclose(np.asarray(carry), np.asarray(c), atol=1e-5)
+    for a, b in zip(jax.tree.leaves(carry), jax.tree.leaves(c)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-5)
+    w = jax.random.normal(jax.random.PRNGKey(5), logits.shape)
+
+    def unrolled(p):
+        _, (lg, v) = agent.apply(p, agents.initial_carry(cfg, 2), seq, goals, resets, method=agent.unroll)
+        return (w * lg).sum() + v.sum()
+
+    def stepped(p):
+        c, total = agents.initial_carry(cfg, 2), 0.0
+        for t in range(3):
+            c, (lg, v) = agent.apply(p, c, seq[t], goals[t], resets[t], method=agent.step)
+            total = total + (w[t] * lg).sum() + v.sum()
+        return total
+
+    g_unrolled, g_stepped = jax.grad(unrolled)(params)["params"], jax.grad(stepped)(params)["params"]
+    assert sum(np.abs(np.asarray(g)).sum() for g in jax.tree.leaves(g_stepped["core"])) > 0
+    for a, b in zip(jax.tree.leaves(g_unrolled), jax.tree.leaves(g_stepped)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
 
 
 def test_paper_preset_parameter_counts_are_the_papers():
@@ -342,3 +363,33 @@ def test_an_rgbd_agent_reads_the_depth_code_beside_the_backbone(model):
         config.resolve(model, "pointnav", "smoke", depth=True, depth_bins=(0.5, 0.4))
     with pytest.raises(config.AgentConfigError, match="blind"):
         config.resolve("blind", "pointnav", "smoke", depth=True)
+
+
+@pytest.mark.parametrize("model", ["spikingnav", "annnav"])
+@pytest.mark.parametrize("task", ["objectnav", "pointnav"])
+def test_fusion_takes_the_goal_once_a_step_as_the_tiled_concatenation_would(built, model, task):
+    """The fusion's first layer adds the goal's product once a step; its output is the
+    layer over the goal feature tiled beside every position, written out here."""
+    from spikenav_jax import sse
+
+    cfg, agent, params, rgb = built[model, task]
+    shape = agent.apply(params, rgb, method=agent.features).shape
+    feats = jax.random.bernoulli(jax.random.PRNGKey(2), 0.3, shape).astype(jnp.float32)  # spikes or 0/1 inputs
+    # random weights of unit scale, so that the spiking layers fire
+    leaves, tree = jax.tree.flatten(params)
+    keys = jax.random.split(jax.random.PRNGKey(3), len(leaves))
+    params = jax.tree.unflatten(tree, [jax.random.normal(k, x.shape) for k, x in zip(keys, leaves)])
+    goal = jnp.array([3, 7]) if task == "objectnav" else jnp.array([[1.0, 0.3], [2.0, -1.0]])
+
+    def tiled(mdl, f, g):
+        e = mdl.encoder
+        x = e._act(sse.pointwise(e.compress[1], e._act(sse.pointwise(e.compress[0], f))))
+        x = jnp.concatenate([x, jnp.broadcast_to(e.goal(g)[..., None, None, :], x.shape[:-1] + (cfg.goal_dim,))], -1)
+        x = sse.pointwise(e.fusion[1], e._act(sse.pointwise(e.fusion[0], x)))
+        return (x.mean(0) if e.spiking else x).reshape(x.shape[-4], -1)
+
+    want = agent.apply(params, feats, goal, method=tiled)
+    got = agent.apply(params, feats, goal, method=lambda mdl, f, g: mdl.encoder.fuse(f, g))
+    assert got.shape == (2, cfg.d_in) and np.abs(np.asarray(want)).sum() > 0
+    scale = np.abs(np.asarray(want)).max()  # float32 sums in another order: error relative to the largest
+    np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-5, atol=1e-6 * scale)

@@ -340,7 +340,7 @@ def test_an_agent_that_sees_its_last_action_sees_the_executed_one(tmp_path):
     assert np.asarray(carry0.action).any()  # the last rollout's final action is carried over
 
     def logp(actions):
-        logits, _, _ = algo._unroll(state.params, carry0, traj.replace(action=actions), state.leak, state.threshold)
+        logits = algo._unroll(state.params, carry0, traj.replace(action=actions), state.leak, state.threshold)[0]
         return jnp.take_along_axis(jax.nn.log_softmax(logits), traj.action[..., None], -1)[..., 0]
 
     np.testing.assert_allclose(np.asarray(logp(traj.action)), np.asarray(traj.logp), atol=1e-5)
@@ -368,7 +368,7 @@ def test_an_rgbd_agent_stores_the_depth_code_of_what_its_camera_saw(tmp_path):
     for t in range(a_cfg.time_steps):
         np.testing.assert_array_equal(code[0, :, t], first)
     assert code.any() and not code.all()  # walls near and far in a room 5 cells wide
-    logits, _, _ = algo._unroll(state.params, carry0, traj, state.leak, state.threshold)
+    logits = algo._unroll(state.params, carry0, traj, state.leak, state.threshold)[0]
     logp = jnp.take_along_axis(jax.nn.log_softmax(logits), traj.action[..., None], -1)[..., 0]
     np.testing.assert_allclose(np.asarray(logp), np.asarray(traj.logp), atol=1e-5)
     with pytest.raises(envs.ConfigError, match="depth"):
@@ -477,3 +477,73 @@ def test_imitation_alone_learns_a_one_room_pointnav(tmp_path):
     assert float(logs["agreement"][last].mean()) > 0.95
     assert float(logs["rollout_agreement"][last].mean()) > 0.9  # on states met before being trained on
     assert float(logs["success_sum"][last].sum() / logs["episodes"][last].sum()) > 0.9
+
+
+def test_advisors_loss_mixes_imitation_and_ppo_per_step_by_the_auxiliary_actor(tmp_path):
+    """advisor: the loss is the auxiliary actor's cross-entropy, plus per step w = p_aux(label)^alpha
+    times the policy's cross-entropy and 1 - w times PPO's clipped surrogate and entropy
+    bonus, plus the value loss: computed here in numpy from the same unrolled logits. The
+    weight carries no gradient (the auxiliary actor learns from its own cross-entropy)."""
+    a_cfg = config.resolve("blind", "pointnav", "smoke", hidden=16)
+    e_cfg, pool = room_pool(tmp_path)
+    p_cfg = dataclasses.replace(
+        ppo.resolve("smoke", "pointnav", recipe="advisor"), num_envs=8, rollout=16, advisor_alpha=2.0
+    )
+    assert (p_cfg.forcing_frac, p_cfg.imitation_updates) == (0.0, 0)  # PPO and imitation from the first update
+    algo = ppo.PPO(e_cfg, a_cfg, p_cfg)
+    state = jax.jit(algo.init)(jax.random.PRNGKey(0), pool, {})
+    assert "aux_actor" in state.params["heads"]
+    # the auxiliary actor apart from the policy's, so that w varies over the steps
+    heads = state.params["heads"]
+    noise = jax.random.normal(jax.random.PRNGKey(1), heads["aux_actor"]["kernel"].shape)
+    params = {**state.params, "heads": {**heads, "aux_actor": {**heads["aux_actor"], "kernel": noise}}}
+    state, traj, carry0, last_value = jax.jit(algo.rollout)(state.replace(params=params), pool, {})
+    adv, target = ppo.gae(traj.reward, traj.value, traj.done, last_value, p_cfg.gamma, p_cfg.gae_lambda)
+    weights = ppo.recipe_schedule(p_cfg, state.update)
+    total, aux = algo.loss(params, carry0, traj, adv, target, state.leak, state.threshold, weights)
+    logits, value, _, aux_logits = algo._unroll(params, carry0, traj, state.leak, state.threshold)
+
+    def log_softmax(x):
+        x = np.asarray(x, np.float64)
+        x = x - x.max(-1, keepdims=True)
+        return x - np.log(np.exp(x).sum(-1, keepdims=True))
+
+    label = np.asarray(traj.expert)[..., None]
+    lp, lp_aux = log_softmax(logits), log_softmax(aux_logits)
+    ce, ce_aux = -np.take_along_axis(lp, label, -1)[..., 0], -np.take_along_axis(lp_aux, label, -1)[..., 0]
+    w = np.exp(-2.0 * ce_aux)
+    assert w.min() < 0.1 and w.max() > 0.5  # a per-step mix, not one weight
+    adv, old, act = np.asarray(adv, np.float64), np.asarray(traj.logp, np.float64), np.asarray(traj.action)
+    ratio = np.exp(np.take_along_axis(lp, act[..., None], -1)[..., 0] - old)
+    pg = -np.minimum(ratio * adv, np.clip(ratio, 1 - p_cfg.clip, 1 + p_cfg.clip) * adv)
+    entropy = -(np.exp(lp) * lp).sum(-1)
+    v, v_old, tgt = (np.asarray(x, np.float64) for x in (value, traj.value, target))
+    v_clipped = v_old + np.clip(v - v_old, -p_cfg.clip, p_cfg.clip)
+    v_loss = 0.5 * np.maximum((v - tgt) ** 2, (v_clipped - tgt) ** 2).mean()
+    want = ce_aux.mean() + (w * ce).mean() + ((1 - w) * (pg - p_cfg.entropy_coef * entropy)).mean()
+    want += p_cfg.value_coef * v_loss
+    assert float(total) == pytest.approx(want, rel=1e-4)
+    assert float(aux["advisor_weight"]) == pytest.approx(w.mean(), rel=1e-4)
+    # the weight's gradient is stopped: the auxiliary actor's gradient is its cross-entropy's alone
+    grad = jax.grad(lambda p: algo.loss(p, carry0, traj, adv, target, state.leak, state.threshold, weights)[0])(params)
+    own = jax.grad(
+        lambda k: (
+            -jnp.take_along_axis(
+                jax.nn.log_softmax(
+                    algo._unroll(
+                        {
+                            **params,
+                            "heads": {**params["heads"], "aux_actor": {**params["heads"]["aux_actor"], "kernel": k}},
+                        },
+                        carry0,
+                        traj,
+                        state.leak,
+                        state.threshold,
+                    )[3]
+                ),
+                traj.expert[..., None],
+                -1,
+            ).mean()
+        )
+    )(params["heads"]["aux_actor"]["kernel"])
+    np.testing.assert_allclose(np.asarray(grad["heads"]["aux_actor"]["kernel"]), np.asarray(own), rtol=1e-4, atol=1e-7)

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from envs import corruptions
-from spikenav_jax import run_config
+from spikenav_jax import ppo, run_config
 from tests.conftest import refused
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -124,12 +124,20 @@ def test_main_job_trains_evaluates_and_writes_results(work, main_job):
     assert "ppo" in recorded and recorded["pretrain"] == dataclasses.asdict(pretrain.PRESETS["smoke"])
     cfg = config.resolve("spikingnav", "objectnav", "smoke")
     assert recorded["backbone"] == pretrain.find(pretrain.setup(cfg, True, "smoke")[0], True).name
-    # every milestone evaluated clean on the same episodes with the same key: the last is
-    # the final params, so it is the clean evaluation itself
+    # every milestone evaluated clean on the same episodes with the same key; the job keeps
+    # the one of best val SR (the first of equals), so the clean evaluation is its row
     val = results["val_curve"]
     assert [r["update"] for r in val] == [r["update"] for r in results["curve"]][1::2]  # a milestone a chunk
-    assert (val[-1]["sr"], val[-1]["spl"]) == (results["eval"]["clean"]["sr"], results["eval"]["clean"]["spl"])
+    chosen = results["chosen"]
+    best = max(val, key=lambda r: r["sr"])
+    assert (chosen["update"], chosen["val_sr"], chosen["last_update"]) == (
+        best["update"],
+        best["sr"],
+        val[-1]["update"],
+    )
+    assert (best["sr"], best["spl"]) == (results["eval"]["clean"]["sr"], results["eval"]["clean"]["spl"])
     assert all(r["episodes"] == results["eval"]["clean"]["episodes"] for r in val)
+    assert bool(results["test_last"]) == (chosen["update"] != chosen["last_update"])  # the last's test SR beside
     saved = json.loads((out / "episodes.json").read_text())  # per-episode metrics, for paired studies
     assert set(saved["runs"]) == {"clean", *corruptions.ALL}
     n = len(saved["episode_id"])
@@ -140,7 +148,14 @@ def test_main_job_trains_evaluates_and_writes_results(work, main_job):
     assert set(results["test"]) == set(results["eval"]) and set(results["test_greedy"]) == {"clean"}
     assert set(results["test_baselines"]) == {"random", "blind"}
     held = saved["test"]
-    assert not set(held["episode_id"]) & set(saved["episode_id"])  # held-out episodes, none of val's
+    from envs.episodes import eval_set
+    from spikenav_jax import evaluate
+
+    env_cfg = run_config.resolve("objectnav", "spikingnav", "smoke").env
+    per_scene = evaluate.PRESETS["smoke"].episodes_per_scene
+    test_pool, val_pool = (evaluate.subset(eval_set(env_cfg, split), per_scene) for split in ("test", "val"))
+    assert held["episode_id"] == np.asarray(test_pool.episode_id).tolist()  # the test split's own episodes
+    assert not np.allclose(np.asarray(test_pool.start_pos), np.asarray(val_pool.start_pos))  # in other scenes
     assert len(held["episode_id"]) == results["test"]["clean"]["episodes"]
     for part, runs in (("test", held["runs"]), ("test_greedy", held["greedy"]), ("test_baselines", held["baselines"])):
         for cond, m in runs.items():
@@ -186,6 +201,8 @@ def test_a_kept_run_gives_its_weights_without_training(work, main_job, monkeypat
     last = checkpoints.latest(out)
     meta = json.loads((last / "meta.json").read_text())
     state, _ = checkpoints.load(last, None, meta["fingerprint"])
+    # the weights kept are those the job evaluated: the milestone of best val SR (--val-curve)
+    state = {"params": checkpoints.load_milestone_at(out, results["chosen"]["update"], state["params"])}
 
     monkeypatch.chdir(work)  # the shipped backbone is found from here
     monkeypatch.setattr(keep, "ROOT", work / "kept")
@@ -921,15 +938,17 @@ def test_recipes_study_evaluates_every_milestone_of_every_recipe(work):
     nothing anew (cached) and writes the same table."""
     res = last_json(run("experiments.recipes", "--task", "pointnav", "--out", "rec", cwd=work))
     rows = res["rows"]
-    assert [r["recipe"] for r in rows] == ["ppo", "ppo", "dagger", "dagger", "bc_ppo", "bc_ppo"]
-    assert [r["update"] for r in rows] == [2, 4] * 3 and rows[1]["steps"] == rows[3]["steps"] == 4 * 4 * 8
+    assert [r["recipe"] for r in rows] == [r for r in ppo.RECIPES for _ in range(2)]
+    assert [r["update"] for r in rows] == [2, 4] * len(ppo.RECIPES) and rows[1]["steps"] == rows[3][
+        "steps"
+    ] == 4 * 4 * 8
     assert rows_of(work / "rec" / "recipes.csv")[3]["sr"] == str(rows[3]["sr"])
     import jax
 
     from envs.episodes import eval_set
     from spikenav_jax import checkpoints, evaluate
 
-    for recipe in ("ppo", "dagger", "bc_ppo"):
+    for recipe in ppo.RECIPES:
         run_dir = work / "rec" / recipe
         last = checkpoints.latest(run_dir)
         meta = json.loads((last / "meta.json").read_text())
@@ -959,10 +978,10 @@ def test_recipes_study_evaluates_every_milestone_of_every_recipe(work):
     dest = work / "kept_recipes" / "studies" / "recipes" / "smoke" / "pointnav" / "spikingnav_seed0"
     assert {p.name for p in dest.iterdir()} == {
         *("config.json", "results.json", "recipes.csv", "recipes.png", "meta.json"),
-        *("ppo.msgpack", "dagger.msgpack", "bc_ppo.msgpack"),
+        *(f"{recipe}.msgpack" for recipe in ppo.RECIPES),
     }
     meta = json.loads((dest / "meta.json").read_text())
-    for recipe in ("ppo", "dagger", "bc_ppo"):
+    for recipe in ppo.RECIPES:
         last = checkpoints.latest(work / "rec" / recipe)
         fp = json.loads((last / "meta.json").read_text())["fingerprint"]
         assert meta["trainings"][recipe] == {"fingerprint": fp, "update": 4}
