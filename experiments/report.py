@@ -174,14 +174,21 @@ def run_section(folder: Path, results: job_results.JobResults, config: dict, roo
         f"average: bootstrap)."
     )
     rows = []
+    test = results.test  # the figures to report (val is where choices are made); {} in older records
+    cells = lambda val, held: [_cell(r, m) for r in ((val, held) if test else (val,)) for m in ("sr", "spl")]
     for cond in ("clean", *corruptions.ALL, "avg"):
         if cond in results.eval:
-            row = results.eval[cond]
             name = "average of the seven" if cond == "avg" else cond
-            rows.append([name, _cell(row, "sr"), _cell(row, "spl")])
+            rows.append([name, *cells(results.eval[cond], test.get(cond))])
     for name, row in results.baselines.items():
-        rows.append([f"[{name} agent, clean]", _cell(row, "sr"), _cell(row, "spl")])
-    out = [title, "", where, "", *_table(["condition", "SR", "SPL"], rows), ""]
+        rows.append([f"[{name} agent, clean]", *cells(row, results.test_baselines.get(name))])
+    if test:
+        greedy = results.test_greedy.get("clean")
+        rows.append(["clean, argmax actions", "", "", _cell(greedy, "sr"), _cell(greedy, "spl")])
+        header = ["condition", "val SR", "val SPL", "test SR", "test SPL"]
+    else:
+        header = ["condition", "SR", "SPL"]
+    out = [title, "", where, "", *_table(header, rows), ""]
     if results.val_curve:
         scores = [(r, job_results.Score.from_json(r)) for r in results.val_curve]
         out += [

@@ -294,14 +294,15 @@ def test_the_report_is_the_kept_runs_formatted(work, main_job, tmp_path):
     text = doc.read_text()
     assert text.startswith("# Results\n\nwritten by hand\n") and report.BEGIN in text and report.END in text
     lines = text.splitlines()
-    for cond, row in results["eval"].items():
+    cell = lambda row, m: f"{row[m]:.3f} [{row[m + '_ci'][0]:.3f}, {row[m + '_ci'][1]:.3f}]"
+    for cond, row in results["eval"].items():  # val beside test, each as its results.json has it
         name = "average of the seven" if cond == "avg" else cond
-        want = (
-            f"| {name} | {row['sr']:.3f} [{row['sr_ci'][0]:.3f}, {row['sr_ci'][1]:.3f}] | "
-            f"{row['spl']:.3f} [{row['spl_ci'][0]:.3f}, {row['spl_ci'][1]:.3f}] |"
-        )
+        held = results["test"][cond]
+        want = f"| {name} | {cell(row, 'sr')} | {cell(row, 'spl')} | {cell(held, 'sr')} | {cell(held, 'spl')} |"
         assert want in lines, cond
     assert sum(line.startswith("| [") for line in lines) == len(results["baselines"]) == 2
+    greedy = results["test_greedy"]["clean"]
+    assert f"| clean, argmax actions |  |  | {cell(greedy, 'sr')} | {cell(greedy, 'spl')} |" in lines
     # the paper's table beside the kept runs, in percent: this run's row, and one not kept
     # (the paper's retention is its corrupted SR over its clean SR: 40.18%, as it reports)
     clean = results["eval"]["clean"]
