@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 
 from envs import mapfile
-from envs.config import PRESETS, SPLITS, TASKS, ConfigError, EnvConfig, resolve
+from envs.config import PRESETS, SPLITS, TASKS, WORLDS, ConfigError, EnvConfig, resolve
 from envs.episodes import Episode, eval_set, stack, train_pool
 from envs.tasks import ACTION_NAMES, METRICS, NavEnv
 
@@ -23,6 +23,7 @@ __all__ = [
     "ConfigError",
     "TASKS",
     "PRESETS",
+    "WORLDS",
     "SPLITS",
     "ACTION_NAMES",
     "METRICS",

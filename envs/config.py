@@ -19,6 +19,7 @@ from envs.config_tools import ConfigError, require
 
 TASKS = ("pointnav", "objectnav")
 PRESETS = _presets.NAMES
+WORLDS = tuple(_presets.WORLDS)
 # the experts whose actions label imitation, per task (`TaskConfig.expert`)
 EXPERTS = {"pointnav": ("shortest", "optimistic", "bug"), "objectnav": ("shortest", "search")}
 EXPERT_NAMES = sorted({e for names in EXPERTS.values() for e in names})  # every task's, for CLI choices
@@ -216,6 +217,11 @@ def _check(cfg: EnvConfig) -> EnvConfig:
         (t.horizon_min_deg <= 0 <= t.horizon_max_deg, "horizon_min_deg/horizon_max_deg", "min <= 0 <= max"),
         (s.grid >= 8, "size_m", f">= {8 * s.cell_m} m (8 cells)"),
         (2 <= s.min_rooms <= s.max_rooms, "min_rooms/max_rooms", "2 <= min_rooms <= max_rooms"),
+        (  # a first wall min_room_m from both outer walls: else one room, whatever min_rooms says
+            s.grid - 2 > 2 * round(s.min_room_m / s.cell_m),
+            "size_m/min_room_m",
+            "such that size_m > 2 * (min_room_m + cell_m) (room for two rooms)",
+        ),
         (s.max_objects >= 1, "max_objects", "an integer >= 1"),
         (c.width >= 8 and c.height >= 8, "width/height", "at least 8 pixels"),
         (t.success_view_px >= 8, "success_view_px", "at least 8 pixels"),
@@ -237,15 +243,18 @@ def _check(cfg: EnvConfig) -> EnvConfig:
     return cfg
 
 
-def resolve(task: str = "objectnav", preset: str = "cpu", **overrides) -> EnvConfig:
-    """Builds the config of `task` at `preset`, then applies flat field overrides."""
+def resolve(task: str = "objectnav", preset: str = "cpu", world: str = "standard", **overrides) -> EnvConfig:
+    """Builds the config of `task` at `preset` in `world` (`WORLDS`: the preset's scene with
+    the world's apartment size and room count), then applies flat field overrides."""
     if task not in TASKS:
         raise ConfigError(f"task must be one of {TASKS}, got {task!r}")
     if preset not in PRESETS:
         raise ConfigError(f"preset must be one of {PRESETS}, got {preset!r}")
+    if world not in WORLDS:
+        raise ConfigError(f"world must be one of {WORLDS}, got {world!r}")
     table = _presets.ENV[preset]
     parts = {
-        "scene": SceneConfig(**table["scene"]),
+        "scene": SceneConfig(**{**table["scene"], **_presets.WORLDS[world]}),
         "camera": CameraConfig(**table["camera"]),
         "task": TaskConfig(task=task, **table["task"]),
         "pool": PoolConfig(**table["pool"]),

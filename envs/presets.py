@@ -8,10 +8,20 @@ pool) is a dict of its own departures. Data only: `envs.config.resolve` and
 (`spikenav_jax.presets`) name the same presets.
 
     world            envs.config.EnvConfig              ENV
+    world variants   the scene, within any preset       WORLDS
     recognition set  envs.recognition.RecognitionConfig  RECOGNITION
 """
 
 NAMES = ("smoke", "cpu", "paper")
+
+# Worlds within a preset: what each changes of the preset's scene, the apartment's size and
+# room count only (objects, camera, rules, pool and budget stay the preset's). "standard" is
+# every preset's own; "small" is the easier apartment for a budget at which agents do not
+# learn ObjectNav in the standard one (docs/design.md, "world"; README for its figures).
+WORLDS = {
+    "standard": {},
+    "small": dict(size_m=5.0, min_rooms=2, max_rooms=2),
+}
 
 ENV = {
     "smoke": dict(

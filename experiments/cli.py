@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from envs.config import PRESETS
+from envs.config import PRESETS, WORLDS
 from envs.config_tools import ConfigError
 from spikenav_jax.checkpoints import to_jsonable  # noqa: F401  (the commands' cli.to_jsonable)
 
@@ -64,6 +64,22 @@ def parser(name: str, description: str, out: bool = True) -> Parser:
         p.add_argument("--out", type=Path, default=None, help=f"output folder (default runs/{name}/...)")
     p.add_argument("--json", action="store_true", help="end the output with results.json's object as one line")
     return p
+
+
+def add_world(p: argparse.ArgumentParser) -> None:
+    """--world: the apartments (`envs.WORLDS`; the preset's own unless given)."""
+    p.add_argument(
+        "--world",
+        choices=WORLDS,
+        default="standard",
+        help="the apartments: the preset's (standard) or another size and room count (envs/presets.py)",
+    )
+
+
+def in_world(name: str, world: str) -> str:
+    """A folder or label named for a task (or a study) in `world`: the name alone in the
+    standard world, `NAME-WORLD` in another."""
+    return name if world == "standard" else f"{name}-{world}"
 
 
 def field_overrides(pairs: list[str], cls, flag: str) -> dict:

@@ -1,6 +1,7 @@
 """The fixed val/test episode sets: build (or load) them and report their statistics.
 
     python -m experiments.episodes --preset cpu      # both tasks, val and test
+    python -m experiments.episodes --tasks objectnav --world small
 
 Writes the sets to envs/data/episodes/ when missing (they ship with the package) and
 prints the shortest-path-length distribution of each, and how the experts do on it: the
@@ -38,11 +39,12 @@ def summary(pool) -> dict:
 def main():
     p = cli.parser("episodes", __doc__.splitlines()[0])
     p.add_argument("--tasks", nargs="+", choices=envs.TASKS, default=list(envs.TASKS))
+    cli.add_world(p)
     args = p.parse_args()
     preset = cli.resolve_preset(args)
     results = {}
     for task in args.tasks:
-        cfg = envs.resolve(task, preset)
+        cfg = envs.resolve(task, preset, args.world)
         for split in ("val", "test"):
             path = episodes.episode_file(cfg, split)
             pool = episodes.eval_set(cfg, split)
@@ -51,7 +53,7 @@ def main():
             for name in envs.config.EXPERTS[task]:
                 # the searching expert's episodes carry room fields: built again
                 given = {} if name == "search" else {"pool": pool}
-                env = envs.make(task, preset, split=split, expert=name, **given)
+                env = envs.make(task, preset, split=split, world=args.world, expert=name, **given)
                 played = experts.solve(env)
                 s[name] = {
                     "sr": float(played["success"].mean()),
@@ -68,8 +70,8 @@ def main():
                 f"max {s['max_m']:.2f}); per metre: {list(s['histogram_1m'].values())}; "
                 f"{by_expert}  [{path.name}]"
             )
-    out = args.out or cli.default_out("episodes", preset)
-    cli.finish(args, out, {"preset": preset, "tasks": args.tasks}, results)
+    out = args.out or cli.default_out("episodes", cli.in_world(preset, args.world))
+    cli.finish(args, out, {"preset": preset, "world": args.world, "tasks": args.tasks}, results)
 
 
 if __name__ == "__main__":

@@ -69,6 +69,7 @@ class JobResults:
     # clean where it is another ({} otherwise)
     chosen: dict = field(default_factory=dict)
     test_last: dict[str, Score] = field(default_factory=dict)
+    world: str = "standard"  # `envs.WORLDS`: the apartments it was trained and evaluated in
     schema: int = SCHEMA
 
     def to_json(self) -> dict:
@@ -83,8 +84,15 @@ class JobResults:
         if schema > SCHEMA:
             raise SchemaError(f"results schema {schema} is newer than this code's ({SCHEMA}): update the code")
         names = {f.name for f in dataclasses.fields(cls)}
-        # what older records lack: no versioned corruptions (1), no baselines, no test split
-        optional = {"corruptions_version": 1, "val_curve": [], "chosen": {}, **{part: {} for part in SCORES[1:]}}
+        # what older records lack: no versioned corruptions (1), no baselines, no test
+        # split, the one world there was
+        optional = {
+            "corruptions_version": 1,
+            "val_curve": [],
+            "chosen": {},
+            "world": "standard",
+            **{part: {} for part in SCORES[1:]},
+        }
         d = {**optional, **d, "schema": schema}
         missing = sorted(names - set(d) - {"schema"})
         if missing:

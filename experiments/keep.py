@@ -40,8 +40,9 @@ STUDIES = "studies"  # results/studies/<study>/...: the studies that train runs 
 TRAININGS = {"recipes": "recipes"}
 
 
-def path(task: str, model: str, preset: str, seed: int, root: Path | None = None) -> Path:
-    return Path(root or ROOT) / preset / task / f"{model}_seed{seed}"
+def path(task: str, model: str, preset: str, seed: int, root: Path | None = None, world: str = "standard") -> Path:
+    """A kept run's folder: ROOT/PRESET/TASK/MODEL_seedN (TASK-WORLD in another world)."""
+    return Path(root or ROOT) / preset / cli.in_world(task, world) / f"{model}_seed{seed}"
 
 
 def keep(run_dir: Path, root: Path | None = None) -> Path:
@@ -58,7 +59,7 @@ def keep(run_dir: Path, root: Path | None = None) -> Path:
     params = final_params(run_dir, meta["fingerprint"])
     provenance = json.loads((run_dir / "config.json").read_text()).get("provenance", {})
     return _write(
-        path(results.task, results.model, results.preset, results.seed, root),
+        path(results.task, results.model, results.preset, results.seed, root, results.world),
         {name: run_dir / name for name in FILES + tuple(results.figures)},
         {"params.msgpack": params},
         {"fingerprint": meta["fingerprint"], "update": meta["update"], "run": str(run_dir), "provenance": provenance},
@@ -82,8 +83,10 @@ def _write(dest: Path, copies: dict[str, Path], params: dict[str, dict], meta: d
     return dest
 
 
-def study_path(study: str, task: str, model: str, preset: str, seed: int, root: Path | None = None) -> Path:
-    return Path(root or ROOT) / STUDIES / study / preset / task / f"{model}_seed{seed}"
+def study_path(
+    study: str, task: str, model: str, preset: str, seed: int, root: Path | None = None, world: str = "standard"
+) -> Path:
+    return Path(root or ROOT) / STUDIES / study / preset / cli.in_world(task, world) / f"{model}_seed{seed}"
 
 
 def keep_study(study_dir: Path, root: Path | None = None) -> Path:
@@ -105,7 +108,7 @@ def keep_study(study_dir: Path, root: Path | None = None) -> Path:
         raise cli.UsageError(f"{study_dir} is not a finished study (missing {', '.join(missing)})")
     made = {n: json.loads((d / "meta.json").read_text()) for n, d in last.items()}
     return _write(
-        study_path(c["study"], c["task"], c["model"], c["preset"], c["seed"], root),
+        study_path(c["study"], c["task"], c["model"], c["preset"], c["seed"], root, c.get("world", "standard")),
         {name: study_dir / name for name in names},
         {f"{n}.msgpack": final_params(study_dir / n, m["fingerprint"]) for n, m in made.items()},
         {
@@ -122,9 +125,11 @@ def studies(study: str, root: Path | None = None) -> list[Path]:
     return sorted(p.parent for p in (Path(root or ROOT) / STUDIES / study).glob("*/*/*/meta.json"))
 
 
-def find(task: str, model: str, preset: str, seed: int, root: Path | None = None) -> Path | None:
+def find(
+    task: str, model: str, preset: str, seed: int, root: Path | None = None, world: str = "standard"
+) -> Path | None:
     """The complete kept folder of a run, or None."""
-    dest = path(task, model, preset, seed, root)
+    dest = path(task, model, preset, seed, root, world)
     return dest if (dest / "meta.json").exists() else None
 
 

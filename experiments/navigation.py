@@ -104,7 +104,7 @@ def train_agent(run: RunConfig, run_dir: Path, resume: bool, log=print, reuse_ke
     agent_cfg, env_cfg, ppo_cfg = run.agent, run.env, run.ppo
     frozen, name, pretrain_s = backbone(run, log)
     fp = fingerprint(run, name)
-    kept_dir = keep.find(task, model, preset, seed)
+    kept_dir = keep.find(task, model, preset, seed, world=run.world)
     if reuse_kept and resume and kept_dir is not None and checkpoints.latest(run_dir) is None:
         params = keep.final_params(kept_dir, fp, params_template(agent_cfg))
         if params is not None:
@@ -329,6 +329,7 @@ def held_out(run: RunConfig, trained: Trained, key, baselines: bool = True, log=
 
 def add_arguments(p) -> None:
     p.add_argument("--model", choices=config.MODELS, default="spikingnav")
+    cli.add_world(p)
     p.add_argument("--steps", type=int, default=None, help="env steps to train (default: the preset's)")
     p.add_argument("--num-envs", type=int, default=None, help="parallel agents (default: the preset's)")
     p.add_argument(
@@ -406,9 +407,9 @@ def add_arguments(p) -> None:
     g.add_argument("--process-id", type=int, default=None, metavar="I", help="this process, in [0, N)")
 
 
-def run_path(task: str, model: str, preset: str, seed: int) -> Path:
+def run_path(task: str, model: str, preset: str, seed: int, world: str = "standard") -> Path:
     """Where the main job puts a run by default, and where the studies look for it."""
-    return cli.default_out(task, model, preset, f"seed{seed}")
+    return cli.default_out(cli.in_world(task, world), model, preset, f"seed{seed}")
 
 
 def job(
@@ -482,7 +483,7 @@ def job(
     log("  times: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()))
 
     out.mkdir(parents=True, exist_ok=True)
-    title = f"{model} {task} ({preset}, seed {seed})"
+    title = f"{model} {cli.in_world(task, run.world)} ({preset}, seed {seed})"
     figures.training_curve(trained.curve, out / "training_curve.png", title, milestones)
     figures.robustness(table, found, out / "robustness.png", title)
     cli.write_json(
@@ -508,6 +509,7 @@ def job(
         figures=["training_curve.png", "robustness.png"],
         val_curve=milestones,
         chosen=chosen,
+        world=run.world,
         **{name: score(rows) for name, rows in test.items()},
     )
     cli.finish(
@@ -621,8 +623,8 @@ def _main(task: str, args) -> None:
         **{f"pretrain.{k}": v for k, v in pretrain_over.items()},
         **{f"eval.{k}": v for k, v in (("split", args.split), ("greedy", args.greedy)) if v is not None},
     }
-    run = run_config.resolve(task, args.model, preset, args.seed, dotted)  # bad values exit 2 before any work
-    out = args.out or run_path(task, args.model, preset, args.seed)
+    run = run_config.resolve(task, args.model, preset, args.seed, dotted, args.world)  # bad values exit 2 first
+    out = args.out or run_path(task, args.model, preset, args.seed, args.world)
     if checkpoints.latest(out) is not None and not args.resume:
         raise cli.UsageError(f"--out {out} already holds a run; pass --resume to continue it, or choose another --out")
     results = job(run, out, resume=args.resume, baselines=not args.no_baselines, val_curve=args.val_curve)

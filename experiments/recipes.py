@@ -1,6 +1,10 @@
 """PPO alone against imitation with PPO: clean val SR against env steps and training time.
 
     python -m experiments.recipes [--task pointnav] [--model spikingnav] [--recipes ppo dagger]
+    python -m experiments.recipes --recipes advisor advisor+advisor_alpha=2   # a variant
+
+A recipe entry is a recipe name, or a name followed by `+FIELD=VALUE` settings of the PPO
+config (one or more, as `--ppo` takes them): the entry is the variant's label and folder.
 
 Each recipe trains the same model on the same budget (the main job's training, into
 DIR/{recipe}/, resumable), its params kept at every checkpoint (milestones); every
@@ -18,27 +22,45 @@ from experiments import cli, figures, navigation
 from spikenav_jax import config, evaluate, ppo, run_config
 
 
+def variant(entry: str) -> dict:
+    """ "advisor+advisor_alpha=2" -> {"recipe": "advisor", "advisor_alpha": 2.0}: a recipe
+    and the PPO fields it sets (UsageError naming --recipes for a bad name or value)."""
+    recipe, *pairs = entry.split("+")
+    if recipe not in ppo.RECIPES:
+        raise cli.UsageError(f"--recipes takes RECIPE[+FIELD=VALUE...] with RECIPE one of {ppo.RECIPES}, got {entry!r}")
+    settings = cli.field_overrides(pairs, ppo.PPOConfig, "--recipes")
+    if "recipe" in settings:
+        raise cli.UsageError(f"--recipes {entry!r}: the recipe is the entry's first part, not a setting")
+    return {"recipe": recipe, **settings}
+
+
 def main():
     p = cli.parser("recipes", __doc__.splitlines()[0])
     p.add_argument("--task", choices=("objectnav", "pointnav"), default="pointnav")
     p.add_argument("--model", choices=config.MODELS, default="spikingnav")
-    p.add_argument("--recipes", nargs="+", choices=ppo.RECIPES, default=list(ppo.RECIPES))
+    p.add_argument(
+        "--recipes", nargs="+", default=list(ppo.RECIPES), metavar="RECIPE[+FIELD=VALUE...]", help=f"of {ppo.RECIPES}"
+    )
     p.add_argument("--steps", type=int, default=None, help="env steps a recipe (default: the preset's)")
+    cli.add_world(p)
     args = p.parse_args()
     preset = cli.resolve_preset(args)
     if args.steps is not None and args.steps < 1:
         raise cli.UsageError(f"--steps must be an integer >= 1, got {args.steps}")
     over = {} if args.steps is None else {"total_steps": args.steps}
-    ppo.resolve(preset, args.task, **over)  # bad values exit 2 before any work
+    variants = {entry: variant(entry) | over for entry in dict.fromkeys(args.recipes)}
+    for settings in variants.values():
+        ppo.resolve(preset, args.task, **settings)  # bad values exit 2 before any work
     eval_cfg = evaluate.PRESETS[preset]
-    out = args.out or cli.default_out("recipes", args.task, args.model, preset, f"seed{args.seed}")
+    where = cli.in_world(args.task, args.world)
+    out = args.out or cli.default_out("recipes", where, args.model, preset, f"seed{args.seed}")
     key = navigation.eval_rng(args.seed)
     started = cli.provenance()  # the code that trains: the tree may move on before the end
     rows, pool, timings = [], None, {}
-    for recipe in dict.fromkeys(args.recipes):
+    for recipe, settings in variants.items():
         print(f"{recipe}: training {args.model} on {args.task} into {out / recipe}")
-        dotted = {f"ppo.{k}": v for k, v in {**over, "recipe": recipe}.items()}
-        run = run_config.resolve(args.task, args.model, preset, args.seed, dotted)
+        dotted = {f"ppo.{k}": v for k, v in settings.items()}
+        run = run_config.resolve(args.task, args.model, preset, args.seed, dotted, args.world)
         trained = navigation.train_agent(run, out / recipe, resume=True, reuse_kept=False)  # milestones needed
         if pool is None:
             pool = evaluate.subset(eval_set(trained.env_cfg, eval_cfg.split), eval_cfg.episodes_per_scene)
@@ -67,10 +89,11 @@ def main():
         {
             "study": "recipes",
             "task": args.task,
+            "world": args.world,
             "model": args.model,
             "preset": preset,
             "seed": args.seed,
-            "recipes": args.recipes,
+            "recipes": list(variants),
             "ppo_overrides": over,
             "eval": eval_cfg,
         },

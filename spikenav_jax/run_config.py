@@ -50,6 +50,7 @@ class RunConfig:
     ppo: PPOConfig
     pretrain: PretrainConfig  # the frozen backbone's (unused by the blind agent)
     eval: EvalConfig  # the main job's evaluation of the trained agent (not in the fingerprint)
+    world: str = "standard"  # `envs.WORLDS`: the apartments (its scene enters the fingerprint)
 
     def fingerprint(self, *extra) -> str:
         """The run's identity (`checkpoints.fingerprint`): the env, agent and PPO parts, each
@@ -95,12 +96,17 @@ def _with_camera(env: EnvConfig, agent: AgentConfig) -> EnvConfig:
 
 
 def resolve(
-    task: str, model: str = "spikingnav", preset: str = "cpu", seed: int = 0, overrides: Mapping[str, Any] | None = None
+    task: str,
+    model: str = "spikingnav",
+    preset: str = "cpu",
+    seed: int = 0,
+    overrides: Mapping[str, Any] | None = None,
+    world: str = "standard",
 ) -> RunConfig:
-    """The run of `model` on `task` at `preset` with `overrides` ({"PART.FIELD": value})."""
+    """The run of `model` on `task` at `preset` in `world` with `overrides` ({"PART.FIELD": value})."""
     parts = split_overrides(overrides or {})
     agent = config.resolve(model, task, preset, **parts["agent"])
-    env = _with_camera(envs.resolve(task, preset, **parts["env"]), agent)
+    env = _with_camera(envs.resolve(task, preset, world, **parts["env"]), agent)
     return RunConfig(
         task,
         model,
@@ -111,6 +117,7 @@ def resolve(
         ppo.resolve(preset, task, **parts["ppo"]),
         pretrain.resolve(preset, **parts["pretrain"]),
         evaluate.resolve(preset, **parts["eval"]),
+        world,
     )
 
 
@@ -132,19 +139,21 @@ def record(run: RunConfig, backbone: str | None) -> dict:
             "pretrain": run.pretrain if backbone else None,
             "backbone": backbone,
             "eval": run.eval,
+            "world": run.world,
         }
     )
 
 
 def from_record(task: str, model: str, preset: str, seed: int, record: Mapping[str, Any]) -> RunConfig:
-    """The run a config.json's "config" object records (`record`): the preset's run with
-    every recorded field that departs from it as an override, a field the record lacks
-    at the value it had before it was added (`ADDED_OFF`), and a part the record lacks
-    altogether at the preset's (older runs did not record their pretraining, which their
-    backbone's name stands for). The agent's backbone architecture and the camera's size
-    and depth follow the preset and the agent (no option sets them): a run made otherwise
-    shows as another fingerprint, not as a silent mismatch."""
-    base = resolve(task, model, preset, seed)
+    """The run a config.json's "config" object records (`record`): the preset's run in the
+    recorded world with every recorded field that departs from it as an override, a field
+    the record lacks at the value it had before it was added (`ADDED_OFF`), and a part the
+    record lacks altogether at the preset's (older runs did not record their pretraining,
+    which their backbone's name stands for). The agent's backbone architecture and the
+    camera's size and depth follow the preset and the agent (no option sets them): a run
+    made otherwise shows as another fingerprint, not as a silent mismatch."""
+    world = record.get("world", "standard")  # older records: the only world there was
+    base = resolve(task, model, preset, seed, world=world)
     env = base.env
     now = {part: vars(getattr(base, part)) for part in ("agent", "ppo", "pretrain", "eval")}
     now["env"] = {**vars(env.task), **vars(env.scene), **vars(env.camera), **vars(env.pool)}  # flat, as envs.resolve
@@ -160,4 +169,4 @@ def from_record(task: str, model: str, preset: str, seed: int, record: Mapping[s
                 over[f"{part}.{name}"] = tuple(value) if isinstance(value, list) else value
     if "agent.surrogate" in over:  # config.resolve resets alpha to the surrogate's default unless given
         over["agent.alpha"] = recorded["agent"].get("alpha", now["agent"]["alpha"])
-    return resolve(task, model, preset, seed, over)
+    return resolve(task, model, preset, seed, over, world)

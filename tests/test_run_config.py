@@ -165,6 +165,13 @@ def test_a_recorded_run_is_rebuilt_from_its_record():
     other = next(name for name in config.DEFAULT_ALPHA if name != cpu.agent.surrogate)
     odd = dataclasses.replace(cpu, agent=dataclasses.replace(cpu.agent, surrogate=other))
     assert run_config.from_record("objectnav", "spikingnav", "cpu", 1, run_config.record(odd, "snn_x")) == odd
+    # another world: recorded by name, its scenes in the fingerprint; a record without
+    # a world is the standard one
+    small = run_config.resolve("objectnav", "spikingnav", "cpu", 1, world="small")
+    assert run_config.from_record("objectnav", "spikingnav", "cpu", 1, run_config.record(small, "snn_x")) == small
+    assert small.fingerprint("snn_x") != cpu.fingerprint("snn_x") and small.for_model("blind").world == "small"
+    del old["world"]
+    assert run_config.from_record("objectnav", "spikingnav", "cpu", 1, old).world == "standard"
 
 
 def test_the_kept_runs_are_rebuilt_from_their_config_json():

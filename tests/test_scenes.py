@@ -1,5 +1,7 @@
 """Procedural scenes, seed splits, pools and the fixed evaluation sets."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -35,6 +37,21 @@ def test_apartments_look_like_apartments(cfg):
         assert scene.components_ok(kind, room, cfg.task, cfg.scene.cell_m)
         cats_seen |= targets
     assert len(cats_seen) >= 8
+
+
+def test_a_world_changes_the_apartments_size_and_room_count_alone():
+    standard, small = envs.resolve("objectnav", "cpu"), envs.resolve("objectnav", "cpu", "small")
+    changed = {"size_m": 5.0, "min_rooms": 2, "max_rooms": 2}
+    assert small.scene == dataclasses.replace(standard.scene, **changed)
+    assert (small.task, small.camera, small.pool) == (standard.task, standard.camera, standard.pool)
+    assert small.world_hash() != standard.world_hash()  # its own episodes and backbones
+    for seed in range(4):
+        sc = scene.generate(seed, small.scene, small.task)
+        kind, room = np.asarray(sc.kind), np.asarray(sc.room)
+        assert kind.shape == (20, 20) and len(np.unique(room[room >= 0])) == 2
+        assert scene.components_ok(kind, room, small.task, small.scene.cell_m)
+    with pytest.raises(envs.ConfigError, match="world must be one of"):
+        envs.resolve("objectnav", "cpu", "tiny")
 
 
 def test_splits_have_disjoint_seeds():
@@ -87,3 +104,6 @@ def test_bad_options_are_refused():
         envs.resolve("pointnav", "laptop")
     with pytest.raises(envs.ConfigError, match="hfov_deg must be"):
         envs.resolve("pointnav", "smoke", hfov_deg=0)
+    # 4.5 m leaves no wall line 2 m from both outer walls: one room, not the two asked for
+    with pytest.raises(envs.ConfigError, match="size_m/min_room_m must be"):
+        envs.resolve("objectnav", "cpu", size_m=4.5)

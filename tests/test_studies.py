@@ -303,12 +303,15 @@ def test_the_report_is_the_kept_runs_formatted(work, main_job, tmp_path):
     assert sum(line.startswith("| [") for line in lines) == len(results["baselines"]) == 2
     greedy = results["test_greedy"]["clean"]
     assert f"| clean, argmax actions |  |  | {cell(greedy, 'sr')} | {cell(greedy, 'spl')} |" in lines
-    # the paper's table beside the kept runs, in percent: this run's row, and one not kept
-    # (the paper's retention is its corrupted SR over its clean SR: 40.18%, as it reports)
-    clean = results["eval"]["clean"]
-    mine = f"| objectnav | spikingnav | 34.12 / 16.20 | 13.71 | 40.18 | `smoke`, seed 0 | {100 * clean['sr']:.1f} ["
+    # the paper's table beside the kept runs, in percent, on the test split: this run's
+    # row, and one not kept (the paper's retention is its corrupted SR over its clean SR:
+    # 40.18%, as it reports)
+    clean = results["test"]["clean"]
+    mine = (
+        f"| objectnav | spikingnav | 34.12 / 16.20 | 13.71 | 40.18 | `smoke`, seed 0, test | {100 * clean['sr']:.1f} ["
+    )
     row = next(line for line in lines if line.startswith(mine))
-    episodes = json.loads((out / "episodes.json").read_text())["runs"]
+    episodes = json.loads((out / "episodes.json").read_text())["test"]["runs"]
     clean_sr = np.mean(episodes["clean"]["success"])
     corrupted_sr = np.mean([episodes[c]["success"] for c in corruptions.ALL])
     retention = f"{100 * corrupted_sr / clean_sr:.1f} [" if clean_sr > 0 else "undefined (no clean success) |"
@@ -319,6 +322,43 @@ def test_the_report_is_the_kept_runs_formatted(work, main_job, tmp_path):
     assert subprocess.run(cmd + ["--check"], capture_output=True, cwd=work, env=env).returncode == 0
     doc.write_text(text.replace("| clean |", "| clean (edited) |"))
     assert subprocess.run(cmd + ["--check"], capture_output=True, cwd=work, env=env).returncode == 1
+    # the README's headline table: the pair's kept runs on test, the blind agent beside
+    blind, avg = results["test_baselines"]["blind"], results["test"]["avg"]
+    want = (
+        f"| objectnav | spikingnav | `smoke`, seed 0 | test | {cell(clean, 'sr')} | {cell(clean, 'spl')} | "
+        f"{cell(avg, 'sr')} | {cell(blind, 'sr')} | 0.341 |"
+    )
+    headline = report.headline(report.kept_runs(kept))
+    assert headline.startswith(report.BEGIN) and want in headline.splitlines()
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# A tool\n\n{headline}\nwritten by hand\n".replace(want, want.replace("test", "val")))
+    check = cmd + ["--readme", str(readme), "--check"]
+    doc.write_text(text)
+    assert subprocess.run(check, capture_output=True, cwd=work, env=env).returncode == 1  # the README is stale
+
+
+def test_a_run_in_another_world_is_kept_and_reported_apart(work, main_job, tmp_path):
+    """A run of another world (`--world`) is kept under TASK-WORLD and gets its own section,
+    outside every table that pools the standard world's runs."""
+    import shutil
+
+    from experiments import report
+
+    out, results = main_job
+    small = tmp_path / "run_small"
+    shutil.copytree(out, small)
+    record = json.loads((small / "results.json").read_text())
+    (small / "results.json").write_text(json.dumps({**record, "world": "small"}))
+    root = tmp_path / "results"
+    keep_run(out, root, work)
+    keep_run(small, root, work)
+    assert (root / "smoke" / "objectnav-small" / "spikingnav_seed0" / "meta.json").exists()
+    assert [r.world for _, r, _ in report.kept_runs(root)] == ["standard"]
+    assert [r.world for _, r, _ in report.kept_runs(root, standard=False)] == ["small"]
+    text = report.generate(root)
+    standard, elsewhere = text.split("## Kept runs in other worlds", 1)
+    assert "from the 1 run(s) kept" in standard and "(small world)" not in standard
+    assert "### objectnav (small world), spikingnav, seed 0 (`smoke`)" in elsewhere
 
 
 def test_config_changes_read_a_missing_field_as_off_or_as_not_comparable():
