@@ -16,9 +16,12 @@ same comparison from the kept runs of the variants, with the figure of the kept 
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 
-from experiments import cli, figures, navigation, paired
+from experiments import cli, figures, keep, markdown, navigation, paired
 from spikenav_jax import evaluate
 
 MODELS = ("annnav", "sse_only", "spn_only", "lif_gru", "spikingnav")
@@ -111,6 +114,81 @@ def main():
     }
     study = {"study": "ablation", "task": args.task, "model": "all", "preset": preset, "seed": args.seed}
     cli.finish(args, out, {**study, "models": models, "eval": eval_cfg}, results)
+
+
+def ablation_section(runs: list[keep.Kept], root: Path) -> list[str]:
+    """The ablation from the kept runs: for each task, preset and seed with SpikingNav and
+    at least one of its single-part variants kept (SSE-only, SPN-only, LIF+GRU), every
+    kept model of `MODELS`, clean SR and SPL and corrupted SR with CIs, and its SR
+    differences from SpikingNav paired over the episodes both played; the figure of the
+    kept ablation study of the same task, preset and seed, where there is one."""
+    found: dict[tuple[str, str, int], dict[str, keep.Kept]] = {}
+    for run in runs:
+        found.setdefault((run[1].preset, run[1].task, run[1].seed), {})[run[1].model] = run
+    parts = {"sse_only", "spn_only", "lif_gru"}
+    out = []
+    for (preset, task, seed), models in sorted(found.items()):
+        if REFERENCE not in models or not parts & set(models):
+            continue
+        ref_folder, _, ref_config = models[REFERENCE]
+        ref = json.loads((ref_folder / "episodes.json").read_text())
+        ev = ref_config["config"]["eval"]
+        rows = []
+        for model in (m for m in MODELS if m in models):
+            folder, results, _ = models[model]
+            mine = json.loads((folder / "episodes.json").read_text())
+            tests = {}
+            if model != REFERENCE and mine["episode_id"] == ref["episode_id"]:
+                tests = paired.compare(mine["runs"], ref["runs"], ev["bootstrap"], ev["ci"])
+            vs = lambda k: f"{markdown.signed(tests[k])}, p = {tests[k]['p']:.3f}" if k in tests else ""
+            ev_ = results.eval
+            rows.append(
+                [
+                    model,
+                    markdown.cell(ev_.get("clean"), "sr"),
+                    markdown.cell(ev_.get("clean"), "spl"),
+                    markdown.cell(ev_.get("avg"), "sr"),
+                    vs("clean_sr"),
+                    vs("avg_sr"),
+                ]
+            )
+        out += [
+            f"### {task}, seed {seed} (`{preset}`)",
+            "",
+            f"Each kept model on the same {len(ref['episode_id'])} episodes; against {REFERENCE}: "
+            "the mean difference paired over the episodes, its paired bootstrap CI and a sign-flip p.",
+            "",
+            *markdown.table(
+                [
+                    "model",
+                    "clean SR",
+                    "clean SPL",
+                    "corrupted SR",
+                    f"clean SR - {REFERENCE}",
+                    f"corrupted SR - {REFERENCE}",
+                ],
+                rows,
+            ),
+            "",
+            *_ablation_figure(keep.study_path("ablation", task, "all", preset, seed, root), set(models), root),
+        ]
+    return ["## The ablation", "", *out] if out else []
+
+
+def _ablation_figure(folder: Path, kept: set[str], root: Path) -> list[str]:
+    """The figure of the kept ablation study of the table's task, preset and seed, when
+    there is one, saying which models it draws when they are not the table's."""
+    if not (folder / "meta.json").exists():
+        return []
+    _, c, r = markdown.load_study(folder)
+    drawn = [m for m in MODELS if m in c["models"]]
+    note = "" if set(drawn) == kept else f", which draws {', '.join(drawn)}"
+    return [
+        f"The figure is the kept ablation study's (`{markdown.kept_at(folder, root)}`){note}:",
+        "",
+        f"![ablation](../{markdown.kept_at(folder, root)}/{r['figures'][0]})",
+        "",
+    ]
 
 
 if __name__ == "__main__":

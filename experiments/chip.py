@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments import cli, job_results, navigation
+from experiments import cli, job_results, markdown, navigation
 from hw import accounting, core, graph, reference, sensitivity
 from spikenav_jax import agents, config, evaluate
 
@@ -272,6 +272,119 @@ def main():
     cli.finish(
         args, out, {**study, "weights": weights, "agent": cfg, "core": fitted}, {**results, "figures": ["layers.png"]}
     )
+
+
+# its section of the results document (`experiments.report`): (title, command, what it measures)
+REPORT = (
+    "The chip model on kept weights",
+    "python -m experiments.chip",
+    "the SSE on one Thruster-V2 core, calibrated on the paper's measurement, and the operation "
+    "accounting of every variant.",
+)
+
+
+def report_section(folder: Path, root: Path) -> list[str]:
+    """A kept chip study (`experiments.chip`): the SSE's cycles, current and energy per
+    sample on one core, dense (fitted to the paper's measurement) and event-driven (the
+    prediction), and every variant's operations per navigation step."""
+    config, c, r = markdown.load_study(folder)
+    paper_, chip = r["paper"], r["chip"]
+    rows = []
+    for name, key, std in (
+        ("cycles per sample", "cycles_per_sample", "cycles_std"),
+        ("dynamic current", "current_ma", "current_std_ma"),
+        ("dynamic energy per sample", "energy_j", "energy_std_j"),
+    ):
+
+        def cell(d):
+            scale, unit = units(d[key], key)
+            spread = d[std] if d[std] > 1e-9 * d[key] else 0.0  # float noise of identical repeats
+            return f"{d[key] / scale:.4g} +- {spread / scale:.2g} {unit}"
+
+        rows.append([name, cell(paper_), cell(chip["dense"]), cell(chip["event"])])
+    variants = [
+        [
+            model,
+            f"{v['dense_macs'] / 1e6:.2f} M",
+            f"{v['effective_macs'] / 1e6:.2f} M",
+            f"{v['effective_acs'] / 1e6:.2f} M",
+            f"{v['energy_45nm_j'] * 1e6:.2f} uJ",
+            f"{v['activation_sparsity']:.2f}",
+            v.get("weights", "initial"),
+        ]
+        for model, v in r["variants"].items()
+    ]
+    ratio_cell = lambda row, side, key: (
+        row[f"{side}_note"][:60] if row[f"{side}_{key}_ratio"] is None else f"{row[f'{side}_{key}_ratio']:.3f}x"
+    )
+    refits = [
+        [
+            f"`{row['assumption']}`",
+            f"{row['low']} .. {row['high']} (nominal {row['nominal']})",
+            f"{ratio_cell(row, 'low', 'cycles')} .. {ratio_cell(row, 'high', 'cycles')}",
+            f"{ratio_cell(row, 'low', 'energy')} .. {ratio_cell(row, 'high', 'energy')}",
+        ]
+        for row in r["sensitivity"]["refit"]
+    ]
+    per_op = [
+        [f"{row['chip']}: {row['quantity'].replace('_', ' ')}", f"{row['published_pj']:g} pJ"]
+        + [
+            "; ".join(
+                f"{name.replace('_', ' ')} {o['pj']:,.0f} pJ (x{o['ratio']:.2f})" for name, o in row["ours"].items()
+            )
+        ]
+        for row in r["energy_per_op"]["comparison"]
+        if row["ours"]
+    ]
+    where = markdown.kept_at(folder, root)
+    ratio = chip["dense"]["cycles_per_sample"] / chip["event"]["cycles_per_sample"]
+    return [
+        *markdown.study_head(
+            folder, root, config, f"### {c['model']}'s SSE, seed {c['seed']} (`{c['preset']}`, {c['weights']} weights)"
+        ),
+        "",
+        f"Weights: {r['weights']}. Inputs: {r['repeats']} repeats x {r['batch']} rendered val views "
+        "with their target tokens; the +- is the spread over the repeats (the paper's: its "
+        f"measurement's). The core is fitted on the `paper` SSE (efficiency "
+        f"{r['core']['efficiency']:.3f} of {r['core']['lanes']} lanes), so the paper-preset dense "
+        "row matches the paper by construction; at another preset the rows are that SSE's. The "
+        f"event mode takes {ratio:.1f}x fewer cycles at these spike rates. Dense FLOPs of this SSE "
+        f"a sample: {r['dense_flops_per_sample'] / 1e9:.4g} G with full kernels, "
+        f"{r['valid_flops_per_sample'] / 1e9:.4g} G without the padding taps, "
+        f"{r['xla_flops_per_sample'] / 1e9:.4g} G by XLA's cost analysis (which adds the element-wise ops).",
+        "",
+        *markdown.table(["", "paper (measured)", "model, dense", "model, event (prediction)"], rows),
+        "",
+        "Every variant's navigation step (encoder, core, heads) on 8 views, counted by `hw.accounting` "
+        "(effective MACs at the measured activity, ACs for binary inputs, 45 nm energy):",
+        "",
+        *markdown.table(
+            [
+                "variant",
+                "dense MACs",
+                "effective MACs",
+                "effective ACs",
+                "45 nm energy",
+                "activation sparsity",
+                "weights",
+            ],
+            variants,
+        ),
+        "",
+        "The core's dynamic energy per operation (5 V) beside published figures of other chips "
+        "(`hw.reference`; ours over theirs in brackets):",
+        "",
+        *markdown.table(["published figure", "published", "this core"], per_op),
+        "",
+        "The event-mode prediction's sensitivity: each assumed constant varied over its range, the "
+        "two fitted constants refitted to the paper's measurement each time (`hw.sensitivity`); "
+        "cycles and energy per sample relative to the nominal prediction:",
+        "",
+        *markdown.table(["constant", "range", "cycles per sample", "energy per sample"], refits),
+        "",
+        f"![the SSE per layer on one core](../{where}/{r['figures'][0]})",
+        "",
+    ]
 
 
 def _print_per_op(e: dict) -> None:

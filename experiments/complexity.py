@@ -19,8 +19,9 @@ or kept (the line printed per model, and results.json's "weights", say which).
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
-from experiments import cli, job_results, navigation
+from experiments import cli, job_results, markdown, navigation
 from experiments.paper import SCALE as PAPER  # the paper's table "Model scale and clean performance"
 from hw import accounting
 from spikenav_jax import agents, complexity, config, evaluate
@@ -102,6 +103,72 @@ def main():
     results["table"] = {"header": header, "rows": rows}
     study = {"study": "complexity", "task": args.task, "model": "all", "preset": preset, "seed": args.seed}
     cli.finish(args, out, {**study, "batch": args.batch, "trained": args.trained}, {**results, "figures": []})
+
+
+# its section of the results document (`experiments.report`): (title, command, what it measures)
+REPORT = (
+    "Model scale at measured spike rates",
+    "python -m experiments.complexity",
+    "parameters, dense and effective operations a navigation step, and the paper's figures beside them.",
+)
+
+
+def report_section(folder: Path, root: Path) -> list[str]:
+    """A kept model-scale study (`experiments.complexity`): per variant, parameters, dense
+    MACs and effective operations a navigation step at measured spike rates, 45 nm energy,
+    the paper's parameters and FLOPs, and the clean SR/SPL of the runs it found."""
+    config, c, r = markdown.load_study(folder)
+    header, table = r["table"]["header"], r["table"]["rows"]
+    at = {name: i for i, name in enumerate(header)}
+    num = lambda v, f: "" if v == "" else f"{v:{f}}"
+    rows = [
+        [
+            row[at["model"]],
+            num(row[at["params_m"]], ".2f"),
+            num(row[at["dense_gmacs"]], ".4g"),
+            num(row[at["effective_gops"]], ".4g"),
+            num(row[at["energy_uj"]], ".1f"),
+            num(row[at["paper_params_m"]], ".2f"),
+            num(row[at["paper_gflops"]], ".2f"),
+            *(
+                "" if row[at[f"{t}_sr"]] == "" else f"{row[at[f'{t}_sr']]:.3f} / {row[at[f'{t}_spl']]:.3f}"
+                for t in ("pointnav", "objectnav")
+            ),
+            r[row[at["model"]]]["weights"],
+        ]
+        for row in table
+    ]
+    ratio = r.get("ratio", {})
+    said = (
+        f" ANNNav over SpikingNav: {ratio['annnav_over_spikingnav_effective_ops']:.2f}x the effective ops "
+        f"(the paper: {ratio['paper']:.2f}x its FLOPs), "
+        f"{ratio['annnav_over_spikingnav_dense_macs']:.2f}x the dense MACs."
+        if ratio
+        else ""
+    )
+    return [
+        *markdown.study_head(folder, root, config, f"### {c['task']}, seed {c['seed']} (`{c['preset']}`)"),
+        "",
+        f"Spike rates measured on the first views of {c['batch']} val episodes; effective ops: "
+        f"{table[0][at['convention']]}.{said}",
+        "",
+        *markdown.table(
+            [
+                "model",
+                "params (M)",
+                "dense GMACs",
+                "effective Gops",
+                "45 nm energy (uJ)",
+                "paper params (M)",
+                "paper GFLOPs",
+                "PointNav SR / SPL",
+                "ObjectNav SR / SPL",
+                "weights",
+            ],
+            rows,
+        ),
+        "",
+    ]
 
 
 def ratios(a: dict, s: dict, time_steps: int) -> dict:

@@ -11,6 +11,8 @@ intermediate checkpoints), then meta.json last (fingerprint, update, commit, mac
 A folder without meta.json is incomplete and never used. The main job and the studies
 find a kept run by (task, model, preset, seed) when runs/ lacks it, and use its weights
 only when its fingerprint equals the one the current code computes for that run.
+`kept_runs` and `variant_runs` list the complete kept runs (results/variants/<name>/:
+an option tried against the default), as `experiments.report` tabulates them.
 
 A study (its config.json names it: `recipes`, `robustness`, `qualitative`, ...) is kept
 in results/studies/<study>/<preset>/<task>/<model>_seed<seed>/: its config.json,
@@ -38,6 +40,8 @@ FILES = ("config.json", "results.json", "episodes.json")
 STUDIES = "studies"  # results/studies/<study>/...: the studies that train runs of their own
 # study -> the config field naming its inner trainings (subfolders); other studies train nothing
 TRAININGS = {"recipes": "recipes"}
+VARIANTS = "variants"  # results/variants/<name>/ holds runs kept beside the defaults
+Kept = tuple[Path, job_results.JobResults, dict]  # a kept run: (folder, results, config.json)
 
 
 def path(task: str, model: str, preset: str, seed: int, root: Path | None = None, world: str = "standard") -> Path:
@@ -131,6 +135,27 @@ def find(
     """The complete kept folder of a run, or None."""
     dest = path(task, model, preset, seed, root, world)
     return dest if (dest / "meta.json").exists() else None
+
+
+def kept_runs(root: Path | None = None, standard: bool = True) -> list[Kept]:
+    """(folder, results, config) of every complete kept run in the standard world (with
+    `standard` False: in every other world), sorted by preset, task, model and seed."""
+    root = Path(root or ROOT)
+    found = []
+    for meta in sorted(root.glob("*/*/*/meta.json")):
+        folder = meta.parent
+        results = job_results.load(folder)
+        if (results.world == "standard") == standard:
+            found.append((folder, results, json.loads((folder / "config.json").read_text())))
+    order = lambda item: (item[1].preset, item[1].task, item[1].model, item[1].seed)
+    return sorted(found, key=order)
+
+
+def variant_runs(root: Path | None = None) -> dict[str, list[Kept]]:
+    """{variant name: its kept runs} for every folder under results/variants/."""
+    folder = Path(root or ROOT) / VARIANTS
+    names = sorted(d for d in folder.iterdir() if d.is_dir()) if folder.is_dir() else []
+    return {d.name: runs for d in names if (runs := kept_runs(d))}
 
 
 def final_params(run_dir: Path, fingerprint: str, target=None) -> dict | None:

@@ -17,11 +17,13 @@ results.json (each condition's metrics, path and actions).
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from envs import catalog, tasks
 from envs.episodes import eval_set, take
-from experiments import cli, figures, navigation, show_env
+from experiments import cli, figures, markdown, navigation, show_env
 from spikenav_jax import evaluate, run_config
 
 FRAMES = 8  # frames in a strip
@@ -171,6 +173,53 @@ def main():
     study = {"study": "qualitative", "task": args.task, "model": args.model, "preset": preset, "seed": args.seed}
     config = {**study, "weights": trained.fingerprint, "agent": trained.agent_cfg, "eval": eval_cfg}
     cli.finish(args, out, config, results)
+
+
+# its section of the results document (`experiments.report`): (title, command, what it measures)
+REPORT = (
+    "One episode under each corruption",
+    "python -m experiments.qualitative",
+    "the same episode, played by the trained agent clean and under each corruption: where it "
+    "walked, and the frames it saw.",
+)
+
+
+def report_section(folder: Path, root: Path) -> list[str]:
+    """A kept qualitative study (`experiments.qualitative`): one episode played under each
+    condition with the same key, its outcome per condition, the maps side by side and a
+    link to each condition's strip of frames."""
+    config, c, r = markdown.load_study(folder)
+    where = markdown.kept_at(folder, root)
+    won = len(r["clean_successes"])
+    if r["chosen"] == "episode":
+        chosen = "chosen with `--episode`"
+    else:
+        chosen = f"the first of the {won} clean successes" if won else "no episode succeeds clean: the first"
+    rows = [
+        [
+            cond,
+            "success" if p["metrics"]["success"] else "failure",
+            f"{p['metrics']['spl']:.2f}",
+            str(p["steps"]),
+            f"{p['metrics']['path_length']:.2f}",
+            f"[frames](../{where}/strip_{cond}.png)",
+        ]
+        for cond, p in r["conditions"].items()
+    ]
+    return [
+        *markdown.study_head(
+            folder, root, config, f"### {c['task']}, {c['model']}, seed {c['seed']} (`{c['preset']}`)"
+        ),
+        "",
+        f"{c['eval']['split']} episode {r['episode']} (scene {r['scene']}, to {r['goal']}; {chosen}), "
+        f"played as the main job's evaluation plays it ({'greedy' if c['eval']['greedy'] else 'sampled'} "
+        "actions, its key and draws): each row is an episode the tables count.",
+        "",
+        *markdown.table(["condition", "outcome", "SPL", "steps", "path (m)", "what it saw"], rows),
+        "",
+        f"![one episode under each condition](../{where}/{r['figures'][0]})",
+        "",
+    ]
 
 
 if __name__ == "__main__":

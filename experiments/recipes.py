@@ -17,8 +17,10 @@ and against minutes) and results.json.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from envs.episodes import eval_set
-from experiments import cli, figures, navigation
+from experiments import cli, figures, job_results, markdown, navigation
 from spikenav_jax import config, evaluate, ppo, run_config
 
 
@@ -100,6 +102,47 @@ def main():
         {"rows": rows, "episodes": int(pool.episode_id.shape[0]), "timings": timings, "figures": ["recipes.png"]},
         started=started,
     )
+
+
+# its section of the results document (`experiments.report`): (title, command, what it measures)
+REPORT = (
+    "PPO alone against imitation with PPO",
+    "python -m experiments.recipes",
+    "each recipe trains the same model on the same budget; its params kept during training "
+    "(milestones) are evaluated on the same episodes.",
+)
+
+
+def report_section(folder: Path, root: Path) -> list[str]:
+    """A kept recipes study (`experiments.recipes`): each recipe's milestones, evaluated
+    clean on the same val episodes, against env steps and training minutes; its figure."""
+    config, c, results = markdown.load_study(folder)
+    where = markdown.kept_at(folder, root)
+    train = ", ".join(f"{r} {t['train_s'] / 60:.0f} min" for r, t in results["timings"].items())
+    rows = [
+        [
+            r["recipe"],
+            str(r["update"]),
+            f"{r['steps']:,}",
+            f"{r['train_min']:.1f}",
+            markdown.cell(job_results.Score.from_json(r), "sr"),
+            markdown.cell(job_results.Score.from_json(r), "spl"),
+        ]
+        for r in results["rows"]
+    ]
+    return [
+        f"### {c['task']}, {c['model']}, seed {c['seed']} (`{c['preset']}`)",
+        "",
+        f"Kept in `{where}`; {markdown.provenance(config.get('provenance', {}))}. Training: {train}. Each "
+        f"milestone evaluated clean on the same {results['episodes']} {c['eval']['split']} episodes "
+        f"({'greedy' if c['eval']['greedy'] else 'sampled'} actions, the main job's key), 95% CIs "
+        "(SR: Wilson; SPL: bootstrap).",
+        "",
+        *markdown.table(["recipe", "update", "env steps", "training min", "SR", "SPL"], rows),
+        "",
+        f"![SR against env steps and training minutes](../{where}/{results['figures'][0]})",
+        "",
+    ]
 
 
 if __name__ == "__main__":

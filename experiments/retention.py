@@ -15,13 +15,15 @@ jointly across conditions) and results.json; `python -m experiments.keep OUT` ke
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 import envs
 from envs import corruptions, recognition
-from experiments import cli, figures, navigation
+from experiments import cli, figures, markdown, navigation
 from spikenav_jax import config, evaluate, pretrain, stats
 
 MODELS = {"ann": "annnav", "snn": "spikingnav"}  # backbone -> the navigator built on it
@@ -150,6 +152,52 @@ def main():
         {**study, "seed": args.seed, "eval": eval_cfg, "severity": SEVERITY},
         {"preset": preset, "seed": args.seed, "rows": rows, "figures": ["retention.png"], "table": "retention.csv"},
     )
+
+
+# its section of the results document (`experiments.report`): (title, command, what it measures)
+REPORT = (
+    "Recognition against navigation: the retention ratio",
+    "python -m experiments.retention",
+    "does a backbone's robustness in recognition carry over to navigation?",
+)
+
+
+def report_section(folder: Path, root: Path) -> list[str]:
+    """A kept retention study (`experiments.retention`): each backbone's recognition and its
+    navigator's SR, clean and corrupted, and R_ret with its CI; the figure."""
+    config, c, r = markdown.load_study(folder)
+    fmt = lambda v: "undefined" if v is None else f"{v:.3f}"
+    rows = []
+    for backbone, row in r["rows"].items():
+        for part, metric in (("recognition", "accuracy"), ("navigation", "SR")):
+            p = row[part]
+            lo, hi = p["retention_ci"]
+            ci = "" if lo is None else f" [{lo:.3f}, {hi:.3f}]"
+            rows.append(
+                [
+                    f"{backbone.upper()} ({row['model']})",
+                    f"{part} {metric}",
+                    str(p["items"]),
+                    fmt(p["clean"]),
+                    fmt(p["corrupted"]),
+                    fmt(p["retention"]) + ci,
+                ]
+            )
+    where = markdown.kept_at(folder, root)
+    return [
+        *markdown.study_head(folder, root, config, f"### {c['task']}, seed {c['seed']} (`{c['preset']}`)"),
+        "",
+        "Recognition: each pretrained backbone as a classifier of the in-world test views; navigation: "
+        f"the SR of the navigator built on it, from its kept run of this seed. Corrupted: the seven "
+        f"corruptions' average at severity {c['severity']}; R_ret = corrupted / clean, its "
+        f"{c['eval']['ci']:.0%} CI a percentile bootstrap (views or episodes resampled jointly across "
+        "conditions).",
+        "",
+        *markdown.table(["backbone", "measure", "items", "clean", "corrupted", "R_ret"], rows),
+        "",
+        f"![retention](../{where}/{r['figures'][0]})",
+        "",
+    ]
 
 
 if __name__ == "__main__":

@@ -13,13 +13,15 @@ time in one episode, per corruption); `python -m experiments.keep OUT` keeps the
 from __future__ import annotations
 
 import functools
+import math
+from pathlib import Path
 
 import jax
 import numpy as np
 
 from envs import corruptions
 from envs.episodes import eval_set
-from experiments import cli, figures, navigation
+from experiments import cli, figures, markdown, navigation
 from spikenav_jax import evaluate, presets, robustness, run_config
 
 STEPS = presets.ROBUSTNESS_STEPS  # steps followed per episode
@@ -117,6 +119,67 @@ def main():
     study = {"study": "robustness", "task": args.task, "model": args.model, "preset": preset, "seed": args.seed}
     config = {**study, "weights": trained.fingerprint, "agent": trained.agent_cfg, "eval": eval_cfg}
     cli.finish(args, out, config, results)
+
+
+# its section of the results document (`experiments.report`): (title, command, what it measures)
+REPORT = (
+    "Proposition 1 on the trained agents",
+    "python -m experiments.robustness",
+    "along paired clean and corrupted streams over the same physical states, how often the bound "
+    "certifies spike preservation and how often the spikes were in fact preserved.",
+)
+
+
+def report_section(folder: Path, root: Path) -> list[str]:
+    """A kept Proposition 1 study (`experiments.robustness`): per corruption, the steps the
+    bound certifies and those whose spikes were in fact preserved, the median budget and
+    margin, the logit change beside its bound; the state norm the budget grows by."""
+    config, c, r = markdown.load_study(folder)
+    rows = [
+        [
+            cond,
+            f"{t['steps']:,}",
+            f"{t['certified']:.3f}",
+            f"{t['preserved']:.3f}",
+            str(t["certified_but_flipped"]),
+            *(
+                f"{t[k]:.3g}" if math.isfinite(t[k]) else "above float32's range"
+                for k in ("budget_median", "margin_median", "logit_change_median", "logit_bound_median")
+            ),
+            str(t["bound_violations"]),
+        ]
+        for cond, t in r["per_corruption"].items()
+    ]
+    header = [
+        "corruption",
+        "steps",
+        "certified",
+        "preserved",
+        "certified, spikes changed",
+        "median budget B",
+        "median margin m",
+        "median logit change",
+        "median logit bound",
+        "bound violated",
+    ]
+    where = markdown.kept_at(folder, root)
+    return [
+        *markdown.study_head(
+            folder, root, config, f"### {c['task']}, {c['model']}, seed {c['seed']} (`{c['preset']}`)"
+        ),
+        "",
+        f"The trained agent (weights {c['weights']}) acts on the clean stream of {r['episodes']} "
+        f"{c['eval']['split']} episodes for up to {r['steps_per_episode']} steps; a second copy of "
+        "its SPN is fed the corrupted view of each state. A step is certified when the bound "
+        "guarantees that every SPN spike is the clean stream's, preserved when every spike was. "
+        f"||leak I + W_h||_inf = {r['state_norm']:.3g} (the budget grows by this factor a step), "
+        f"||W_pi|| = {r['head_norm']:.3g}.",
+        "",
+        *markdown.table(header, rows),
+        "",
+        f"![budget and margin along one episode](../{where}/{r['figures'][0]})",
+        "",
+    ]
 
 
 def _plot(traces, path, title):

@@ -32,7 +32,7 @@ import numpy as np
 
 from envs import corruptions
 from envs.episodes import eval_set
-from experiments import cli, figures, keep, navigation
+from experiments import cli, figures, keep, markdown, navigation
 from spikenav_jax import evaluate, ppo, presets, run_config
 from spikenav_jax.run_config import RunConfig
 
@@ -322,6 +322,54 @@ def main():
         },
         results,
     )
+
+
+# its section of the results document (`experiments.report`): (title, command, what it measures)
+REPORT = (
+    "The SPN's leak and threshold",
+    "python -m experiments.sweep",
+    "which constants of the SPN's membrane learn, and how robustly, at one budget for every point.",
+)
+
+
+def report_section(folder: Path, root: Path) -> list[str]:
+    """A kept leak/threshold sweep (`experiments.sweep`): per grid point its clean and
+    corrupted SR with CIs, retention and SPN spike rate, or the update it diverged at;
+    the heatmaps."""
+    config, c, r = markdown.load_study(folder)
+    with_ci = lambda v, ci: f"{v:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]"
+    rows = []
+    for p in r["points"]:
+        if p["diverged_at"] is not None:
+            rows.append([f"{p['leak']:g}", f"{p['threshold']:g}", f"diverged at update {p['diverged_at']}", "", "", ""])
+            continue
+        rows.append(
+            [
+                f"{p['leak']:g}",
+                f"{p['threshold']:g}",
+                with_ci(p["clean_sr"], p["clean_sr_ci"]),
+                with_ci(p["corrupted_sr"], p["corrupted_sr_ci"]),
+                "undefined" if p["retention"] is None else f"{p['retention']:.2f}",
+                f"{p['spike_rate']:.3f}",
+            ]
+        )
+    where = markdown.kept_at(folder, root)
+    minutes = lambda k: f"{r['timings'][k] / 60:.0f} min"
+    return [
+        *markdown.study_head(folder, root, config, f"### {c['task']}, seed {c['seed']} (`{c['preset']}`)"),
+        "",
+        f"{len(r['points'])} SpikingNavs, one a point, each trained from the same seed for "
+        f"{r['steps_per_point']:,} env steps (recipe {c['ppo']['recipe']}; training {minutes('train_s')}, "
+        f"evaluation {minutes('eval_s')}); "
+        f"each evaluated on the same {c['eval']['split']} episodes with the same key, clean and under the "
+        "seven corruptions. Retention: the corrupted SR (average of the seven) over the clean; spike "
+        "rate: the SPN's over the last 10% of training.",
+        "",
+        *markdown.table(["leak", "threshold", "clean SR", "corrupted SR", "retention", "spike rate"], rows),
+        "",
+        f"![the sweep's heatmaps](../{where}/{r['figures'][0]})",
+        "",
+    ]
 
 
 if __name__ == "__main__":

@@ -90,9 +90,12 @@ class Agent(nn.Module):
         """One navigation step for B agents. Returns (carry, (logits (B, A), value (B,)))."""
         return self._core_step(carry, self.encoder.fuse(feats, goal), reset, leak, threshold)
 
-    def _core_step(self, carry, r, reset, leak, threshold, sensed: bool = False, aux: bool = False):
+    def _core_step(
+        self, carry, r, reset, leak, threshold, sensed: bool = False, aux: bool = False, belief: bool = False
+    ):
         """`sensed`: r is already the core's input term (`unroll_fused`); `aux`: the heads
-        give the auxiliary actor's logits too."""
+        give the auxiliary actor's logits too; `belief`: the outputs end with h_t, the
+        state the heads read (`spikenav_jax.auxiliary`)."""
         c = self.cfg
         leak = c.leak if leak is None else leak
         threshold = c.threshold if threshold is None else threshold
@@ -110,7 +113,7 @@ class Agent(nn.Module):
             h = out[2] if c.core == "spn" else out
         if c.prev_action:
             carry = ActionCarry(carry, last)
-        return carry, self.heads(h, aux)
+        return carry, (*self.heads(h, aux), h) if belief else self.heads(h, aux)
 
     def core_input(self, carry, r):
         """What the core reads: the encoder's output r (B, D_in), and with
@@ -139,9 +142,11 @@ class Agent(nn.Module):
         r = self.encoder.fuse(f, merge(goal))
         return r.reshape((length, batch) + r.shape[1:])
 
-    def unroll_fused(self, carry, r, reset, leak=None, threshold=None, actions=None, aux: bool = False):
+    def unroll_fused(
+        self, carry, r, reset, leak=None, threshold=None, actions=None, aux: bool = False, belief: bool = False
+    ):
         """`unroll` from the fused input r (L, B, D_in); with `aux`, (logits, values, the
-        auxiliary actor's logits)."""
+        auxiliary actor's logits); with `belief`, the outputs end with h (L, B, H)."""
         c = self.cfg
         if c.prev_action and actions is None:
             raise ValueError("an agent with prev_action unrolls over the executed actions: pass actions")
@@ -153,7 +158,7 @@ class Agent(nn.Module):
             r = self.core.sense(r)
 
         def body(mdl, carry, xs):  # xs: (r_t, reset_t) and with prev_action a_t
-            carry, out = mdl._core_step(carry, xs[0], xs[1], leak, threshold, sensed, aux)
+            carry, out = mdl._core_step(carry, xs[0], xs[1], leak, threshold, sensed, aux, belief)
             return (noted(c, carry, xs[2]) if c.prev_action else carry), out
 
         scan = nn.scan(body, variable_broadcast="params", split_rngs={"params": False})

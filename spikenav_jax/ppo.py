@@ -58,7 +58,7 @@ from envs import wrappers
 from envs.config import EXPERTS, EnvConfig
 from envs.config_tools import ConfigError, require
 from envs.tasks import NavEnv
-from spikenav_jax import agents, presets
+from spikenav_jax import agents, auxiliary, presets
 from spikenav_jax.config import AgentConfig
 
 
@@ -121,6 +121,13 @@ class PPOConfig:
     # a balanced cross-entropy (positives and negatives weigh half each: success states
     # are rare)
     reach_coef: float = 0.0
+    # self-supervised losses on the core (any recipe; 0: off; `spikenav_jax.auxiliary`):
+    # CPC|A's weight, its longest horizon (steps) and its start steps an agent and
+    # minibatch, and inverse dynamics' weight
+    cpca_coef: float = 0.0
+    cpca_horizon: int = 16
+    cpca_starts: int = 8
+    inverse_coef: float = 0.0
 
     @property
     def imitation_updates(self) -> int:
@@ -264,6 +271,13 @@ def resolve(preset: str, task: str, **overrides) -> PPOConfig:
         (cfg.imitation_coef >= 0, "imitation_coef", ">= 0"),
         (cfg.replay >= 0, "replay", "an integer >= 0"),
         (cfg.reach_coef >= 0, "reach_coef", ">= 0"),
+        (cfg.cpca_coef >= 0 and cfg.inverse_coef >= 0, "cpca_coef/inverse_coef", ">= 0"),
+        (
+            cfg.cpca_coef == 0 or 1 <= cfg.cpca_horizon < cfg.rollout,
+            "cpca_horizon",
+            f"an integer in [1, rollout = {cfg.rollout})",
+        ),
+        (cfg.cpca_starts >= 1, "cpca_starts", "an integer >= 1"),
         (cfg.pool_every >= 0, "pool_every", "an integer >= 0 (0: checkpoint_every)"),
         (cfg.expert in EXPERTS.get(task, ()), "expert", f"one of {EXPERTS.get(task, ())} for {task}"),
     ]
@@ -445,6 +459,9 @@ class PPO:
             params, _ = agents.split_frozen(agents.init_params(a, k_params))
         if c.reach_coef > 0 and "reach_head" not in params:  # folded: off, the key stream is as before
             params = {**params, **agents.init_reach(a, jax.random.fold_in(k_params, 1))}
+        if auxiliary.on(c) and not {"cpca", "inverse"} & set(params):
+            width = a.goal_dim if a.encoder == "none" else a.d_in  # r's size
+            params = {**params, **auxiliary.init(c, a.num_actions, a.hidden, width, jax.random.fold_in(k_params, 3))}
         if c.recipe == "advisor" and "aux_actor" not in params["heads"]:
             aux_actor = agents.init_aux_actor(a, jax.random.fold_in(k_params, 2))
             params = {**params, "heads": {**params["heads"], "aux_actor": aux_actor}}
@@ -542,9 +559,10 @@ class PPO:
 
     def _unroll(self, params, carry0, seq, leak, threshold):
         """The agent over stored (L, b) sequences from carry0: (logits, values, the fused
-        input r (L, b, D_in), the auxiliary actor's logits under `advisor`, else None)."""
+        input r (L, b, D_in), the auxiliary actor's logits under `advisor` (else None), the
+        core's state h (L, b, H) where an auxiliary loss reads it (else None))."""
         r = self.agent.apply({"params": params}, self.unstore(seq.feats, 1), seq.goal, method=self.agent.fused)
-        advisor = self.cfg.recipe == "advisor"
+        advisor, belief = self.cfg.recipe == "advisor", self.cfg.cpca_coef > 0
         _, out = self.agent.apply(
             {"params": params},
             carry0,
@@ -554,17 +572,21 @@ class PPO:
             threshold,
             seq.action,
             advisor,
+            belief,
             method=self.agent.unroll_fused,
         )
+        out = list(out)
+        h = out.pop() if belief else None
         logits, values, aux_logits = out if advisor else (*out, None)
-        return logits, values, r, aux_logits
+        return logits, values, r, aux_logits, h
 
-    def loss(self, params, carry0, traj: Transition, adv, target, leak, threshold, weights=None):
+    def loss(self, params, carry0, traj: Transition, adv, target, leak, threshold, weights=None, key=None):
         """The clipped PPO objective on (L, b) sequences, re-running the core from carry0;
         under the imitation recipe, weighted by `weights` (`recipe_schedule`) and with the
-        cross-entropy to the expert's labels added."""
+        cross-entropy to the expert's labels added; the self-supervised losses where on
+        (`auxiliary`, drawing from `key`)."""
         c = self.cfg
-        logits, value, r, aux_logits = self._unroll(params, carry0, traj, leak, threshold)
+        logits, value, r, aux_logits, h = self._unroll(params, carry0, traj, leak, threshold)
         logp_all = jax.nn.log_softmax(logits)
         logp = jnp.take_along_axis(logp_all, traj.action[..., None], -1)[..., 0]
         ratio = jnp.exp(logp - traj.logp)
@@ -587,6 +609,10 @@ class PPO:
             reach_loss, reach_accuracy = balanced_logistic(logit, traj.reached)
             aux.update(reach_loss=reach_loss, reach_accuracy=reach_accuracy)
             extra = c.reach_coef * reach_loss
+        if auxiliary.on(c):
+            more, logs = auxiliary.losses(c, self.agent_cfg.num_actions, params, key, r, h, traj.action, traj.first)
+            aux.update(logs)
+            extra = extra + more
         if not self.imitating:
             return pg + c.value_coef * v_loss - c.entropy_coef * entropy + extra, aux
         imitation = cross_entropy(logp_all, traj.expert)
@@ -627,8 +653,9 @@ class PPO:
             handover = state.update == c.imitation_updates
             params0 = jax.tree.map(lambda z, p: jnp.where(handover, z, p), zero_critic(params0), params0)
 
-        def minibatch(carry, idx):
+        def minibatch(carry, xs):
             params, opt_state = carry
+            idx, k_aux = xs
             pick = lambda x: jnp.take(x, idx, axis=1)  # agents are axis 1 of (L, B, ...)
             (total, aux), grads = grad_fn(
                 params,
@@ -639,6 +666,7 @@ class PPO:
                 state.leak,
                 state.threshold,
                 weights,
+                k_aux,
             )
             updates, opt_state = self.tx.update(grads, opt_state, params)
             aux = {**aux, "loss": total, "grad_norm": optax.tree.norm(grads)}
@@ -646,7 +674,10 @@ class PPO:
 
         def epoch(carry, key):
             perm = jax.random.permutation(key, c.num_envs).reshape(c.minibatches, -1)
-            return jax.lax.scan(minibatch, carry, perm)
+            # the self-supervised losses' draws: folded from the epoch's key, so that
+            # with them off the key stream is as it was
+            k_aux = jax.random.split(jax.random.fold_in(key, 1), c.minibatches)
+            return jax.lax.scan(minibatch, carry, (perm, k_aux))
 
         key, k_perm = jax.random.split(state.key)
         (params, opt_state), aux = jax.lax.scan(epoch, (params0, state.opt_state), jax.random.split(k_perm, epochs))

@@ -429,7 +429,7 @@ def test_a_runs_identity_leaves_out_added_options_while_they_are_off():
     assert {k: getattr(cfg, k) for k in off} == off  # the preset leaves every one off
     assert not set(off) & set(checkpoints.identity("ppo", cfg))
     assert {**checkpoints.identity("ppo", cfg), **off} == dataclasses.asdict(cfg)
-    for name, on in (("replay", 2), ("reach_coef", 0.5), ("pool_every", 1), ("forcing_hold", 0.1)):
+    for name, on in (("replay", 2), ("reach_coef", 0.5), ("pool_every", 1), ("forcing_hold", 0.1), ("cpca_coef", 0.1)):
         assert checkpoints.identity("ppo", dataclasses.replace(cfg, **{name: on}))[name] == on
 
 
@@ -501,7 +501,7 @@ def test_advisors_loss_mixes_imitation_and_ppo_per_step_by_the_auxiliary_actor(t
     adv, target = ppo.gae(traj.reward, traj.value, traj.done, last_value, p_cfg.gamma, p_cfg.gae_lambda)
     weights = ppo.recipe_schedule(p_cfg, state.update)
     total, aux = algo.loss(params, carry0, traj, adv, target, state.leak, state.threshold, weights)
-    logits, value, _, aux_logits = algo._unroll(params, carry0, traj, state.leak, state.threshold)
+    logits, value, _, aux_logits, _ = algo._unroll(params, carry0, traj, state.leak, state.threshold)
 
     def log_softmax(x):
         x = np.asarray(x, np.float64)
@@ -547,3 +547,26 @@ def test_advisors_loss_mixes_imitation_and_ppo_per_step_by_the_auxiliary_actor(t
         )
     )(params["heads"]["aux_actor"]["kernel"])
     np.testing.assert_allclose(np.asarray(grad["heads"]["aux_actor"]["kernel"]), np.asarray(own), rtol=1e-4, atol=1e-7)
+
+
+def test_the_self_supervised_losses_learn_the_rooms_dynamics(tmp_path):
+    """PPOConfig.cpca_coef and inverse_coef on the blind agent in the open room, whose
+    encoder output embeds its goal sensor: which action led from one step to the next
+    (inverse dynamics), and which later step follows from the state and the actions taken
+    (CPC|A), both become predictable as the heads learn. Their params join the agent's,
+    and acting never reads them."""
+    logs = train_in_room(
+        tmp_path,
+        40,
+        recipe="dagger",
+        lr=3e-3,
+        forcing_frac=0.5,
+        imitation_frac=1.0,
+        cpca_coef=1.0,
+        cpca_horizon=4,
+        inverse_coef=1.0,
+    )
+    early, late = (lambda name, sl=sl: float(logs[name][sl].mean()) for sl in (slice(0, 3), slice(-5, None)))
+    assert early("inverse_accuracy") < 0.55 and late("inverse_accuracy") > 0.68  # four actions: chance 0.25
+    assert early("cpca_accuracy") < 0.65 and late("cpca_accuracy") > early("cpca_accuracy") + 0.12  # chance 0.5
+    assert late("cpca_loss") < early("cpca_loss") - 0.15 and late("inverse_loss") < early("inverse_loss") - 0.3

@@ -44,7 +44,7 @@ def test_a_world_changes_the_apartments_size_and_room_count_alone():
     changed = {"size_m": 5.0, "min_rooms": 2, "max_rooms": 2}
     assert small.scene == dataclasses.replace(standard.scene, **changed)
     assert (small.task, small.camera, small.pool) == (standard.task, standard.camera, standard.pool)
-    assert small.world_hash() != standard.world_hash()  # its own episodes and backbones
+    assert small.episodes_hash() != standard.episodes_hash()  # its own fixed episode sets
     for seed in range(4):
         sc = scene.generate(seed, small.scene, small.task)
         kind, room = np.asarray(sc.kind), np.asarray(sc.room)

@@ -280,7 +280,7 @@ def test_the_report_is_the_kept_runs_formatted(work, main_job, tmp_path):
     """experiments.report writes each kept run's conditions and baselines, numbers and CIs
     as its results.json has them, between the markers, leaving the hand-written rest
     alone; --check then passes, and fails once the document is edited."""
-    from experiments import report
+    from experiments import keep, report
 
     out, results = main_job
     kept = work / "kept"
@@ -328,7 +328,7 @@ def test_the_report_is_the_kept_runs_formatted(work, main_job, tmp_path):
         f"| objectnav | spikingnav | `smoke`, seed 0 | test | {cell(clean, 'sr')} | {cell(clean, 'spl')} | "
         f"{cell(avg, 'sr')} | {cell(blind, 'sr')} | 0.341 |"
     )
-    headline = report.headline(report.kept_runs(kept))
+    headline = report.headline(keep.kept_runs(kept))
     assert headline.startswith(report.BEGIN) and want in headline.splitlines()
     readme = tmp_path / "README.md"
     readme.write_text(f"# A tool\n\n{headline}\nwritten by hand\n".replace(want, want.replace("test", "val")))
@@ -342,7 +342,7 @@ def test_a_run_in_another_world_is_kept_and_reported_apart(work, main_job, tmp_p
     outside every table that pools the standard world's runs."""
     import shutil
 
-    from experiments import report
+    from experiments import keep, report
 
     out, results = main_job
     small = tmp_path / "run_small"
@@ -353,8 +353,8 @@ def test_a_run_in_another_world_is_kept_and_reported_apart(work, main_job, tmp_p
     keep_run(out, root, work)
     keep_run(small, root, work)
     assert (root / "smoke" / "objectnav-small" / "spikingnav_seed0" / "meta.json").exists()
-    assert [r.world for _, r, _ in report.kept_runs(root)] == ["standard"]
-    assert [r.world for _, r, _ in report.kept_runs(root, standard=False)] == ["small"]
+    assert [r.world for _, r, _ in keep.kept_runs(root)] == ["standard"]
+    assert [r.world for _, r, _ in keep.kept_runs(root, standard=False)] == ["small"]
     text = report.generate(root)
     standard, elsewhere = text.split("## Kept runs in other worlds", 1)
     assert "from the 1 run(s) kept" in standard and "(small world)" not in standard
@@ -362,16 +362,16 @@ def test_a_run_in_another_world_is_kept_and_reported_apart(work, main_job, tmp_p
 
 
 def test_config_changes_read_a_missing_field_as_off_or_as_not_comparable():
-    from experiments import report
+    from experiments import runs_section
 
     old = {"config": {"agent": {"leak": 0.5}, "ppo": {"lr": 1e-3}}}  # kept before prev_action and pretrain
     new = {"config": {"agent": {"leak": 0.5, "prev_action": False}, "ppo": {"lr": 1e-3}, "pretrain": {"steps": 3000}}}
-    assert report.config_changes(new, old) == ([], ["pretrain.steps"])
-    assert report.config_changes(old, new) == ([], ["pretrain.steps"])
+    assert runs_section.config_changes(new, old) == ([], ["pretrain.steps"])
+    assert runs_section.config_changes(old, new) == ([], ["pretrain.steps"])
     new["config"]["agent"]["prev_action"] = True  # against its off value, which the old run had
     new["config"]["ppo"]["lr"] = 2e-3
-    assert report.config_changes(new, old) == (["agent.prev_action = true", "ppo.lr = 0.002"], ["pretrain.steps"])
-    assert report.config_changes(old, old) == ([], [])
+    assert runs_section.config_changes(new, old) == (["agent.prev_action = true", "ppo.lr = 0.002"], ["pretrain.steps"])
+    assert runs_section.config_changes(old, old) == ([], [])
 
 
 def test_the_report_sets_a_kept_variant_against_its_default_run(work, main_job, tmp_path):
@@ -681,7 +681,7 @@ def test_ablation_rows_are_paired_on_the_same_episodes(work, retention, tmp_path
 
     # kept, the study is found by task, preset and seed, and the report draws its figure,
     # saying which models it draws when the table has others
-    from experiments import keep, report
+    from experiments import ablation, keep
 
     root = tmp_path / "results"
     keep_run(work / "abl", root, work)
@@ -689,8 +689,8 @@ def test_ablation_rows_are_paired_on_the_same_episodes(work, retention, tmp_path
     assert {"ablation.png", "ablation.csv", "meta.json"} <= {p.name for p in kept.iterdir()}
     assert keep.studies("ablation", root) == [kept]
     figure = "![ablation](../results/studies/ablation/smoke/objectnav/all_seed0/ablation.png)"
-    assert figure in report._ablation_figure(kept, {"annnav", "spikingnav"}, root)
-    more = report._ablation_figure(kept, {"annnav", "sse_only", "spikingnav"}, root)
+    assert figure in ablation._ablation_figure(kept, {"annnav", "spikingnav"}, root)
+    more = ablation._ablation_figure(kept, {"annnav", "sse_only", "spikingnav"}, root)
     assert "which draws annnav, spikingnav" in more[0]
 
 
