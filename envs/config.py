@@ -216,9 +216,9 @@ def _check(cfg: EnvConfig) -> EnvConfig:
         (t.move_substeps >= 1, "move_substeps", "an integer >= 1"),
         (t.horizon_min_deg <= 0 <= t.horizon_max_deg, "horizon_min_deg/horizon_max_deg", "min <= 0 <= max"),
         (s.grid >= 8, "size_m", f">= {8 * s.cell_m} m (8 cells)"),
-        (2 <= s.min_rooms <= s.max_rooms, "min_rooms/max_rooms", "2 <= min_rooms <= max_rooms"),
+        (1 <= s.min_rooms <= s.max_rooms, "min_rooms/max_rooms", "1 <= min_rooms <= max_rooms"),
         (  # a first wall min_room_m from both outer walls: else one room, whatever min_rooms says
-            s.grid - 2 > 2 * round(s.min_room_m / s.cell_m),
+            s.min_rooms == 1 or s.grid - 2 > 2 * round(s.min_room_m / s.cell_m),
             "size_m/min_room_m",
             "such that size_m > 2 * (min_room_m + cell_m) (room for two rooms)",
         ),

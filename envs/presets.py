@@ -16,11 +16,13 @@ NAMES = ("smoke", "cpu", "paper")
 
 # Worlds within a preset: what each changes of the preset's scene, the apartment's size and
 # room count only (objects, camera, rules, pool and budget stay the preset's). "standard" is
-# every preset's own; "small" is the easier apartment for a budget at which agents do not
-# learn ObjectNav in the standard one (docs/design.md, "world"; README for its figures).
+# every preset's own; "small" and "room" are easier apartments for a budget at which agents
+# do not learn ObjectNav in the standard one: two rooms in 5 m, or the same 5 m as one room
+# (docs/design.md, "world"; docs/results.md for their runs).
 WORLDS = {
     "standard": {},
     "small": dict(size_m=5.0, min_rooms=2, max_rooms=2),
+    "room": dict(size_m=5.0, min_rooms=1, max_rooms=1),
 }
 
 ENV = {

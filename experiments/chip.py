@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments import cli, job_results, markdown, navigation
+from experiments import cli, job_results, markdown, measurement, navigation
 from hw import accounting, core, graph, reference, sensitivity
 from spikenav_jax import agents, config, evaluate
 
@@ -133,7 +133,7 @@ def main():
     preset = cli.resolve_preset(args)
     cfg = config.resolve("spikingnav", "objectnav", preset)
     with cli.about("--checkpoint"):  # checked before any work
-        variables, source = navigation.measured_variables(cfg, preset, args.checkpoint)
+        variables, source = measurement.measured_variables(cfg, preset, args.checkpoint)
     seed = job_results.load(args.checkpoint).seed if args.checkpoint else args.seed
     out = args.out or cli.default_out("chip", preset, f"seed{seed}")
     fitted, calibration = calibrated_core()
@@ -192,7 +192,7 @@ def main():
             v_vars, v_source = variables, source
         else:
             v_run = navigation.finished("objectnav", model, preset, seed) if args.checkpoint else None
-            v_vars, v_source = navigation.measured_variables(v_cfg, preset, v_run, lambda *_: None, strict=False)
+            v_vars, v_source = measurement.measured_variables(v_cfg, preset, v_run, lambda *_: None, strict=False)
         rgb, goal, depth = (
             inputs[0]
             if v_cfg.depth == cfg.depth

@@ -21,7 +21,7 @@ from __future__ import annotations
 import functools
 from pathlib import Path
 
-from experiments import cli, job_results, markdown, navigation
+from experiments import cli, job_results, markdown, measurement, navigation
 from experiments.paper import SCALE as PAPER  # the paper's table "Model scale and clean performance"
 from hw import accounting
 from spikenav_jax import agents, complexity, config, evaluate
@@ -60,7 +60,7 @@ def main():
     for model in dict.fromkeys(args.models):
         cfg = config.resolve(model, args.task, preset)
         run_dir = navigation.finished(args.task, model, preset, args.seed) if args.trained else None
-        variables, weights = navigation.measured_variables(cfg, preset, run_dir, lambda *_: None, strict=False)
+        variables, weights = measurement.measured_variables(cfg, preset, run_dir, lambda *_: None, strict=False)
         views = observations(cfg, preset, args.batch)
         rows = complexity.inventory(cfg, variables, *views)
         row = {

@@ -70,3 +70,14 @@ def test_the_checks_catch_what_they_look_for(tmp_path):
     f = tmp_path / "m.py"
     f.write_text("def g():\n    from envs import oracle\n    import spikenav_jax.ppo\n")
     assert imports(f, {"envs", "envs.oracle", "spikenav_jax.ppo"}) == {"envs", "envs.oracle", "spikenav_jax.ppo"}
+
+
+def test_no_source_file_is_over_600_lines():
+    """A file does one thing: past 600 lines it does several (docs/design.md)."""
+    long = {
+        str(p.relative_to(ROOT)): n
+        for pkg in ALLOWED
+        for p in (ROOT / pkg).rglob("*.py")
+        if (n := len(p.read_text().splitlines())) > 600
+    }
+    assert not long, long

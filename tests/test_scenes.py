@@ -39,17 +39,18 @@ def test_apartments_look_like_apartments(cfg):
     assert len(cats_seen) >= 8
 
 
-def test_a_world_changes_the_apartments_size_and_room_count_alone():
-    standard, small = envs.resolve("objectnav", "cpu"), envs.resolve("objectnav", "cpu", "small")
-    changed = {"size_m": 5.0, "min_rooms": 2, "max_rooms": 2}
-    assert small.scene == dataclasses.replace(standard.scene, **changed)
-    assert (small.task, small.camera, small.pool) == (standard.task, standard.camera, standard.pool)
-    assert small.episodes_hash() != standard.episodes_hash()  # its own fixed episode sets
+@pytest.mark.parametrize("world, rooms", [("small", 2), ("room", 1)])
+def test_a_world_changes_the_apartments_size_and_room_count_alone(world, rooms):
+    standard, other = envs.resolve("objectnav", "cpu"), envs.resolve("objectnav", "cpu", world)
+    changed = {"size_m": 5.0, "min_rooms": rooms, "max_rooms": rooms}
+    assert other.scene == dataclasses.replace(standard.scene, **changed)
+    assert (other.task, other.camera, other.pool) == (standard.task, standard.camera, standard.pool)
+    assert other.episodes_hash() != standard.episodes_hash()  # its own fixed episode sets
     for seed in range(4):
-        sc = scene.generate(seed, small.scene, small.task)
+        sc = scene.generate(seed, other.scene, other.task)
         kind, room = np.asarray(sc.kind), np.asarray(sc.room)
-        assert kind.shape == (20, 20) and len(np.unique(room[room >= 0])) == 2
-        assert scene.components_ok(kind, room, small.task, small.scene.cell_m)
+        assert kind.shape == (20, 20) and len(np.unique(room[room >= 0])) == rooms
+        assert scene.components_ok(kind, room, other.task, other.scene.cell_m)
     with pytest.raises(envs.ConfigError, match="world must be one of"):
         envs.resolve("objectnav", "cpu", "tiny")
 
@@ -87,8 +88,9 @@ def test_eval_set_round_trip(tmp_path):
 
 
 def test_shipped_eval_sets_load_and_match():
-    for task in envs.TASKS:
-        cfg = envs.resolve(task, "cpu")
+    worlds = [(task, "standard") for task in envs.TASKS] + [("objectnav", w) for w in envs.WORLDS if w != "standard"]
+    for task, world in worlds:
+        cfg = envs.resolve(task, "cpu", world)
         for split in ("val", "test"):
             path = episodes.episode_file(cfg, split)
             assert path.exists(), path  # shipped with the package
@@ -107,3 +109,6 @@ def test_bad_options_are_refused():
     # 4.5 m leaves no wall line 2 m from both outer walls: one room, not the two asked for
     with pytest.raises(envs.ConfigError, match="size_m/min_room_m must be"):
         envs.resolve("objectnav", "cpu", size_m=4.5)
+    assert envs.resolve("objectnav", "cpu", size_m=4.5, min_rooms=1, max_rooms=1).scene.grid == 18  # one is asked for
+    with pytest.raises(envs.ConfigError, match="min_rooms/max_rooms must be"):
+        envs.resolve("objectnav", "cpu", min_rooms=0)
