@@ -454,7 +454,9 @@ class PPO:
             )
             updates, opt_state = self.tx.update(grads, opt_state, params)
             aux = {**aux, "loss": total, "grad_norm": optax.tree.norm(grads)}
-            return (optax.apply_updates(params, step_scales(updates, weights)), opt_state), aux
+            if c.recipe == "bc_ppo":  # the hand-over's step sizes per part (every other recipe: 1)
+                updates = step_scales(updates, weights)
+            return (optax.apply_updates(params, updates), opt_state), aux
 
         def epoch(carry, key):
             perm = jax.random.permutation(key, c.num_envs).reshape(c.minibatches, -1)
