@@ -77,6 +77,11 @@ PPO_LOGS = (
 IMITATION_LOGS = ("imitation_loss", "agreement", "rollout_agreement", "forcing", "imitation_weight")  # dagger's
 ADVISOR_LOGS = ("advisor_weight", "aux_agreement")  # advisor's: the mean weight on imitation, its head's agreement
 REACH_LOGS = ("reach_loss", "reach_accuracy", "reached_rate")  # the auxiliary head's (reached_rate: always)
+# the self-supervised losses' (spikenav_jax/auxiliary.py), where on
+SELF_SUPERVISED_LOGS = ("cpca_loss", "cpca_accuracy", "inverse_loss", "inverse_accuracy")
+
+
+LOGGED = PPO_LOGS + IMITATION_LOGS + ADVISOR_LOGS + REACH_LOGS + SELF_SUPERVISED_LOGS
 
 
 def curve_rows(logs: dict, first_update: int, steps_per_update: int) -> list[dict]:
@@ -94,7 +99,7 @@ def curve_rows(logs: dict, first_update: int, steps_per_update: int) -> list[dic
                 "success": ratio("success_sum"),
                 "spl": ratio("spl_sum"),
                 "return": ratio("return_sum"),
-                **{k: float(logs[k][i]) for k in PPO_LOGS + IMITATION_LOGS + ADVISOR_LOGS + REACH_LOGS if k in logs},
+                **{k: float(logs[k][i]) for k in LOGGED if k in logs},
             }
         )
     return rows
@@ -145,6 +150,9 @@ def summary_line(rows: list[dict], window: int = 10) -> str:
         line += f"  imitation weight {mean('advisor_weight'):.3f}"
     if "reach_accuracy" in last[-1]:  # the auxiliary head's balanced accuracy (in the fit)
         line += f"  reach {mean('reach_accuracy'):.3f}"
+    for key, name in (("cpca_accuracy", "CPC|A"), ("inverse_accuracy", "inverse dynamics")):  # in the fit
+        if key in last[-1]:
+            line += f"  {name} {mean(key):.3f}"
     return line
 
 

@@ -570,3 +570,6 @@ def test_the_self_supervised_losses_learn_the_rooms_dynamics(tmp_path):
     assert early("inverse_accuracy") < 0.55 and late("inverse_accuracy") > 0.68  # four actions: chance 0.25
     assert early("cpca_accuracy") < 0.65 and late("cpca_accuracy") > early("cpca_accuracy") + 0.12  # chance 0.5
     assert late("cpca_loss") < early("cpca_loss") - 0.15 and late("inverse_loss") < early("inverse_loss") - 0.3
+    rows = training.curve_rows(logs, 0, 16 * 32)  # the run's curve and progress line carry them
+    assert rows[-1]["inverse_accuracy"] == pytest.approx(float(logs["inverse_accuracy"][-1]))
+    assert "CPC|A 0." in training.summary_line(rows) and "inverse dynamics 0." in training.summary_line(rows)
