@@ -20,7 +20,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from envs.episodes import eval_set
-from experiments import cli, figures, job_results, markdown, navigation
+from experiments import cli, figures, job_results, keep, markdown, navigation
 from spikenav_jax import config, evaluate, ppo, run_config
 
 
@@ -130,8 +130,9 @@ def report_section(folder: Path, root: Path) -> list[str]:
         ]
         for r in results["rows"]
     ]
+    world = c.get("world", "standard")
     return [
-        f"### {c['task']}, {c['model']}, seed {c['seed']} (`{c['preset']}`)",
+        f"### {cli.in_world(c['task'], world)}, {c['model']}, seed {c['seed']} (`{c['preset']}`)",
         "",
         f"Kept in `{where}`; {markdown.provenance(config.get('provenance', {}))}. Training: {train}. Each "
         f"milestone evaluated clean on the same {results['episodes']} {c['eval']['split']} episodes "
@@ -140,9 +141,52 @@ def report_section(folder: Path, root: Path) -> list[str]:
         "",
         *markdown.table(["recipe", "update", "env steps", "training min", "SR", "SPL"], rows),
         "",
+        *leader(results["rows"]),
         f"![SR against env steps and training minutes](../{where}/{results['figures'][0]})",
         "",
     ]
+
+
+def leader(rows: list[dict]) -> list[str]:
+    """Which recipe leads at the last budget every recipe reached, and whether its SR's CI
+    clears every other's (the CIs are each recipe's own; episodes shared, not paired)."""
+    names = list(dict.fromkeys(r["recipe"] for r in rows))
+    if len(names) < 2:
+        return []
+    steps = min(max(r["steps"] for r in rows if r["recipe"] == n) for n in names)
+    last = {r["recipe"]: r for r in rows if r["steps"] == steps}
+    if len(last) < len(names):
+        return []
+    best = max(last.values(), key=lambda r: r["sr"])
+    others = [r for r in last.values() if r is not best]
+    clears = all(best["sr_ci"][0] > r["sr_ci"][1] for r in others)
+    verdict = "its CI clears every other's" if clears else "within the others' CIs: no recipe is resolved from the rest"
+    return [f"At {steps:,} env steps `{best['recipe']}` leads with val SR {best['sr']:.3f}, {verdict}.", ""]
+
+
+SCREENS = "screen"  # results/screen/: recipe screens, each kept apart (`keep --root results/screen/NAME`)
+
+
+def screens_section(root: Path) -> list[str]:
+    """Every recipes study kept under results/screen/ (directly, or under a name of its
+    own so that screens of one task and model do not replace each other), formatted as
+    `report_section`."""
+    base = Path(root) / SCREENS
+    if not base.is_dir():
+        return []
+    roots = [base] + sorted(d for d in base.iterdir() if d.is_dir() and d.name != keep.STUDIES)
+    found = [folder for r in roots for folder in keep.studies("recipes", r)]
+    if not found:
+        return []
+    head = [
+        "## Recipe screens",
+        "",
+        f"Recipes studies kept under `{Path(root).name}/{SCREENS}/` (`python -m experiments.recipes --steps 131072 "
+        "--recipes ...`, `keep --root results/screen/NAME`): the candidates of the learning work, each "
+        "at a short budget, on the same val episodes as the main job's.",
+        "",
+    ]
+    return head + [line for folder in found for line in report_section(folder, root)]
 
 
 if __name__ == "__main__":

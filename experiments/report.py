@@ -111,6 +111,7 @@ def generate(root: Path | None = None) -> str:
             lines += [f"## {title}", "", f"Studies kept under `{where}` (`{command}`): {what}", ""]
         for folder in found:
             lines += section(folder, root)
+    lines += recipes.screens_section(root)
     return "\n".join(lines + [END]) + "\n"
 
 

@@ -1037,3 +1037,25 @@ def test_recipes_study_evaluates_every_milestone_of_every_recipe(work):
         assert f"| {r['recipe']} | {r['update']} | {r['steps']:,} | {r['train_min']:.1f} | {sr} | {spl} |" in lines
     figure = f"../kept_recipes/{dest.relative_to(work / 'kept_recipes')}/recipes.png"
     assert f"![SR against env steps and training minutes]({figure})" in lines
+    # kept again as a screen (its own name under screen/): the report's screens section
+    keep_run(work / "rec", work / "kept_recipes" / "screen" / "probe", work)
+    text = report.generate(work / "kept_recipes")
+    screens = text.split("## Recipe screens", 1)[1]
+    assert "`kept_recipes/screen/probe/studies/recipes/smoke/pointnav/spikingnav_seed0`" in screens
+    assert all(f"| {r['recipe']} | {r['update']} | {r['steps']:,} |" in screens for r in rows)
+
+
+def test_the_leading_recipe_is_named_with_whether_its_ci_clears_the_rest():
+    from experiments import recipes
+
+    row = lambda name, steps, sr, lo, hi: {"recipe": name, "steps": steps, "sr": sr, "sr_ci": [lo, hi]}
+    rows = [row("a", 64, 0.2, 0.1, 0.3), row("a", 128, 0.5, 0.4, 0.6), row("b", 64, 0.3, 0.2, 0.4)]
+    rows += [row("b", 128, 0.35, 0.25, 0.45)]
+    assert recipes.leader(rows)[0] == "At 128 env steps `a` leads with val SR 0.500, " + (
+        "within the others' CIs: no recipe is resolved from the rest."
+    )
+    rows[-1] = row("b", 128, 0.2, 0.1, 0.3)  # now below a's lower bound
+    assert recipes.leader(rows)[0].endswith("`a` leads with val SR 0.500, its CI clears every other's.")
+    # a recipe stopped earlier: compared where every recipe got to
+    assert recipes.leader(rows[:3])[0].startswith("At 64 env steps `b` leads with val SR 0.300")
+    assert recipes.leader(rows[:2]) == []  # one recipe: nothing to compare
