@@ -140,10 +140,13 @@ def test_navigation_bad_input_exits_2_with_one_line(tmp_path, monkeypatch, capsy
 
 
 def test_the_results_document_is_what_the_kept_runs_give(root):
-    """docs/results.md's generated part equals `experiments.report` on the committed
-    results/ (regenerate it after keeping a run)."""
+    """docs/results.md's generated part, and the README's headline table, equal
+    `experiments.report` on the committed results/ (regenerate them after keeping a run)."""
     from experiments import keep, report
 
     doc = (root / report.DOCUMENT).read_text()
     assert report.BEGIN in doc
     assert report.splice(doc, report.generate(root / keep.ROOT)) == doc
+    readme = (root / report.README).read_text()
+    assert report.BEGIN in readme
+    assert report.splice(readme, report.headline(keep.kept_runs(root / keep.ROOT))) == readme
