@@ -152,10 +152,10 @@ def kept_runs(root: Path | None = None, standard: bool = True) -> list[Kept]:
 
 
 def variant_runs(root: Path | None = None) -> dict[str, list[Kept]]:
-    """{variant name: its kept runs} for every folder under results/variants/."""
+    """{variant name: its kept runs, of every world} for every folder under results/variants/."""
     folder = Path(root or ROOT) / VARIANTS
     names = sorted(d for d in folder.iterdir() if d.is_dir()) if folder.is_dir() else []
-    return {d.name: runs for d in names if (runs := kept_runs(d))}
+    return {d.name: runs for d in names if (runs := kept_runs(d) + kept_runs(d, standard=False))}
 
 
 def final_params(run_dir: Path, fingerprint: str, target=None) -> dict | None:

@@ -50,7 +50,11 @@ def main():
     if args.steps is not None and args.steps < 1:
         raise cli.UsageError(f"--steps must be an integer >= 1, got {args.steps}")
     over = {} if args.steps is None else {"total_steps": args.steps}
-    variants = {entry: variant(entry) | over for entry in dict.fromkeys(args.recipes)}
+    variants = {entry: variant(entry) for entry in dict.fromkeys(args.recipes)}
+    for entry, settings in variants.items():
+        if over and "total_steps" in settings:
+            raise cli.UsageError(f"--recipes {entry!r} sets total_steps, which --steps sets for every recipe")
+        settings.update(over)
     for settings in variants.values():
         ppo.resolve(preset, args.task, **settings)  # bad values exit 2 before any work
     eval_cfg = evaluate.PRESETS[preset]

@@ -83,7 +83,7 @@ def generate(root: Path | None = None) -> str:
             "## Kept runs in other worlds",
             "",
             f"Runs kept under `{root.name}/<preset>/<task>-<world>/` (`--world`: the preset's world with "
-            "another apartment size and room count, `envs/presets.py`), apart from the studies above.",
+            "another apartment size and room count, `envs/presets.py`), apart from every study of this document.",
             "",
         ]
     for folder, results, config in elsewhere:

@@ -115,6 +115,7 @@ def config_changes(config: dict, reference: dict) -> tuple[list[str], list[str]]
     records (what config.json came to record later, such as the pretraining), which
     cannot be compared."""
     off = {f"{part}.{k}": list(v) if isinstance(v, tuple) else v for part, t in ADDED_OFF.items() for k, v in t.items()}
+    off["world"] = "standard"  # recorded since worlds exist: a record without it ran in the standard one
     a, b = _flat(config["config"]), _flat(reference["config"])
     keys = sorted(set(a) | set(b))
     unrecorded = [k for k in keys if (k in a) != (k in b) and k not in off]

@@ -18,9 +18,12 @@ what its experience implies. Two of theirs, read for this project's rollouts (L,
   it copy the policy).
 
 A pair never crosses an episode start (`first`) or the rollout's end. Their weights are
-per-step loss weights, independent of the budget, so they carry over as they are: an aux
-coefficient of 2 times a loss factor of 0.05 for each of five CPC|A tasks (0.5 in all:
-`cpca_coef=0.5`) and for inverse dynamics (`inverse_coef=0.1`); both are off by default
+per-step loss weights, independent of the budget: an aux coefficient of 2 times a loss
+factor of 0.05 for each of five CPC|A tasks (0.5 in all: `cpca_coef=0.5`) and for inverse
+dynamics (`inverse_coef=0.1`). One departure: their five tasks (k = 1, 2, 4, 8, 16) each
+average over their own horizons, so the near steps weigh more (j = 1 about six times this
+loss's equal share of 0.5 / 16, j >= 9 about a fifth of it); here every horizon weighs the
+same, the total as theirs. Both are off by default
 (`python -m experiments.recipes --recipes dagger dagger+cpca_coef=0.5+inverse_coef=0.1`
 screens them).
 Shapes: vision (L, b, D) the encoder's output, belief (L, b, H) the core's state after

@@ -243,9 +243,9 @@ class PPO:
             params, _ = agents.split_frozen(agents.init_params(a, k_params))
         if c.reach_coef > 0 and "reach_head" not in params:  # folded: off, the key stream is as before
             params = {**params, **agents.init_reach(a, jax.random.fold_in(k_params, 1))}
-        if auxiliary.on(c) and not {"cpca", "inverse"} & set(params):
+        if auxiliary.on(c):  # the heads the params lack (given params keep theirs)
             width = a.goal_dim if a.encoder == "none" else a.d_in  # r's size
-            params = {**params, **auxiliary.init(c, a.num_actions, a.hidden, width, jax.random.fold_in(k_params, 3))}
+            params = {**auxiliary.init(c, a.num_actions, a.hidden, width, jax.random.fold_in(k_params, 3)), **params}
         if c.recipe == "advisor" and "aux_actor" not in params["heads"]:
             aux_actor = agents.init_aux_actor(a, jax.random.fold_in(k_params, 2))
             params = {**params, "heads": {**params["heads"], "aux_actor": aux_actor}}
