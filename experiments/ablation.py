@@ -121,7 +121,8 @@ def ablation_section(runs: list[keep.Kept], root: Path) -> list[str]:
     """The ablation from the kept runs: for each task, preset and seed with SpikingNav and
     at least one of its single-part variants kept (SSE-only, SPN-only, LIF+GRU), every
     kept model of `MODELS`, clean SR and SPL and corrupted SR with CIs, and its SR
-    differences from SpikingNav paired over the episodes both played; the figure of the
+    differences from SpikingNav paired over the episodes both played (the test split where
+    all of them have it, `paired.reported`); the figure of the
     kept ablation study of the same task, preset and seed, where there is one."""
     found: dict[tuple[str, str, int], dict[str, keep.Kept]] = {}
     for run in runs:
@@ -131,18 +132,19 @@ def ablation_section(runs: list[keep.Kept], root: Path) -> list[str]:
     for (preset, task, seed), models in sorted(found.items()):
         if REFERENCE not in models or not parts & set(models):
             continue
-        ref_folder, _, ref_config = models[REFERENCE]
-        ref = json.loads((ref_folder / "episodes.json").read_text())
-        ev = ref_config["config"]["eval"]
+        ev = models[REFERENCE][2]["config"]["eval"]
+        kept = [m for m in MODELS if m in models]
+        split, played = paired.reported(*(json.loads((models[m][0] / "episodes.json").read_text()) for m in kept))
+        episodes = dict(zip(kept, played))
+        ref = episodes[REFERENCE]
         rows = []
-        for model in (m for m in MODELS if m in models):
-            folder, results, _ = models[model]
-            mine = json.loads((folder / "episodes.json").read_text())
+        for model in kept:
+            mine, results = episodes[model], models[model][1]
             tests = {}
             if model != REFERENCE and mine["episode_id"] == ref["episode_id"]:
                 tests = paired.compare(mine["runs"], ref["runs"], ev["bootstrap"], ev["ci"])
             vs = lambda k: f"{markdown.signed(tests[k])}, p = {tests[k]['p']:.3f}" if k in tests else ""
-            ev_ = results.eval
+            ev_ = results.test if split == "test" else results.eval
             rows.append(
                 [
                     model,
@@ -156,7 +158,7 @@ def ablation_section(runs: list[keep.Kept], root: Path) -> list[str]:
         out += [
             f"### {task}, seed {seed} (`{preset}`)",
             "",
-            f"Each kept model on the same {len(ref['episode_id'])} episodes; against {REFERENCE}: "
+            f"Each kept model on the same {len(ref['episode_id'])} {split} episodes; against {REFERENCE}: "
             "the mean difference paired over the episodes, its paired bootstrap CI and a sign-flip p.",
             "",
             *markdown.table(

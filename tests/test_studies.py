@@ -351,8 +351,8 @@ def test_config_changes_read_a_missing_field_as_off_or_as_not_comparable():
 def test_the_report_sets_a_kept_variant_against_its_default_run(work, main_job, tmp_path):
     """A run kept under results/variants/<name>/ gets its own section: the config fields it
     changes (a field the default run predates reads as its off value, so it is not one)
-    and each condition's difference from the default, paired over the same episodes, as
-    the per-episode values give it; a variant that played other episodes is not paired."""
+    and each condition's difference from the default, paired over the same test episodes,
+    as the per-episode values give it; a variant that played other episodes is not paired."""
     import shutil
 
     from experiments import report
@@ -370,7 +370,7 @@ def test_the_report_sets_a_kept_variant_against_its_default_run(work, main_job, 
     config["config"]["ppo"]["lr"] = 2 * config["config"]["ppo"]["lr"]
     (variant / "config.json").write_text(json.dumps(config))
     episodes = json.loads((variant / "episodes.json").read_text())
-    clean = episodes["runs"]["clean"]
+    clean = episodes["test"]["runs"]["clean"]  # the split compared: val's stay the default's
     ref_sr, ref_spl = np.mean(clean["success"]), np.mean(clean["spl"])
     clean["success"] = [1.0] * len(clean["success"])
     clean["spl"] = [0.5] * len(clean["spl"])
@@ -383,6 +383,7 @@ def test_the_report_sets_a_kept_variant_against_its_default_run(work, main_job, 
         assert f"| {r['update']} | {r['steps']:,} | {r['sr']:.3f} [{r['sr_ci'][0]:.3f}, " in text
     section = text.split("### probe: objectnav, spikingnav, seed 0 (`smoke`)", 1)[1]
     assert f"differs from in: ppo.lr = {json.dumps(config['config']['ppo']['lr'])}. Paired" in section
+    assert f"Paired over the {len(episodes['test']['episode_id'])} test episodes" in section
     pairs = section.split("Paired over", 1)[1].splitlines()  # the differences' table
     row = next(line for line in pairs if line.startswith("| clean |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
@@ -390,16 +391,17 @@ def test_the_report_sets_a_kept_variant_against_its_default_run(work, main_job, 
     same = next(line for line in pairs if line.startswith("| spatter |"))
     assert same.split("|")[2].strip() == "+0.000 [+0.000, +0.000]"  # an untouched condition
 
-    episodes["episode_id"] = [i + 1000 for i in episodes["episode_id"]]
+    episodes["test"]["episode_id"] = [i + 1000 for i in episodes["test"]["episode_id"]]
     (variant / "episodes.json").write_text(json.dumps(episodes))
     assert "Played other episodes than the default run" in report.generate(root)
 
 
 def test_the_report_sets_the_papers_pair_against_each_other_over_seeds(work, main_job, tmp_path):
     """With SpikingNav and ANNNav kept for two seeds on the same episodes, the report gives
-    each seed's clean SR difference as numpy computes it from episodes.json, and over the
-    seeds the difference of the seed means with Student's t CI (scipy) and the exact
-    sign-flip p of two seeds (0.5 at best)."""
+    each seed's clean SR difference on the test split as numpy computes it from
+    episodes.json, and over the seeds the difference of the seed means with Student's t CI
+    (scipy) and the exact sign-flip p of two seeds (0.5 at best). Only the test outcomes
+    differ between the copies, so a section read from val would show no difference."""
     import shutil
 
     from scipy import stats as sps
@@ -417,14 +419,16 @@ def test_the_report_sets_the_papers_pair_against_each_other_over_seeds(work, mai
         results = json.loads((dest / "results.json").read_text())
         (dest / "results.json").write_text(json.dumps({**results, "model": model, "seed": seed}))
         episodes = json.loads((dest / "episodes.json").read_text())
-        clean = np.asarray(episodes["runs"]["clean"]["success"], float)
+        clean = np.asarray(episodes["test"]["runs"]["clean"]["success"], float)
         clean[::flip] = 1 - clean[::flip]  # another run's outcomes on the same episodes
-        episodes["runs"]["clean"]["success"] = clean.tolist()
+        episodes["test"]["runs"]["clean"]["success"] = clean.tolist()
         (dest / "episodes.json").write_text(json.dumps(episodes))
         success[model, seed] = clean
-    success["spikingnav", 0] = np.asarray(json.loads((base / "episodes.json").read_text())["runs"]["clean"]["success"])
+    saved = json.loads((base / "episodes.json").read_text())
+    success["spikingnav", 0] = np.asarray(saved["test"]["runs"]["clean"]["success"])
     text = report.generate(root)
     section = text.split("### objectnav: spikingnav against annnav (`smoke`, seeds 0, 1)", 1)[1].split("\n## ", 1)[0]
+    assert f"the same {len(saved['test']['episode_id'])} test episodes" in section
     lines = section.splitlines()
     for seed in (0, 1):
         d = success["spikingnav", seed].mean() - success["annnav", seed].mean()
@@ -449,11 +453,12 @@ def test_the_report_sets_the_papers_pair_against_each_other_over_seeds(work, mai
     results = json.loads((dest / "results.json").read_text())
     (dest / "results.json").write_text(json.dumps({**results, "model": "sse_only"}))
     episodes = json.loads((dest / "episodes.json").read_text())
-    clean = 1 - np.asarray(episodes["runs"]["clean"]["success"], float)
-    episodes["runs"]["clean"]["success"] = clean.tolist()
+    clean = 1 - np.asarray(episodes["test"]["runs"]["clean"]["success"], float)
+    episodes["test"]["runs"]["clean"]["success"] = clean.tolist()
     (dest / "episodes.json").write_text(json.dumps(episodes))
     section = report.generate(root).split("## The ablation", 1)[1].split("\n## ", 1)[0]
     assert "### objectnav, seed 0 (`smoke`)" in section and "seed 1" not in section
+    assert "test episodes" in section
     rows = {line.split(" | ")[0].strip("| "): line for line in section.splitlines() if line.startswith("| ")}
     assert list(rows)[2:] == ["annnav", "sse_only", "spikingnav"]  # ablation.MODELS' order, after the header
     d = clean.mean() - success["spikingnav", 0].mean()

@@ -23,8 +23,9 @@ SEED_METRICS = (
 
 
 def pair_section(runs: list[keep.Kept]) -> list[str]:
-    """SpikingNav against ANNNav for each task and preset with seeds kept for both: per seed,
-    the difference paired over the episodes both played; over the seeds, the difference
+    """SpikingNav against ANNNav for each task and preset with seeds kept for both, on the
+    test split where all their runs have it (`paired.reported`): per seed, the difference
+    paired over the episodes both played; over the seeds, the difference
     of the seed means (paired by seed: Student's t CI, exact sign-flip p) and the
     difference paired over all their episodes pooled."""
     found: dict[tuple[str, str, str], dict[int, keep.Kept]] = {}
@@ -33,14 +34,14 @@ def pair_section(runs: list[keep.Kept]) -> list[str]:
     out = []
     for preset, task in sorted({(k[0], k[1]) for k in found}):
         mine, ref = (found.get((preset, task, m), {}) for m in PAIR)
-        episodes = {
-            (m, seed): json.loads((side[seed][0] / "episodes.json").read_text())
-            for m, side in zip(PAIR, (mine, ref))
-            for seed in set(mine) & set(ref)
-        }
+        both = sorted(set(mine) & set(ref))
+        records = [json.loads((side[s][0] / "episodes.json").read_text()) for side in (mine, ref) for s in both]
+        split, played = paired.reported(*records)
+        episodes = dict(zip([(m, s) for m in PAIR for s in both], played))
+        scores = lambda run: run[1].test if split == "test" else run[1].eval
         seeds = sorted(
             seed
-            for seed in set(mine) & set(ref)
+            for seed in both
             if episodes[PAIR[0], seed]["episode_id"] == episodes[PAIR[1], seed]["episode_id"]
             and all(c in episodes[m, seed]["runs"] for m in PAIR for c in ("clean", *corruptions.ALL))
         )
@@ -56,7 +57,7 @@ def pair_section(runs: list[keep.Kept]) -> list[str]:
             per_seed.append(
                 [
                     str(s),
-                    *(markdown.cell(mine[s][1].eval["clean"], "sr"), markdown.cell(ref[s][1].eval["clean"], "sr")),
+                    *(markdown.cell(scores(side[s])["clean"], "sr") for side in (mine, ref)),
                     f"{markdown.signed(tests['clean_sr'])}, p = {tests['clean_sr']['p']:.3f}",
                     f"{markdown.signed(tests['avg_sr'])}, p = {tests['avg_sr']['p']:.3f}",
                     *(fmt(retention_of(runs_of[m, s])) for m in PAIR),
@@ -68,7 +69,7 @@ def pair_section(runs: list[keep.Kept]) -> list[str]:
             f"### {task}: {a} against {b} (`{preset}`, seeds {', '.join(map(str, seeds))})",
             "",
             f"Each seed's two runs played the same {len(episodes[PAIR[0], seeds[0]]['episode_id'])} "
-            f"episodes: per seed, {a} minus {b}, paired over them (the mean difference, its paired "
+            f"{split} episodes: per seed, {a} minus {b}, paired over them (the mean difference, its paired "
             f"bootstrap {level:.0%} CI and a sign-flip p-value); the corrupted SR is the seven "
             "corruptions' average, the retention corrupted SR over clean SR.",
             "",

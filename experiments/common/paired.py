@@ -35,3 +35,12 @@ def compare(runs: dict, reference: dict, resamples: int, level: float, metrics: 
         for name, what in (metrics or METRICS).items()
         if have(runs, what[0]) and have(reference, what[0])
     }
+
+
+def reported(*records: dict) -> tuple[str, list[dict]]:
+    """The split a comparison of these episodes.json records reads, and each record's
+    episodes on it ({"episode_id", "runs"}): the test split where every record has its test
+    section (the split to report), else val for all (older records: one split throughout)."""
+    if all("test" in r for r in records):
+        return "test", [r["test"] for r in records]
+    return "val", list(records)

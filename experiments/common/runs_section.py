@@ -74,11 +74,11 @@ def run_section(folder: Path, results: job_results.JobResults, config: dict, roo
 def paired_section(folder: Path, config: dict, default: keep.Kept | None, root: Path) -> list[str]:
     """A variant run set against the default run of its task, model, preset and seed:
     the config fields they differ in and each condition's SR and SPL difference, paired
-    over the episodes both played."""
+    over the episodes both played (the test split where both have it, `paired.reported`)."""
     if default is None:
         return ["No default run of this task, model, preset and seed is kept to compare with.", ""]
     ref_folder, _, ref_config = default
-    mine, ref = (json.loads((f / "episodes.json").read_text()) for f in (folder, ref_folder))
+    split, (mine, ref) = paired.reported(*(json.loads((f / "episodes.json").read_text()) for f in (folder, ref_folder)))
     where = f"`{root.name}/{ref_folder.relative_to(root)}`"
     if mine["episode_id"] != ref["episode_id"]:
         return [f"Played other episodes than the default run ({where}): no paired comparison.", ""]
@@ -100,7 +100,7 @@ def paired_section(folder: Path, config: dict, default: keep.Kept | None, root: 
     header = ["condition", "SR difference", "p", "SPL difference", "p"]
     return [
         f"Against the default run ({where}), which it differs from in: {'; '.join(changes)}.{unknown} "
-        f"Paired over the {len(mine['episode_id'])} episodes both played: the mean difference "
+        f"Paired over the {len(mine['episode_id'])} {split} episodes both played: the mean difference "
         f"(this run minus the default), its paired bootstrap {level:.0%} CI and a sign-flip "
         "randomisation p-value.",
         "",
