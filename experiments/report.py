@@ -6,7 +6,8 @@
 The generated part sits between two marker lines in the document (and README.md's
 headline table between the same lines); the rest is written by hand. Each part formats
 its own section, here gathered in the document's order: the paper's table beside the
-kept default runs (`experiments.common.paper`), the paper's pair over seeds (`experiments.common.pair`),
+kept default runs (`experiments.common.paper`), what this world says of each of the paper's
+claims (`experiments.common.claims`), the paper's pair over seeds (`experiments.common.pair`),
 the ablation (`experiments.ablation`), each kept run and variant (`experiments.common.runs_section`),
 then each kept study by its own module's `report_section` (`STUDY_SECTIONS`). Nothing here
 runs a model: the tables are the kept results.json files, formatted.
@@ -18,7 +19,7 @@ import sys
 from pathlib import Path
 
 from experiments import ablation, chip, complexity, keep, qualitative, recipes, retention, robustness, sweep
-from experiments.common import cli, pair, paper, runs_section
+from experiments.common import claims, cli, pair, paper, runs_section
 
 DOCUMENT = Path("docs") / "results.md"
 README = Path("README.md")
@@ -52,6 +53,7 @@ def generate(root: Path | None = None) -> str:
         BEGIN,
         "",
         *paper.paper_section(runs),
+        *claims.claims_section(root),
         *pair.pair_section(runs),
         *ablation.ablation_section(runs, root),
         "## Kept runs",

@@ -166,6 +166,24 @@ def test_ratio_ci_with_no_denominator_drops_everything():
     assert stats.ratio_ci(np.ones(5), np.zeros((5, 7)), 100) == (None, None, 1.0)
 
 
+def test_ratio_difference_ci_by_hand_and_paired():
+    # a: (1, 3) over (2, 2), resampled ratios 0.5, 1, 1.5 w.p. 1/4, 1/2, 1/4; b: (1, 1)
+    # over (2, 2), 0.5 in every resample: differences 0, 0.5, 1
+    two = np.array([2.0, 2.0])
+    ci = stats.ratio_difference_ci((np.array([1.0, 3.0]), two), (np.ones(2), two), 2000)
+    assert ci == (0.0, 1.0, 0.0)
+    # the same ratio on the same episodes differs by 0 in every joint resample, though
+    # each ratio alone spreads over [0.5, 1.5]: the rows are drawn once for both
+    same = (np.array([1.0, 3.0]), two)
+    assert stats.ratio_difference_ci(same, same, 2000) == (0.0, 0.0, 0.0)
+    # b's denominator (1, 0): rows {1, 1} have none (P 1/4), dropped for the pair
+    ci = stats.ratio_difference_ci((np.ones(2), np.ones(2)), (np.ones(2), np.array([1.0, 0.0])), RESAMPLES)
+    assert abs(ci.dropped - 0.25) <= mc_tolerance(0.25, RESAMPLES)
+    assert (ci.lo, ci.hi) == (-1.0, 0.0)  # 1 - 2 (P 1/2 of all) or 1 - 1 (1/4): -1 holds 2/3 of the kept
+    with pytest.raises(ValueError, match="same episodes"):
+        stats.ratio_difference_ci((np.ones(3), np.ones(3)), (np.ones(2), np.ones(2)), 10)
+
+
 def test_seed_test_by_hand():
     # d = (0.1, 0.2, 0.3): mean 0.2, sd 0.1, t(0.975, 2) = 4.302653; only the all-plus and
     # all-minus patterns of the 8 reach |mean| 0.2

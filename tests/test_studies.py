@@ -466,6 +466,61 @@ def test_the_report_sets_the_papers_pair_against_each_other_over_seeds(work, mai
     assert [c.strip() for c in rows["spikingnav"].strip("|").split("|")][-2:] == ["", ""]  # the reference itself
 
 
+def test_the_claims_section_judges_each_claim_by_its_rule(work, main_job, tmp_path):
+    """The closing section's rows on two seeds of the pair whose test outcomes are set by
+    hand: SpikingNav wins every clean test episode and ANNNav half (its clean SR claim
+    agrees, +0.5 over the pooled episodes), ANNNav wins every corrupted one (the corrupted
+    SR claim disagrees, and retention, 0 against 1 / 0.5, too), SPL is untouched (both the
+    same run: unresolved); a seed whose run lacks its test section is left out."""
+    import shutil
+
+    from envs import corruptions
+    from experiments import report
+
+    out, _ = main_job
+    root = tmp_path / "results"
+    keep_run(out, root, work)
+    base = root / "smoke" / "objectnav" / "spikingnav_seed0"
+    folders = {}
+    for model, seed in (("spikingnav", 0), ("spikingnav", 1), ("annnav", 0), ("annnav", 1)):
+        dest = root / "smoke" / "objectnav" / f"{model}_seed{seed}"
+        if dest != base:
+            shutil.copytree(base, dest)
+            results = json.loads((dest / "results.json").read_text())
+            (dest / "results.json").write_text(json.dumps({**results, "model": model, "seed": seed}))
+        episodes = json.loads((dest / "episodes.json").read_text())
+        runs = episodes["test"]["runs"]
+        n = len(runs["clean"]["success"])
+        runs["clean"]["success"] = [1.0] * n if model == "spikingnav" else [float(i < n / 2) for i in range(n)]
+        for c in corruptions.ALL:
+            runs[c]["success"] = [float(model == "annnav")] * n
+        (dest / "episodes.json").write_text(json.dumps(episodes))
+        folders[model, seed] = dest
+
+    def rows():
+        section = report.generate(root).split("## What this world says", 1)[1].split("\n## ", 1)[0]
+        table = [[c.strip() for c in r.strip("|").split("|")] for r in section.splitlines() if r.startswith("| ")]
+        return {cells[0]: cells for cells in table}
+
+    found = rows()
+    clean = found["objectnav: SpikingNav above ANNNav in clean SR"]
+    ann_sr = np.mean([float(i < n / 2) for i in range(n)])
+    assert clean[2] == f"1.000 vs {ann_sr:.3f} (seeds 0, 1; {2 * n} test episodes)", clean
+    assert clean[3].startswith(f"{1 - ann_sr:+.3f} [") and clean[4] == "agrees", clean
+    corrupted = found["objectnav: SpikingNav above ANNNav in corrupted SR"]
+    assert corrupted[3] == "-1.000 [-1.000, -1.000]" and corrupted[4] == "disagrees", corrupted
+    retention = found["objectnav: SpikingNav above ANNNav in navigation retention"]
+    assert retention[3].startswith(f"{0 - 1 / ann_sr:+.3f} [") and retention[4] == "disagrees", retention
+    spl = found["objectnav: SpikingNav above ANNNav in clean SPL"]
+    assert spl[3] == "+0.000 [+0.000, +0.000]" and spl[4] == "unresolved", spl
+    assert found["objectnav: SpikingNav above SSE-only in corrupted SR"][2] == "not kept on test for both"
+
+    episodes = json.loads((folders["annnav", 1] / "episodes.json").read_text())
+    (folders["annnav", 1] / "episodes.json").write_text(json.dumps({k: v for k, v in episodes.items() if k != "test"}))
+    clean = rows()["objectnav: SpikingNav above ANNNav in clean SR"]
+    assert clean[2] == f"1.000 vs {ann_sr:.3f} (seed 0; {n} test episodes)", clean
+
+
 def np_paired_run(w_r, w_h, r, r_hat, leak, threshold, floor):
     """The SPN stepped in numpy (float64) on a clean and a perturbed stream (S, E, D_in),
     both from rest, with its membrane floor (in thresholds) and Proposition 1's budget,

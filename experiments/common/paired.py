@@ -5,6 +5,9 @@ by the ablation and the results document."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 
 from envs import corruptions
@@ -44,3 +47,27 @@ def reported(*records: dict) -> tuple[str, list[dict]]:
     if all("test" in r for r in records):
         return "test", [r["test"] for r in records]
     return "val", list(records)
+
+
+def pooled_test(pairs: dict[int, tuple[Path, Path]]) -> tuple[list[int], list[dict]]:
+    """Two models' test episodes pooled over seeds, the seeds taken as fixed: `pairs`
+    {seed: (run folder of model a, of model b)}. Only seeds where both runs have their test
+    section, on the same test episodes and with every condition, are pooled; returns (those
+    seeds, [runs of a, runs of b]), each {condition: {"success", "spl": (E,) concatenated}}
+    ({} where no seed qualifies)."""
+    seeds, pooled = [], ([], [])
+    for seed, folders in sorted(pairs.items()):
+        records = [json.loads((f / "episodes.json").read_text()) for f in folders]
+        split, played = reported(*records)
+        if split != "test" or played[0]["episode_id"] != played[1]["episode_id"]:
+            continue
+        if not all(c in p["runs"] for p in played for c in ("clean", *corruptions.ALL)):
+            continue
+        seeds.append(seed)
+        for side, p in zip(pooled, played):
+            side.append(p["runs"])
+    joined = [
+        {c: {k: np.concatenate([r[c][k] for r in side]) for k in ("success", "spl")} for c in side[0]} if side else {}
+        for side in pooled
+    ]
+    return seeds, joined

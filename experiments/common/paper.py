@@ -24,6 +24,7 @@ NAVIGATION = {
     ("objectnav", "spikingnav"): (34.12, 16.20, 13.71, 5.67),
     ("objectnav", "sse_only"): (30.70, 15.30, 9.58, 4.74),
     ("objectnav", "spn_only"): (31.00, 12.60, 10.20, 4.25),
+    ("objectnav", "lif_gru"): (23.4, 10.2, None, None),  # the results table's spiking baseline
 }
 # the model-scale table: parameters (millions) and FLOPs a step (G)
 SCALE = {"spikingnav": {"params_m": 12.1, "gflops": 0.97}, "annnav": {"params_m": 14.0, "gflops": 4.21}}

@@ -3,6 +3,7 @@
     lo, hi = stats.proportion_ci(successes, episodes)          # SR of one condition: Wilson
     lo, hi = stats.bootstrap_ci(per_episode, resamples)        # a mean (SPL, the paired "avg")
     ci = stats.ratio_ci(corrupted, clean, resamples)           # R_ret: ci.lo, ci.hi, ci.dropped
+    ci = stats.ratio_difference_ci((corr_a, clean_a), (corr_b, clean_b), resamples)  # two R_ret, paired
     test = stats.paired_test(a, b, resamples)                  # model a - model b, same episodes
     test = stats.seed_test(a, b)                               # the same over seeds: (S,) scores each
 
@@ -126,6 +127,31 @@ def ratio_ci(
     if not kept.any():
         return RatioCI(None, None, dropped)
     return RatioCI(*_percentile(n[kept] / d[kept], level), dropped)
+
+
+def ratio_difference_ci(
+    a: tuple[np.ndarray, np.ndarray],
+    b: tuple[np.ndarray, np.ndarray],
+    resamples: int,
+    level: float = 0.95,
+    seed: int = 0,
+) -> RatioCI:
+    """Percentile bootstrap CI of the difference of two ratios of means measured on the
+    same episodes, a = (numerator, denominator) minus b likewise (each (E,) or (E, K)):
+    two models' R_ret on the episodes both played, the rows resampled jointly for all four
+    (paired). A resample where either mean denominator is not positive is dropped, as in
+    `ratio_ci`, and `dropped` says how much."""
+    (num_a, den_a), (num_b, den_b) = ((_row_means(n), _row_means(d)) for n, d in (a, b))
+    if not len(num_a) == len(den_a) == len(num_b) == len(den_b):
+        raise ValueError(f"ratio_difference_ci: the four need the same episodes, got {len(num_a)}, {len(num_b)}")
+    idx = _resample_rows(len(num_a), resamples, seed)
+    da, db = den_a[idx].mean(1), den_b[idx].mean(1)
+    kept = (da > 0) & (db > 0)
+    dropped = float(1 - kept.mean())
+    if not kept.any():
+        return RatioCI(None, None, dropped)
+    diff = num_a[idx].mean(1)[kept] / da[kept] - num_b[idx].mean(1)[kept] / db[kept]
+    return RatioCI(*_percentile(diff, level), dropped)
 
 
 def paired_test(a: np.ndarray, b: np.ndarray, resamples: int, level: float = 0.95, seed: int = 0) -> dict:
