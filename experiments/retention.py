@@ -1,16 +1,21 @@
-"""The retention-ratio figure: does a backbone's robustness in recognition carry over to
-navigation? R_ret = P_corrupted / P_clean, for the ANN and SNN backbones.
+"""The retention-ratio figure from the kept runs: does a backbone's robustness in recognition
+carry over to navigation? R_ret = P_corrupted / P_clean, for the ANN and SNN backbones.
 
-    python -m experiments.retention [--preset cpu] [--json]
+    python -m experiments.retention [--preset cpu] [--root results] [--seed 0] [--json]
 
-Recognition: each pretrained backbone as a static classifier on the in-world recognition
-test set (`envs.recognition`), clean and under the seven corruptions at severity 5
-(Lower FOV re-renders the same poses with the 39.5 degree camera). Navigation: ObjectNav
-SR of ANNNav and SpikingNav, clean and averaged over the corruptions, from the main
-job's runs in runs/objectnav/ (trained first where missing). Writes retention.csv (the
-table: backbone recognition against navigation), retention.png (R_ret of the two across
-Recognition and Navigation, with 95% bootstrap CIs, episodes and views resampled
-jointly across conditions) and results.json; `python -m experiments.keep OUT` keeps them.
+Navigation: the test-split SR of the kept ANNNav and SpikingNav runs (`experiments.keep`),
+clean and averaged over the seven corruptions at severity 5, pooled over every seed kept
+for both with its test section: ObjectNav (the paper's figure) and PointNav beside it.
+Recognition: the very backbones those runs froze (each run loaded as `behaviour` loads it,
+so its fingerprint, which names the checkpoint, vouches for it) as static classifiers of
+this world's recognition test views (`envs.recognition`, drawn with `--seed`), clean and
+under the same corruptions (Lower FOV re-renders the same poses with the 39.5 degree
+camera); the paper measured its backbones on ImageNet-C. Each R_ret has a percentile
+bootstrap CI, and SpikingNav's side minus ANNNav's is paired over the same views or
+episodes (`stats.ratio_difference_ci`). Writes retention.csv, retention.png (this world's
+bars with CIs beside the paper's) and results.json; `python -m experiments.keep OUT` keeps
+them. Nothing is trained here: a task without both models kept is left out, and none at
+all is refused.
 """
 
 from __future__ import annotations
@@ -23,21 +28,22 @@ import numpy as np
 
 import envs
 from envs import corruptions, recognition
-from experiments.common import cli, figures, markdown, navigation
-from spikenav_jax import config
+from experiments import keep
+from experiments.common import cli, figures, markdown, navigation, paired
 from spikenav_jax.evaluation import evaluate, stats
 from spikenav_jax.training import pretrain
 
 MODELS = {"ann": "annnav", "snn": "spikingnav"}  # backbone -> the navigator built on it
+TASKS = ("objectnav", "pointnav")  # the paper's figure is ObjectNav's; PointNav beside it
 SEVERITY = 5
+# the paper's retention figure, percent: recognition on ImageNet-C, navigation ObjectNav SR
+PAPER = {"recognition": {"ann": 49.33, "snn": 44.82}, "objectnav": {"ann": 27.21, "snn": 40.18}}
 
 
-def recognition_hits(backbone: str, preset: str, seed: int, log=print) -> dict[str, np.ndarray]:
-    """{condition: (V,) bool, the backbone's test view classified right}; the views are the
-    same poses under every condition."""
-    spiking = backbone == "snn"
-    cfg = config.resolve(MODELS[backbone], "objectnav", preset)
-    variables, _ = pretrain.obtain(cfg, preset, seed=0, log=log)
+def recognition_hits(cfg, variables: dict, preset: str, seed: int, log=print) -> dict[str, np.ndarray]:
+    """{condition: (V,) bool, the backbone (`variables`, pretrained for agent config `cfg`)
+    classified the test view right}; the views are the same poses under every condition."""
+    spiking = cfg.encoder == "sse"
     _, env_cfg, _, rec = pretrain.setup(cfg, spiking, preset)
     data = recognition.build(env_cfg, rec, "test", seed=seed)
     narrow = envs.resolve(
@@ -48,26 +54,20 @@ def recognition_hits(backbone: str, preset: str, seed: int, log=print) -> dict[s
         **corruptions.env_overrides("lower_fov"),
     )
     fov = recognition.build(narrow, rec, "test", seed=seed)
-    hits = {}
+    corrupt = jax.jit(corruptions.corrupt, static_argnums=(0, 3))
     key = jax.random.PRNGKey(30_000 + seed)
+    hits = {}
     for cond in evaluate.CONDITIONS:
         if cond == "lower_fov":
             rgb, label = fov["rgb"], fov["label"]
         elif cond == "clean":
             rgb, label = data["rgb"], data["label"]
         else:
-            rgb = np.asarray(
-                jax.jit(corruptions.corrupt, static_argnums=(0, 3))(
-                    cond,
-                    jax.random.fold_in(key, evaluate.condition_index(cond)),
-                    jnp.asarray(data["rgb"]),
-                    SEVERITY,
-                    jnp.asarray(data["scene"]),
-                )
-            )
+            k = jax.random.fold_in(key, evaluate.condition_index(cond))
+            rgb = np.asarray(corrupt(cond, k, jnp.asarray(data["rgb"]), SEVERITY, jnp.asarray(data["scene"])))
             label = data["label"]
         hits[cond] = pretrain.predictions(cfg, spiking, variables, rgb) == label
-        log(f"  {backbone} recognition {cond:<14} accuracy {hits[cond].mean():.3f}")
+        log(f"  {'snn' if spiking else 'ann'} recognition {cond:<14} accuracy {hits[cond].mean():.3f}")
     return hits
 
 
@@ -75,8 +75,7 @@ def performance(per_item: dict[str, np.ndarray], resamples: int, level: float) -
     """Clean and corruption-averaged means with CIs, and R_ret with its CI, from per-item
     scores (views or episodes) under every condition. "retention_ci_dropped" is the
     fraction of bootstrap resamples with no clean success, left out of "retention_ci"."""
-    clean = np.asarray(per_item["clean"], float)
-    corrupted = np.stack([np.asarray(per_item[c], float) for c in corruptions.ALL], -1)
+    clean, corrupted = _parts(per_item)
     p_clean, p_corr = float(clean.mean()), float(corrupted.mean())
     ratio = stats.ratio_ci(corrupted, clean, resamples, level)
     return {
@@ -91,69 +90,121 @@ def performance(per_item: dict[str, np.ndarray], resamples: int, level: float) -
     }
 
 
+def difference(snn: dict[str, np.ndarray], ann: dict[str, np.ndarray], resamples: int, level: float) -> dict:
+    """SNN's R_ret minus ANN's on the same items, paired: {"diff" (None where either has no
+    clean success), "ci", "dropped"}."""
+    (clean_s, corr_s), (clean_a, corr_a) = _parts(snn), _parts(ann)
+    ci = stats.ratio_difference_ci((corr_s, clean_s), (corr_a, clean_a), resamples, level)
+    both = clean_s.mean() > 0 and clean_a.mean() > 0
+    diff = float(corr_s.mean() / clean_s.mean() - corr_a.mean() / clean_a.mean()) if both else None
+    return {"diff": diff, "ci": (ci.lo, ci.hi), "dropped": ci.dropped}
+
+
+def _parts(per_item: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(clean (N,), corrupted (N, 7)) per-item scores as floats."""
+    clean = np.asarray(per_item["clean"], float)
+    return clean, np.stack([np.asarray(per_item[c], float) for c in corruptions.ALL], -1)
+
+
+def kept_pairs(root: Path, preset: str) -> dict[str, dict[int, tuple[Path, Path]]]:
+    """{task: {seed: (ANNNav's kept folder, SpikingNav's)}} for each of TASKS and seed kept
+    for both models at `preset` in the standard world."""
+    found = {(r.task, r.model, r.seed): folder for folder, r, _ in keep.kept_runs(root) if r.preset == preset}
+    pairs = {}
+    for task in TASKS:
+        seeds = {s for t, m, s in found if (t, m) == (task, MODELS["ann"])}
+        seeds &= {s for t, m, s in found if (t, m) == (task, MODELS["snn"])}
+        if seeds:
+            pairs[task] = {s: tuple(found[task, MODELS[b], s] for b in ("ann", "snn")) for s in sorted(seeds)}
+    return pairs
+
+
+def frozen_backbone(folder: Path, log=print) -> tuple[str, object, dict]:
+    """(checkpoint name, agent config, pretrained variables with the classifier head) of the
+    backbone the kept run in `folder` froze: the run is loaded only if its fingerprint,
+    which names that checkpoint, is the one the current code gives (`load_trained`)."""
+    run, trained = navigation.load_trained(folder, log=log)
+    variables, info = pretrain.obtain(run.agent, run.preset, log=log, pre=run.pretrain, pretrain_missing=False)
+    if Path(info["path"]).name != trained.backbone:  # obtain and load_trained resolve the same key
+        raise RuntimeError(f"{folder}: found backbone {info['path']}, the run froze {trained.backbone}")
+    return trained.backbone, run.agent, variables
+
+
 def main():
     p = cli.parser("retention", __doc__.splitlines()[0])
+    p.add_argument("--root", type=Path, default=keep.ROOT, help=f"where kept runs live (default {keep.ROOT})")
     args = p.parse_args()
+    if not args.root.exists():
+        raise cli.UsageError(f"--root {args.root} does not exist")
     preset = cli.resolve_preset(args)
+    pairs = kept_pairs(args.root, preset)
+    if not pairs:
+        raise cli.UsageError(
+            f"--root {args.root}: no task has both {' and '.join(MODELS.values())} kept at preset {preset} "
+            "(python -m experiments.keep RUN keeps a finished run)"
+        )
     eval_cfg = evaluate.PRESETS[preset]
-    out = args.out or cli.default_out("retention", preset, f"seed{args.seed}")
-    rows = {}
-    for backbone, model in MODELS.items():
-        hits = recognition_hits(backbone, preset, args.seed)
-        results, saved = navigation.obtain("objectnav", model, preset, args.seed)
-        success = {c: saved["runs"][c]["success"] for c in evaluate.CONDITIONS}
-        rows[backbone] = {
-            "model": model,
-            "run_steps": results.env_steps,
-            "recognition": performance(hits, eval_cfg.bootstrap, eval_cfg.ci),
-            "navigation": performance(success, eval_cfg.bootstrap, eval_cfg.ci),
+    level, resamples = eval_cfg.ci, eval_cfg.bootstrap
+    hits: dict[str, dict] = {}  # checkpoint name -> recognition hits, measured once
+    tasks, lines = {}, []
+    for task, by_seed in pairs.items():
+        seeds, (ann_runs, snn_runs) = paired.pooled_test(by_seed)
+        if not seeds:
+            print(f"{task}: no seed has both runs on the same test episodes; left out")
+            continue
+        rows, names = {}, {}
+        for side, (kind, runs) in enumerate((("ann", ann_runs), ("snn", snn_runs))):
+            backbones = [frozen_backbone(by_seed[s][side], log=lambda *_: None) for s in seeds]
+            names[kind], cfg, variables = backbones[0]
+            if len({name for name, _, _ in backbones}) > 1:
+                raise cli.UsageError(f"--root: the {MODELS[kind]} runs of {task} froze different backbones")
+            if names[kind] not in hits:
+                hits[names[kind]] = recognition_hits(cfg, variables, preset, args.seed)
+            success = {c: runs[c]["success"] for c in evaluate.CONDITIONS}
+            rows[kind] = {
+                "model": MODELS[kind],
+                "backbone": names[kind],
+                "recognition": performance(hits[names[kind]], resamples, level),
+                "navigation": performance(success, resamples, level),
+            }
+        views = [hits[names[k]]["clean"] for k in ("ann", "snn")]
+        tasks[task] = {
+            "seeds": seeds,
+            "rows": rows,
+            # SNN minus ANN; recognition paired over the views when both saw the same number
+            "difference": {
+                "recognition": difference(hits[names["snn"]], hits[names["ann"]], resamples, level)
+                if len(views[0]) == len(views[1])
+                else None,
+                "navigation": difference(
+                    {c: snn_runs[c]["success"] for c in evaluate.CONDITIONS},
+                    {c: ann_runs[c]["success"] for c in evaluate.CONDITIONS},
+                    resamples,
+                    level,
+                ),
+            },
         }
-    fmt = lambda v: "" if v is None else f"{v:.4f}"
-    lines = []
-    for backbone, row in rows.items():
-        for part, name in (("recognition", "accuracy"), ("navigation", "SR")):
-            r = row[part]
-            lines.append(
-                [
-                    backbone,
-                    row["model"],
-                    part,
-                    name,
-                    fmt(r["clean"]),
-                    fmt(r["corrupted"]),
-                    fmt(r["retention"]),
-                    *(fmt(v) for v in r["retention_ci"]),
-                    r["items"],
-                ]
-            )
+        fmt = lambda v: "" if v is None else f"{v:.4f}"
+        for kind, row in rows.items():
+            for part, metric in (("recognition", "accuracy"), ("navigation", "SR")):
+                r = row[part]
+                lines.append(
+                    [task, kind, row["model"], row["backbone"], part, metric, fmt(r["clean"]), fmt(r["corrupted"])]
+                    + [fmt(r["retention"]), *(fmt(v) for v in r["retention_ci"]), r["items"]]
+                )
+    if not tasks:
+        raise cli.UsageError(f"--root {args.root}: no kept pair of runs has its test sections on the same episodes")
+    out = args.out or cli.default_out("retention", preset, f"seed{args.seed}")
     out.mkdir(parents=True, exist_ok=True)
-    cli.write_csv(
-        out / "retention.csv",
-        [
-            "backbone",
-            "model",
-            "part",
-            "metric",
-            "clean",
-            "corrupted",
-            "retention",
-            "retention_lo",
-            "retention_hi",
-            "items",
-        ],
-        lines,
-    )
-    figures.retention_lines(rows, MODELS, out / "retention.png", f"retention ratio ({preset}, seed {args.seed})")
-    print(f"{'':4} {'':12} {'clean':>7} {'corrupted':>9} {'R_ret':>7}")
+    header = ["task", "backbone", "model", "checkpoint", "part", "metric", "clean", "corrupted", "retention"]
+    cli.write_csv(out / "retention.csv", header + ["retention_lo", "retention_hi", "items"], lines)
+    figures.retention_bars(tasks, PAPER, out / "retention.png", f"retention ratio ({preset}, test split)")
     for line in lines:
-        print(f"{line[0]:4} {line[2]:12} {line[4]:>7} {line[5]:>9} {line[6]:>7}")
+        print(f"{line[0]:<10} {line[1]:4} {line[4]:12} clean {line[6]:>7} corrupted {line[7]:>7} R_ret {line[8]:>7}")
     study = {"study": "retention", "task": "objectnav", "model": "_".join(MODELS.values()), "preset": preset}
-    cli.finish(
-        args,
-        out,
-        {**study, "seed": args.seed, "eval": eval_cfg, "severity": SEVERITY},
-        {"preset": preset, "seed": args.seed, "rows": rows, "figures": ["retention.png"], "table": "retention.csv"},
-    )
+    config = {**study, "seed": args.seed, "eval": eval_cfg, "severity": SEVERITY}
+    results = {"preset": preset, "seed": args.seed, "tasks": tasks, "paper": PAPER}
+    cli.finish(args, out, config, {**results, "figures": ["retention.png"], "table": "retention.csv"})
 
 
 # its section of the results document (`experiments.report`): (title, command, what it measures)
@@ -165,41 +216,58 @@ REPORT = (
 
 
 def report_section(folder: Path, root: Path) -> list[str]:
-    """A kept retention study (`experiments.retention`): each backbone's recognition and its
-    navigator's SR, clean and corrupted, and R_ret with its CI; the figure."""
+    """A kept retention study: per task, each backbone's recognition and its navigator's
+    test SR, clean and corrupted, R_ret with its CI beside the paper's, and SpikingNav's
+    minus ANNNav's R_ret paired; the figure."""
     config, c, r = markdown.load_study(folder)
     fmt = lambda v: "undefined" if v is None else f"{v:.3f}"
-    rows = []
-    for backbone, row in r["rows"].items():
-        for part, metric in (("recognition", "accuracy"), ("navigation", "SR")):
-            p = row[part]
-            lo, hi = p["retention_ci"]
-            ci = "" if lo is None else f" [{lo:.3f}, {hi:.3f}]"
-            rows.append(
-                [
-                    f"{backbone.upper()} ({row['model']})",
-                    f"{part} {metric}",
-                    str(p["items"]),
-                    fmt(p["clean"]),
-                    fmt(p["corrupted"]),
-                    fmt(p["retention"]) + ci,
-                ]
-            )
-    where = markdown.kept_at(folder, root)
-    return [
-        *markdown.study_head(folder, root, config, f"### {c['task']}, seed {c['seed']} (`{c['preset']}`)"),
+    span = lambda lo, hi: "" if lo is None else f" [{lo:.3f}, {hi:.3f}]"
+    out = [
+        *markdown.study_head(folder, root, config, f"### seed {c['seed']}'s views (`{c['preset']}`)"),
         "",
-        "Recognition: each pretrained backbone as a classifier of the in-world test views; navigation: "
-        f"the SR of the navigator built on it, from its kept run of this seed. Corrupted: the seven "
-        f"corruptions' average at severity {c['severity']}; R_ret = corrupted / clean, its "
-        f"{c['eval']['ci']:.0%} CI a percentile bootstrap (views or episodes resampled jointly across "
-        "conditions).",
-        "",
-        *markdown.table(["backbone", "measure", "items", "clean", "corrupted", "R_ret"], rows),
-        "",
-        f"![retention](../{where}/{r['figures'][0]})",
+        "Recognition: the backbone each kept run froze, as a classifier of this world's recognition "
+        "test views (the paper: ImageNet-C); navigation: the test SR of those runs, pooled over the "
+        f"seeds kept for both. Corrupted: the seven corruptions' average at severity {c['severity']}; "
+        f"R_ret = corrupted / clean with its {c['eval']['ci']:.0%} percentile bootstrap CI (views or "
+        "episodes resampled jointly across conditions); the paper's R_ret in percent.",
         "",
     ]
+    for task, t in r["tasks"].items():
+        rows = []
+        for kind, row in t["rows"].items():
+            for part, metric in (("recognition", "accuracy"), ("navigation", "SR")):
+                p = row[part]
+                theirs = r["paper"].get("recognition" if part == "recognition" else task, {}).get(kind)
+                rows.append(
+                    [
+                        f"{kind.upper()} ({row['model']})",
+                        f"{part} {metric}",
+                        str(p["items"]),
+                        fmt(p["clean"]),
+                        fmt(p["corrupted"]),
+                        fmt(p["retention"]) + span(*p["retention_ci"]),
+                        "" if theirs is None else f"{theirs:.2f}",
+                    ]
+                )
+        diffs = [f"{part} {_signed(d)}" for part, d in t["difference"].items()]
+        out += [
+            f"{task} (seeds {', '.join(map(str, t['seeds']))}):",
+            "",
+            *markdown.table(["backbone", "measure", "items", "clean", "corrupted", "R_ret", "paper R_ret"], rows),
+            "",
+            f"SNN minus ANN in R_ret, paired over the same views and episodes: {'; '.join(diffs)}.",
+            "",
+        ]
+    return [*out, f"![retention](../{markdown.kept_at(folder, root)}/{r['figures'][0]})", ""]
+
+
+def _signed(d: dict | None) -> str:
+    """A difference of `difference` as "+d [+lo, +hi]"."""
+    if d is None:
+        return "not paired"
+    if d["diff"] is None or d["ci"][0] is None:
+        return "undefined"
+    return markdown.signed({"diff": d["diff"], "diff_ci": d["ci"]})
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """The paper's studies at the smoke preset: each writes what it says, and what it writes
 agrees with itself and with the runs it read. The studies share one working folder, so
-the navigation runs the retention study trains are the ones the others find."""
+the main jobs' runs (SpikingNav's and ANNNav's) are the ones the others find."""
 
 import functools
 import json
@@ -77,9 +77,20 @@ def test_behaviour_replays_the_main_jobs_clean_evaluation(work, main_job, tmp_pa
 
 
 @pytest.fixture(scope="module")
-def retention(work, main_job):
-    """The retention study: finds the SpikingNav run, trains and evaluates ANNNav."""
-    return last_json(run("experiments.retention", "--out", "ret", cwd=work))
+def annnav_job(work):
+    """ANNNav's main job at smoke (no baselines), where the studies look for its run."""
+    out = work / "runs" / "objectnav" / "annnav_smoke_seed0"
+    args = ("--seed", "0", "--model", "annnav", "--no-baselines", "--out", str(out))
+    return out, last_json(run("experiments.objectnav", *args, cwd=work))
+
+
+@pytest.fixture(scope="module")
+def retention(work, main_job, annnav_job):
+    """The retention study over the two main jobs' runs, kept under work/kept_pair."""
+    root = work / "kept_pair"
+    for out, _ in (main_job, annnav_job):
+        keep_run(out, root, work)
+    return last_json(run("experiments.retention", "--root", str(root), "--out", "ret", cwd=work))
 
 
 def test_main_job_trains_evaluates_and_writes_results(work, main_job):
@@ -651,37 +662,69 @@ def test_robustness_study_writes_consistent_tables(work, main_job, monkeypatch):
     assert row["preserved"] == 1.0 and flipped > 0 and certified_perturbed > 0  # both sides occur
 
 
-def test_retention_is_the_ratio_of_the_reported_performances(work, retention):
+def test_retention_is_the_ratio_of_the_kept_runs_test_performances(work, retention, tmp_path, monkeypatch, capsys):
+    """The retention study on the kept pair: navigation is each kept run's test SR (clean and
+    the seven corruptions' average, as episodes.json's test outcomes give it), recognition
+    counts of views classified right by the backbone that run froze, each R_ret their ratio,
+    the SNN-minus-ANN differences as numpy computes them from the same items; the report
+    tabulates it and the claims section reads its recognition difference. A root with no
+    kept pair exits 2 naming --root."""
+    from experiments import report
+    from experiments import retention as study
+
     table = rows_of(work / "ret" / "retention.csv")
     assert len(table) == 4 and (work / "ret" / "retention.png").stat().st_size > 1000
+    t = retention["tasks"]["objectnav"]
+    assert list(retention["tasks"]) == ["objectnav"] and t["seeds"] == [0]  # no PointNav pair kept
+    kept = work / "kept_pair" / "smoke" / "objectnav"
+    items = {}
     for backbone, model in (("ann", "annnav"), ("snn", "spikingnav")):
-        row = retention["rows"][backbone]
+        row = t["rows"][backbone]
+        saved = json.loads((kept / f"{model}_seed0" / "episodes.json").read_text())["test"]["runs"]
+        clean = np.asarray(saved["clean"]["success"], float)
+        corrupted = np.stack([saved[c]["success"] for c in corruptions.ALL], -1).astype(float)
+        nav = row["navigation"]
+        assert nav["clean"] == pytest.approx(clean.mean()) and nav["corrupted"] == pytest.approx(corrupted.mean())
+        assert nav["items"] == len(clean)
+        items[backbone] = (clean, corrupted)
+        config = json.loads((kept / f"{model}_seed0" / "config.json").read_text())["config"]
+        assert row["backbone"] == config["backbone"]  # the checkpoint the run froze
         for part in ("recognition", "navigation"):
             r = row[part]
             assert r["retention"] == (pytest.approx(r["corrupted"] / r["clean"]) if r["clean"] > 0 else None)
-            csv_row = next(t for t in table if t["backbone"] == backbone and t["part"] == part)
+            csv_row = next(x for x in table if x["backbone"] == backbone and x["part"] == part)
             assert float(csv_row["clean"]) == pytest.approx(r["clean"], abs=1e-4)
-        run_dir = work / "runs" / "objectnav" / f"{model}_smoke_seed0"
-        found = json.loads((run_dir / "results.json").read_text())["eval"]
-        assert row["navigation"]["clean"] == pytest.approx(found["clean"]["sr"])
-        assert row["navigation"]["corrupted"] == pytest.approx(found["avg"]["sr"])
         views, rec = row["recognition"]["items"], row["recognition"]
         # accuracies are counts of views classified right: of `views` clean, of 7 x `views` corrupted
         assert views > 0 and rec["clean"] * views == pytest.approx(round(rec["clean"] * views), abs=1e-9)
         assert rec["corrupted"] * 7 * views == pytest.approx(round(rec["corrupted"] * 7 * views), abs=1e-9)
-    # kept and tabulated: each backbone's recognition row as results.json has it
-    from experiments import report
+    d = t["difference"]["navigation"]
+    ratio = lambda clean, corrupted: corrupted.mean() / clean.mean() if clean.mean() > 0 else None
+    want = [ratio(*items[k]) for k in ("snn", "ann")]
+    assert d["diff"] == (None if None in want else pytest.approx(want[0] - want[1]))
+    rec = {k: t["rows"][k]["recognition"] for k in ("ann", "snn")}
+    got = t["difference"]["recognition"]["diff"]
+    assert got == pytest.approx(rec["snn"]["retention"] - rec["ann"]["retention"])
 
     root = work / "kept_retention"
     keep_run(work / "ret", root, work)
-    text = report.generate(root).split("## Recognition against navigation: the retention ratio", 1)[1]
+    text = report.generate(root)
+    section = text.split("## Recognition against navigation: the retention ratio", 1)[1]
     for backbone, model in (("ann", "annnav"), ("snn", "spikingnav")):
-        rec = retention["rows"][backbone]["recognition"]
-        want = f"| {backbone.upper()} ({model}) | recognition accuracy | {rec['items']} | {rec['clean']:.3f} | "
-        assert any(line.startswith(want) for line in text.splitlines()), want
+        r = t["rows"][backbone]["recognition"]
+        want = f"| {backbone.upper()} ({model}) | recognition accuracy | {r['items']} | {r['clean']:.3f} | "
+        assert any(line.startswith(want) for line in section.splitlines()), want
+    claim = next(line for line in text.splitlines() if line.startswith("| recognition: the ANN backbone above"))
+    assert f"{-100 * got:+.1f} [" in claim, claim
+
+    (tmp_path / "empty").mkdir()
+    args = ["--preset", "smoke", "--root", str(tmp_path / "empty")]
+    code, lines = refused(study.main, args, tmp_path, monkeypatch, capsys)
+    assert code == 2 and len(lines) == 1 and "--root" in lines[0] and "no task has both" in lines[0], lines
+    assert not (tmp_path / "runs").exists()  # nothing written
 
 
-def test_ablation_rows_are_paired_on_the_same_episodes(work, retention, tmp_path):
+def test_ablation_rows_are_paired_on_the_same_episodes(work, annnav_job, tmp_path):
     res = last_json(run("experiments.ablation", "--models", "spikingnav", "annnav", "--out", "abl", cwd=work))
     table = {r["model"]: r for r in rows_of(work / "abl" / "ablation.csv")}
     assert set(table) == {"spikingnav", "annnav"} and (work / "abl" / "ablation.png").exists()
@@ -782,7 +825,7 @@ def test_qualitative_plays_the_evaluations_episode_under_each_condition(work, ma
     assert f"({'../' + str(Path('results') / kept.relative_to(root) / 'trajectories.png')})" in text
 
 
-def test_model_scale_table_reads_the_runs_it_finds(work, retention):
+def test_model_scale_table_reads_the_runs_it_finds(work, annnav_job):
     complexity = lambda *args: last_json(run("experiments.complexity", "--batch", "1", *args, cwd=work))
     res = complexity("--models", "spikingnav", "annnav", "sse_only", "--out", "cx")
     table = {r["model"]: r for r in rows_of(work / "cx" / "complexity.csv")}

@@ -119,8 +119,11 @@ def navigation_row(claim: NavClaim, found: dict[tuple[str, int], keep.Kept], res
     return [*head, f"{fmt(values[0])} vs {fmt(values[1])} ({where})", diff_cell, verdict(ci)]
 
 
-def percent(value: float, ci: tuple[float, float], signed: bool = False) -> str:
-    """A fraction and its CI in percent: "44.8 [41.2, 48.1]" ("+4.5 [+1.0, +8.2]" signed)."""
+def percent(value: float | None, ci: tuple, signed: bool = False) -> str:
+    """A fraction and its CI in percent: "44.8 [41.2, 48.1]" ("+4.5 [+1.0, +8.2]" signed;
+    "undefined" without a value or CI)."""
+    if value is None or ci[0] is None:
+        return "undefined"
     f = "{:+.1f}" if signed else "{:.1f}"
     return f"{f.format(100 * value)} [{f.format(100 * ci[0])}, {f.format(100 * ci[1])}]"
 
@@ -154,20 +157,26 @@ def study_rows(root: Path, preset: str) -> list[list[str]]:
         res = json.loads((folder / "results.json").read_text())
         if folder.parts[-3] != preset:
             continue
-        ann, snn = (res["rows"][k]["recognition"] for k in ("ann", "snn"))
-        fmt = lambda r: percent(r["retention"], r["retention_ci"])
-        difference = res.get("recognition_difference")  # ann minus snn, paired over the views
-        rows.append(
-            [
-                "recognition: the ANN backbone above the SNN in retention",
-                "49.33 vs 44.82 (retention figure, on ImageNet-C)",
-                f"{fmt(ann)} vs {fmt(snn)} (this world's views, severity 5)",
-                "not paired (the kept study has no per-view outcomes)"
-                if difference is None
-                else percent(difference["diff"], difference["ci"], signed=True),
-                "unresolved" if difference is None else verdict(tuple(difference["ci"])),
-            ]
-        )
+        pairs = {task: tuple(t["rows"][k]["backbone"] for k in ("ann", "snn")) for task, t in res["tasks"].items()}
+        seen = set()
+        for task, t in res["tasks"].items():
+            if pairs[task] in seen:  # the same two backbones, measured once
+                continue
+            seen.add(pairs[task])
+            whose = f" ({task}'s backbones)" if len(set(pairs.values())) > 1 else ""
+            ann, snn = (t["rows"][k]["recognition"] for k in ("ann", "snn"))
+            d = t["difference"]["recognition"]  # SNN minus ANN; the paper puts the ANN above
+            claim = None if d is None or d["diff"] is None else (-d["diff"], (-d["ci"][1], -d["ci"][0]))
+            rows.append(
+                [
+                    f"recognition{whose}: the ANN backbone above the SNN in retention",
+                    "49.33 vs 44.82 (retention figure, on ImageNet-C)",
+                    f"{percent(ann['retention'], ann['retention_ci'])} vs "
+                    f"{percent(snn['retention'], snn['retention_ci'])} (this world's views, severity 5)",
+                    "not paired" if claim is None else percent(*claim, signed=True),
+                    "unresolved" if claim is None else verdict(claim[1]),
+                ]
+            )
     for folder in keep.studies("chip", root):
         res = json.loads((folder / "results.json").read_text())
         if folder.parts[-3] != preset:

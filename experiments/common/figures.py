@@ -103,32 +103,40 @@ def sweep_heatmaps(mats: dict, titles: dict, leaks, thresholds, path: Path, titl
     save(fig, path, title, dpi=110)
 
 
-def retention_lines(rows: dict, models: dict, path: Path, title: str) -> None:
-    """R_ret of each backbone across Recognition and Navigation, with CI bars."""
-    fig, ax = plt.subplots(figsize=(4.8, 3.8))
-    for backbone, colour in (("ann", "tab:blue"), ("snn", "tab:red")):
-        ys, lo, hi = [], [], []
-        for part in ("recognition", "navigation"):
-            r = rows[backbone][part]
+def retention_bars(tasks: dict, paper: dict, path: Path, title: str) -> None:
+    """R_ret of the ANN and SNN sides with CI bars, per group: recognition (the backbones
+    of each task's runs, drawn once where tasks share them) and each task's navigation;
+    the paper's bars (`paper`: {"recognition" or task: {kind: percent}}) hatched beside."""
+    names = {task: tuple(t["rows"][k]["backbone"] for k in ("ann", "snn")) for task, t in tasks.items()}
+    groups, seen = [], set()  # (label, the task's results, part, the paper's bars)
+    for task, t in tasks.items():
+        if names[task] not in seen:
+            seen.add(names[task])
+            label = "Recognition" + (f"\n({task}'s backbones)" if len(set(names.values())) > 1 else "")
+            groups.append((label, t, "recognition", paper.get("recognition", {})))
+    groups += [(f"Navigation\n({task})", t, "navigation", paper.get(task, {})) for task, t in tasks.items()]
+    fig, ax = plt.subplots(figsize=(1.9 * len(groups) + 1.5, 3.8))
+    width = 0.2
+    for g, (_, t, part, theirs) in enumerate(groups):
+        bars = [(kind, colour, mine) for kind, colour in (("ann", "tab:blue"), ("snn", "tab:red"))
+                for mine in (True, False) if mine or kind in theirs]  # fmt: skip
+        for i, (kind, colour, mine) in enumerate(bars):
+            x = g + (i - (len(bars) - 1) / 2) * width
+            name = f"{kind.upper()} ({t['rows'][kind]['model']})" + ("" if mine else ", paper")
+            if not mine:
+                ax.bar(x, theirs[kind] / 100, width, color="white", edgecolor=colour, hatch="//", label=name)
+                continue
+            r = t["rows"][kind][part]
             y = np.nan if r["retention"] is None else r["retention"]
-            ci_lo, ci_hi = r["retention_ci"]
-            ys.append(y)
-            lo.append(0.0 if ci_lo is None else y - ci_lo)
-            hi.append(0.0 if ci_hi is None else ci_hi - y)
-        ax.errorbar(
-            [0, 1],
-            ys,
-            yerr=[lo, hi],
-            marker="o",
-            capsize=4,
-            color=colour,
-            label=f"{backbone.upper()} ({models[backbone]})",
-        )
-    ax.set_xticks([0, 1], ["Recognition", "Navigation"])
-    ax.set_xlim(-0.3, 1.3)
+            lo, hi = r["retention_ci"]
+            err = [[0.0 if lo is None else y - lo], [0.0 if hi is None else hi - y]]
+            ax.bar(x, y, width, yerr=err, capsize=3, color=colour, label=name)
+    handles, labels = ax.get_legend_handles_labels()
+    unique = dict(zip(labels, handles))  # one legend entry a kind of bar
+    ax.legend(unique.values(), unique.keys(), fontsize=7)
+    ax.set_xticks(range(len(groups)), [label for label, _, _, _ in groups], fontsize=8)
     ax.set_ylabel("retention  P_corrupted / P_clean")
     ax.axhline(1.0, color="grey", lw=0.5, ls=":")
-    ax.legend(fontsize=8)
     ax.set_title(title, fontsize=9)
     save(fig, path, dpi=120)
 
