@@ -526,8 +526,9 @@ def test_the_claims_section_judges_each_claim_by_its_rule(work, main_job, tmp_pa
     assert spl[3] == "+0.000 [+0.000, +0.000]" and spl[4] == "unresolved", spl
     assert found["objectnav: SpikingNav above SSE-only in corrupted SR"][2] == "not kept on test for both"
 
-    episodes = json.loads((folders["annnav", 1] / "episodes.json").read_text())
-    (folders["annnav", 1] / "episodes.json").write_text(json.dumps({k: v for k, v in episodes.items() if k != "test"}))
+    for name in ("episodes.json", "results.json"):  # as a run kept before the test split was evaluated
+        path = folders["annnav", 1] / name
+        path.write_text(json.dumps({k: v for k, v in json.loads(path.read_text()).items() if not k.startswith("test")}))
     clean = rows()["objectnav: SpikingNav above ANNNav in clean SR"]
     assert clean[2] == f"1.000 vs {ann_sr:.3f} (seed 0; {n} test episodes)", clean
 
@@ -669,6 +670,8 @@ def test_retention_is_the_ratio_of_the_kept_runs_test_performances(work, retenti
     the SNN-minus-ANN differences as numpy computes them from the same items; the report
     tabulates it and the claims section reads its recognition difference. A root with no
     kept pair exits 2 naming --root."""
+    import shutil
+
     from experiments import report
     from experiments import retention as study
 
@@ -706,7 +709,8 @@ def test_retention_is_the_ratio_of_the_kept_runs_test_performances(work, retenti
     got = t["difference"]["recognition"]["diff"]
     assert got == pytest.approx(rec["snn"]["retention"] - rec["ann"]["retention"])
 
-    root = work / "kept_retention"
+    root = tmp_path / "results"  # the pair's runs and the study kept together
+    shutil.copytree(work / "kept_pair", root)
     keep_run(work / "ret", root, work)
     text = report.generate(root)
     section = text.split("## Recognition against navigation: the retention ratio", 1)[1]
