@@ -5,6 +5,7 @@ operation accounting of every variant.
 
     python -m experiments.chip --preset paper [--json]
     python -m experiments.chip --preset cpu --checkpoint results/cpu/objectnav/spikingnav_seed0
+    python -m experiments.chip --preset cpu --checkpoint results/cpu/pointnav/spikingnav_seed0
 
 Inputs: 5 repeats x 128 rendered val observations (each an episode's first view) with
 their target tokens, as the paper measured. Weights: the frozen pretrained backbone
@@ -12,6 +13,8 @@ their target tokens, as the paper measured. Weights: the frozen pretrained backb
 --checkpoint, the trained compressor/fusion/goal embedding of a finished SpikingNav run (in
 runs/ or kept), and for the accounting of the other variants their runs of that preset
 and seed where finished or kept (initial weights where not; the results say which).
+With --checkpoint the task is the run's, and the cost of an episode follows: a decision
+(one SSE pass a step) times the mean steps of the run's clean test episodes.
 The dense energy per sample follows from the two fitted quantities (cycles / f x V x I)
 and so matches the paper by construction; the held-out comparisons are the per-op
 energies (`hw.reference`) and the sensitivity table (`hw.sensitivity`).
@@ -24,16 +27,17 @@ import contextlib
 import csv
 import dataclasses
 import functools
+import json
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.common import cli, job_results, markdown, measurement, navigation
+from experiments.common import cli, job_results, markdown, measurement, navigation, paired
 from hw import accounting, core, graph, reference, sensitivity
 from spikenav_jax import agents, config
-from spikenav_jax.evaluation import evaluate
+from spikenav_jax.evaluation import evaluate, stats
 
 
 def sse_fn(cfg: config.AgentConfig):
@@ -61,13 +65,33 @@ def step_fn(cfg: config.AgentConfig):
 
 
 def observations(cfg: config.AgentConfig, preset: str, batch: int, repeats: int):
-    """repeats x (rgb (batch, H, W, 3) uint8, goal (batch,), depth (batch, H, W, 1) or None):
-    val episodes' first views."""
+    """repeats x (rgb (batch, H, W, 3) uint8, goal, depth (batch, H, W, 1) or None): val
+    episodes' first views of `cfg.task`."""
     size = cfg.backbone.input_size
     return [
-        evaluate.first_views("objectnav", preset, size, batch, first=r * batch, seed=r, depth=cfg.depth)
+        evaluate.first_views(cfg.task, preset, size, batch, first=r * batch, seed=r, depth=cfg.depth)
         for r in range(repeats)
     ]
+
+
+def per_episode(table: dict, run_dir: Path, resamples: int, level: float) -> dict:
+    """Cycles, seconds and energy per episode in each mode: a decision's (one SSE pass per
+    step) times the steps of the run's clean episodes on the split it reports (test where it
+    has it), with the bootstrap CI of their mean: {"split", "episodes", "steps", "steps_ci",
+    mode: {"cycles", "seconds", "energy_j"}}."""
+    split, (played,) = paired.reported(json.loads((run_dir / "episodes.json").read_text()))
+    steps = np.asarray(played["runs"]["clean"]["episode_length"], float)
+    mean = float(steps.mean())
+    out = {
+        "split": split,
+        "episodes": len(steps),
+        "steps": mean,
+        "steps_ci": stats.bootstrap_ci(steps, resamples, level),
+    }
+    for mode, row in table.items():
+        cycles = row["cycles_per_sample"] * mean
+        out[mode] = {"cycles": cycles, "seconds": cycles / row["frequency_hz"], "energy_j": row["energy_j"] * mean}
+    return out
 
 
 @functools.lru_cache(maxsize=1)
@@ -134,7 +158,9 @@ def main():
     cli.at_least("--batch", args.batch, 1)
     cli.at_least("--repeats", args.repeats, 1)
     preset = cli.resolve_preset(args)
-    cfg = config.resolve("spikingnav", "objectnav", preset)
+    with cli.about("--checkpoint") if args.checkpoint else contextlib.nullcontext():
+        task = job_results.load(args.checkpoint).task if args.checkpoint else "objectnav"
+    cfg = config.resolve("spikingnav", task, preset)
     # a refusal from the folder given names --checkpoint; without one, nothing of the user's is read
     with cli.about("--checkpoint") if args.checkpoint else contextlib.nullcontext():
         variables, source = measurement.measured_variables(cfg, preset, args.checkpoint)
@@ -191,16 +217,16 @@ def main():
 
     variants = {}
     for model in config.MODELS:
-        v_cfg = config.resolve(model, "objectnav", preset)
+        v_cfg = config.resolve(model, task, preset)
         if model == cfg.model:
             v_vars, v_source = variables, source
         else:
-            v_run = navigation.finished("objectnav", model, preset, seed) if args.checkpoint else None
+            v_run = navigation.finished(task, model, preset, seed) if args.checkpoint else None
             v_vars, v_source = measurement.measured_variables(v_cfg, preset, v_run, lambda *_: None, strict=False)
         rgb, goal, depth = (
             inputs[0]
             if v_cfg.depth == cfg.depth
-            else evaluate.first_views("objectnav", preset, v_cfg.backbone.input_size, args.batch, depth=v_cfg.depth)
+            else evaluate.first_views(task, preset, v_cfg.backbone.input_size, args.batch, depth=v_cfg.depth)
         )
         v_layers = graph.inventory(step_fn(v_cfg), v_vars, rgb[:8], goal[:8], None if depth is None else depth[:8])
         variants[model] = {
@@ -271,7 +297,15 @@ def main():
         "xla_flops_per_sample": xla,
         "variants": variants,
     }
-    study = {"study": "chip", "task": "objectnav", "model": cfg.model, "preset": preset, "seed": seed}
+    if args.checkpoint:
+        ev = evaluate.PRESETS[preset]
+        results["per_episode"] = per_episode(table, args.checkpoint, ev.bootstrap, ev.ci)
+        e = results["per_episode"]
+        print(
+            f"  per episode ({e['episodes']} clean {e['split']} episodes, {e['steps']:.1f} steps on average): "
+            + ", ".join(f"{m} {e[m]['energy_j']:.4g} J in {e[m]['seconds']:.4g} s" for m in core.MODES)
+        )
+    study = {"study": "chip", "task": task, "model": cfg.model, "preset": preset, "seed": seed}
     weights = "trained" if args.checkpoint else "initial"
     cli.finish(
         args, out, {**study, "weights": weights, "agent": cfg, "core": fitted}, {**results, "figures": ["layers.png"]}
@@ -344,7 +378,10 @@ def report_section(folder: Path, root: Path) -> list[str]:
     ratio = chip["dense"]["cycles_per_sample"] / chip["event"]["cycles_per_sample"]
     return [
         *markdown.study_head(
-            folder, root, config, f"### {c['model']}'s SSE, seed {c['seed']} (`{c['preset']}`, {c['weights']} weights)"
+            folder,
+            root,
+            config,
+            f"### {c['model']}'s SSE on {c['task']}, seed {c['seed']} (`{c['preset']}`, {c['weights']} weights)",
         ),
         "",
         f"Weights: {r['weights']}. Inputs: {r['repeats']} repeats x {r['batch']} rendered val views "
@@ -359,6 +396,7 @@ def report_section(folder: Path, root: Path) -> list[str]:
         "",
         *markdown.table(["", "paper (measured)", "model, dense", "model, event (prediction)"], rows),
         "",
+        *_per_episode_lines(r.get("per_episode")),
         "Every variant's navigation step (encoder, core, heads) on 8 views, counted by `hw.accounting` "
         "(effective MACs at the measured activity, ACs for binary inputs, 45 nm energy):",
         "",
@@ -387,6 +425,21 @@ def report_section(folder: Path, root: Path) -> list[str]:
         *markdown.table(["constant", "range", "cycles per sample", "energy per sample"], refits),
         "",
         f"![the SSE per layer on one core](../{where}/{r['figures'][0]})",
+        "",
+    ]
+
+
+def _per_episode_lines(e: dict | None) -> list[str]:
+    """The report's lines on a decision's and an episode's cost (none without a run)."""
+    if e is None:
+        return []
+    lo, hi = e["steps_ci"]
+    cost = lambda m: (
+        f"{m}: {e[m]['energy_j']:.4g} J and {e[m]['cycles'] / 1e9:.4g} G cycles ({e[m]['seconds']:.4g} s) an episode"
+    )
+    return [
+        f"An episode: the run's {e['episodes']} clean {e['split']} episodes last {e['steps']:.1f} "
+        f"[{lo:.1f}, {hi:.1f}] steps on average, one SSE pass a decision; {cost('dense')}; {cost('event')}.",
         "",
     ]
 

@@ -321,3 +321,27 @@ def test_chip_command_writes_its_table(tmp_path, monkeypatch, capsys):
     )
     assert code == 2 and len(lines) == 1 and not (tmp_path / "y").exists()
     assert "--checkpoint" in lines[0] and "not a finished run" in lines[0]
+
+
+def test_an_episodes_chip_cost_is_a_decisions_times_its_steps(tmp_path):
+    """Per episode: each mode's per-sample cycles and energy times the mean steps of the
+    run's clean test episodes (val's where it has no test section), seconds at the core's
+    clock; worked by hand on four episodes of 10 to 40 steps."""
+    from experiments import chip
+
+    val = {"episode_id": [0, 1], "runs": {"clean": {"episode_length": [5, 5]}}}
+    test = {"episode_id": [2, 3, 4, 5], "runs": {"clean": {"episode_length": [10, 20, 30, 40]}}}
+    (tmp_path / "episodes.json").write_text(json.dumps({**val, "test": test}))
+    table = {
+        "dense": {"cycles_per_sample": 2e6, "frequency_hz": 5e8, "energy_j": 0.004},
+        "event": {"cycles_per_sample": 5e5, "frequency_hz": 5e8, "energy_j": 0.001},
+    }
+    e = chip.per_episode(table, tmp_path, 2000, 0.95)
+    assert (e["split"], e["episodes"], e["steps"]) == ("test", 4, 25.0)
+    assert e["dense"] == pytest.approx({"cycles": 5e7, "seconds": 0.1, "energy_j": 0.1})
+    assert e["event"] == pytest.approx({"cycles": 1.25e7, "seconds": 0.025, "energy_j": 0.025})
+    lo, hi = e["steps_ci"]
+    assert 10 <= lo < 25 < hi <= 40
+    (tmp_path / "episodes.json").write_text(json.dumps(val))  # a run kept before the test split
+    e = chip.per_episode(table, tmp_path, 2000, 0.95)
+    assert (e["split"], e["steps"]) == ("val", 5.0) and e["dense"]["energy_j"] == pytest.approx(0.02)
