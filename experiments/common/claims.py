@@ -177,10 +177,9 @@ def study_rows(root: Path, preset: str) -> list[list[str]]:
                     "unresolved" if claim is None else verdict(claim[1]),
                 ]
             )
-    for folder in keep.studies("chip", root):
+    # the fit is the paper's SSE's whatever run a chip study measured: one row
+    for folder in [f for f in keep.studies("chip", root) if f.parts[-3] == preset][:1]:
         res = json.loads((folder / "results.json").read_text())
-        if folder.parts[-3] != preset:
-            continue
         fit = res["calibration"]["paper_preset_dense"]
         rows.append(
             [
