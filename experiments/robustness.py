@@ -47,6 +47,7 @@ def main():
     paired = functools.partial(robustness.paired_run, floor=trained.agent_cfg.membrane_floor)
     pairs = jax.jit(jax.vmap(paired, in_axes=(None, None, None, 1, 1, None, None), out_axes=1))
 
+    input_norm = float(robustness.operator_norm(core["w_r"]))
     table, traces = {}, {}
     for cond in args.corruptions:
         streams = robustness.sensory_streams(
@@ -73,6 +74,10 @@ def main():
         }
         alive = np.asarray(streams["alive"])
         cert, pres = res["certified"] & alive, res["preserved"] & alive
+        # which term breaks the certificate: the new input's deviation alone, or what the
+        # recurrence carries over from before (the input term under the margin, the budget not)
+        input_breaks = (res["input_term"] >= res["margin"]) & alive
+        recurrent_breaks = (res["input_term"] < res["margin"]) & (res["budget"] >= res["margin"]) & alive
         table[cond] = {
             "steps": int(alive.sum()),
             "certified": float(cert.sum() / alive.sum()),
@@ -83,12 +88,20 @@ def main():
             "logit_change_median": float(np.median(res["logit_change"][alive])),
             "logit_bound_median": float(np.median(res["logit_bound"][alive])),
             "bound_violations": int((cert & (res["logit_change"] > res["logit_bound"] * (1 + 1e-5) + 1e-6)).sum()),
+            "input_term_median": float(np.median(res["input_term"][alive])),
+            "recurrent_term_median": float(np.median(res["recurrent_term"][alive])),
+            "input_alone_breaks": float(input_breaks.sum() / alive.sum()),
+            "recurrent_breaks": float(recurrent_breaks.sum() / alive.sum()),
+            "input_change_median": float(np.median(res["input_change"][alive])),
+            # the SSE output change under which the input term stays below the step's margin
+            "input_change_needed_median": float(np.median(res["margin"][alive] / input_norm)),
         }
         first = alive[:, 0]
         traces[cond] = {k: res[k][first, 0].tolist() for k in ("budget", "margin", "preserved")}
         print(
             f"  {cond:<14} certified {table[cond]['certified']:.3f}  preserved {table[cond]['preserved']:.3f}  "
-            f"median B {table[cond]['budget_median']:.3g}  median m {table[cond]['margin_median']:.3g}"
+            f"median B {table[cond]['budget_median']:.3g}  median m {table[cond]['margin_median']:.3g}  "
+            f"input term alone over m {table[cond]['input_alone_breaks']:.3f}"
         )
 
     out.mkdir(parents=True, exist_ok=True)
@@ -99,7 +112,8 @@ def main():
     _plot(traces, out / "budget.png", f"Proposition 1 along one {args.task} episode ({args.model}, {preset})")
     norms = {
         "state_norm": float(robustness.state_norm(core["w_h"], trained.agent_cfg.leak)),
-        "head_norm": float(robustness.head_norm(heads)),
+        "head_norm": float(robustness.operator_norm(heads)),
+        "input_norm": input_norm,
     }
     print(
         f"  ||leak I + W_h|| = {norms['state_norm']:.3g} (the budget grows by this factor per step), "
@@ -136,6 +150,7 @@ def report_section(folder: Path, root: Path) -> list[str]:
     bound certifies and those whose spikes were in fact preserved, the median budget and
     margin, the logit change beside its bound; the state norm the budget grows by."""
     config, c, r = markdown.load_study(folder)
+    g = lambda v: f"{v:.3g}" if math.isfinite(v) else "above float32's range"
     rows = [
         [
             cond,
@@ -143,10 +158,7 @@ def report_section(folder: Path, root: Path) -> list[str]:
             f"{t['certified']:.3f}",
             f"{t['preserved']:.3f}",
             str(t["certified_but_flipped"]),
-            *(
-                f"{t[k]:.3g}" if math.isfinite(t[k]) else "above float32's range"
-                for k in ("budget_median", "margin_median", "logit_change_median", "logit_bound_median")
-            ),
+            *(g(t[k]) for k in ("budget_median", "margin_median", "logit_change_median", "logit_bound_median")),
             str(t["bound_violations"]),
         ]
         for cond, t in r["per_corruption"].items()
@@ -164,6 +176,43 @@ def report_section(folder: Path, root: Path) -> list[str]:
         "bound violated",
     ]
     where = markdown.kept_at(folder, root)
+    terms = [
+        [
+            cond,
+            g(t["input_term_median"]),
+            g(t["recurrent_term_median"]),
+            f"{t['input_alone_breaks']:.3f}",
+            f"{t['recurrent_breaks']:.3f}",
+            g(t["input_change_median"]),
+            g(t["input_change_needed_median"]),
+        ]
+        for cond, t in r["per_corruption"].items()
+        if "input_term_median" in t  # recorded since the split was
+    ]
+    split = []
+    if terms:
+        split = [
+            "What breaks the certificate, per step: the budget's input term ||W_r (r^_t - r_t)|| "
+            "and its recurrent term ||leak I + W_h|| B_{t-1} (infinity norms of row vectors, x @ W: "
+            "a matrix's largest column sum); the fraction of steps whose input term alone reaches "
+            "the margin, and of those where it does not but the budget does (the recurrence breaks "
+            f"it); the SSE's output change ||r^_t - r_t|| beside the change m_t / ||W_r|| "
+            f"(||W_r|| = {r['input_norm']:.3g}) under which the input term would stay below the margin.",
+            "",
+            *markdown.table(
+                [
+                    "corruption",
+                    "median input term",
+                    "median recurrent term",
+                    "input term alone over m",
+                    "recurrence breaks it",
+                    "median SSE output change",
+                    "median change that would hold",
+                ],
+                terms,
+            ),
+            "",
+        ]
     return [
         *markdown.study_head(
             folder, root, config, f"### {c['task']}, {c['model']}, seed {c['seed']} (`{c['preset']}`)"
@@ -178,6 +227,7 @@ def report_section(folder: Path, root: Path) -> list[str]:
         "",
         *markdown.table(header, rows),
         "",
+        *split,
         f"![budget and margin along one episode](../{where}/{r['figures'][0]})",
         "",
     ]

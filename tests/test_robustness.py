@@ -56,3 +56,9 @@ def test_budget_follows_its_recursion():
     out = robustness.paired_run(w_r, w_h, jnp.ones((4, 2)), r, r_hat, 0.5, 1.0)
     # ||M|| = 0.5, ||d|| = 0.2, 0, 0.1: B = 0.2, 0.1, 0.05 + 0.1
     np.testing.assert_allclose(np.asarray(out["budget"]), [0.2, 0.1, 0.15], rtol=1e-6)
+    # its two terms: the new input's ||d|| and 0.5 x the budget before
+    np.testing.assert_allclose(np.asarray(out["input_term"]), [0.2, 0.0, 0.1], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(out["recurrent_term"]), [0.0, 0.1, 0.05], rtol=1e-6)
+    # the SSE's output change, which ||W_r|| = 2 scales into the input term
+    np.testing.assert_allclose(np.asarray(out["input_change"]), [0.1, 0.0, 0.05], rtol=1e-6)
+    assert float(robustness.operator_norm(w_r)) == 2.0

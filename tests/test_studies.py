@@ -547,10 +547,20 @@ def np_paired_run(w_r, w_h, r, r_hat, leak, threshold, floor):
         s, s_hat = v >= threshold, v_hat >= threshold
         low = -floor * threshold
         u, u_hat = np.where(s, 0.0, np.maximum(v, low)), np.where(s_hat, 0.0, np.maximum(v_hat, low))
-        budget = norm * budget + np.abs((x_hat - x) @ w_r).max(-1)
+        recurrent, input_term = norm * budget, np.abs((x_hat - x) @ w_r).max(-1)
+        budget = recurrent + input_term
         margin = np.abs(v - threshold).min(-1)
         certified = certified & (budget < margin)
-        out.append({"budget": budget, "margin": margin, "certified": certified, "preserved": (s == s_hat).all(-1)})
+        out.append(
+            {
+                "budget": budget,
+                "margin": margin,
+                "certified": certified,
+                "preserved": (s == s_hat).all(-1),
+                "input_term": input_term,
+                "recurrent_term": recurrent,
+            }
+        )
     return norm, {k: np.stack([o[k] for o in out]) for k in out[0]}
 
 
@@ -636,10 +646,16 @@ def test_robustness_study_writes_consistent_tables(work, main_job, monkeypatch):
     assert row["preserved"] == pytest.approx((mine["preserved"] & alive).sum() / alive.sum(), abs=1e-12)
     assert row["certified_but_flipped"] == (cert & ~mine["preserved"]).sum()
     assert 0 < row["certified"] < 1  # the certificate decides: some steps are certified, some not
-    for name in ("budget", "margin"):
+    for name in ("budget", "margin", "input_term", "recurrent_term"):
         assert row[f"{name}_median"] == pytest.approx(np.median(mine[name][alive]), rel=1e-4, abs=1e-6)
+    for name in ("budget", "margin"):
         trace = res["trace_episode_0"]["spatter"][name]  # episode 0 while it runs
         np.testing.assert_allclose(trace, mine[name][alive[:, 0], 0], rtol=1e-4, atol=1e-6)
+    # which term breaks the certificate at a step: the input's alone, or the budget carried over
+    alone = (mine["input_term"] >= mine["margin"]) & alive
+    carried = (mine["input_term"] < mine["margin"]) & (mine["budget"] >= mine["margin"]) & alive
+    assert row["input_alone_breaks"] == pytest.approx(alone.sum() / alive.sum(), abs=1e-12)
+    assert row["recurrent_breaks"] == pytest.approx(carried.sum() / alive.sum(), abs=1e-12)
     assert res["state_norm"] == pytest.approx(norm, rel=1e-5)
 
     paired = functools.partial(robustness.paired_run, floor=cfg.membrane_floor)

@@ -4,14 +4,18 @@ With M = leak I + W_h (acting on the state; here states are row vectors, u @ W_h
 its induced infinity norm is the largest column sum of |M|), d_t = W_r (r^_t - r_t):
 
     budget   B_t = ||M|| B_{t-1} + ||d_t||,   B_{-1} = ||u^_{-1} - u_{-1}||    (tau = 0)
+             (its recurrent term ||M|| B_{t-1}, its input term ||d_t||)
     margin   m_t = min_i |v_{t,i} - threshold|                                (clean run)
     if B_j < m_j for every j <= t, the spikes agree at every j <= t, and the actor's
     logits differ by at most ||W_pi|| B_t  (||W_pi||: largest column sum of |W_pi|).
 
 `paired_run` steps a clean and a perturbed copy of the SPN on the two sensory streams
-(the perturbed copy's state evolves on its own) and returns, per step, the budget, the
-margin, whether the bound certifies preservation up to that step, whether the spikes
-were in fact preserved, and the logit change beside its bound.
+(the perturbed copy's state evolves on its own) and returns, per step, the budget and
+its two terms, the margin, whether the bound certifies preservation up to that step,
+whether the spikes were in fact preserved, the logit change beside its bound, and the
+SSE's output change ||r^_t - r_t|| that the input term scales: ||d_t|| <= ||W_r||
+||r^_t - r_t||, so an output change below m_t / ||W_r|| keeps the input term under the
+margin. Every norm is the infinity norm of row vectors (x @ W: `operator_norm`).
 """
 
 from __future__ import annotations
@@ -30,33 +34,39 @@ def state_norm(w_h: jax.Array, leak) -> jax.Array:
     return jnp.abs(m).sum(0).max()
 
 
-def head_norm(w_pi: jax.Array) -> jax.Array:
-    """||W_pi||_inf for logits = h @ W_pi: the largest column sum of |W_pi|."""
-    return jnp.abs(w_pi).sum(0).max()
+def operator_norm(w: jax.Array) -> jax.Array:
+    """||W||_inf for row vectors (y = x @ W, so ||y||_inf <= this ||x||_inf): the largest
+    column sum of |W|. W_pi's for the logit bound, W_r's for the input term."""
+    return jnp.abs(w).sum(0).max()
 
 
 def paired_run(
     w_r, w_h, w_pi, r_clean, r_pert, leak, threshold, u0=None, u0_pert=None, floor: float | None = None
 ) -> dict:
-    """r_clean, r_pert (L, D_in) -> per-step (L,) arrays: budget, margin, certified,
-    preserved, logit_change, logit_bound (all in the SPN's units). `floor`: the SPN's
+    """r_clean, r_pert (L, D_in) -> per-step (L,) arrays: budget, its input_term and
+    recurrent_term, margin, certified, preserved, logit_change, logit_bound (all in the
+    SPN's units) and input_change (||r^_t - r_t||, the SSE's units). `floor`: the SPN's
     membrane floor (`AgentConfig.membrane_floor`); being 1-Lipschitz it leaves the
     budget's recursion as it is."""
     n = w_h.shape[0]
     u0 = jnp.zeros((n,)) if u0 is None else u0
     u0_pert = u0 if u0_pert is None else u0_pert
-    norm_m, norm_pi = state_norm(w_h, leak), head_norm(w_pi)
+    norm_m, norm_pi = state_norm(w_h, leak), operator_norm(w_pi)
 
     def step(carry, rs):
         u, u_hat, budget, certified = carry
         r, r_hat = rs
         v, s, u = spn_cell(w_r, w_h, r, u, leak, threshold, floor=floor)
         v_hat, s_hat, u_hat = spn_cell(w_r, w_h, r_hat, u_hat, leak, threshold, floor=floor)
-        budget = norm_m * budget + jnp.abs((r_hat - r) @ w_r).max()
+        recurrent, input_term = norm_m * budget, jnp.abs((r_hat - r) @ w_r).max()
+        budget = recurrent + input_term
         margin = jnp.abs(v - threshold).min()
         certified = certified & (budget < margin)
         out = {
             "budget": budget,
+            "input_term": input_term,
+            "recurrent_term": recurrent,
+            "input_change": jnp.abs(r_hat - r).max(),
             "margin": margin,
             "certified": certified,
             "preserved": jnp.all(s == s_hat),
