@@ -130,7 +130,8 @@ def percent(value: float | None, ci: tuple, signed: bool = False) -> str:
 
 def study_rows(root: Path, preset: str) -> list[list[str]]:
     """The claims read from kept studies of `preset`: the parameter and operation counts
-    (complexity), recognition retention (retention) and the chip's figures (chip)."""
+    (complexity), recognition retention (retention), Proposition 1 on the trained cores
+    (robustness) and the chip's figures (chip)."""
     rows = []
     for folder in keep.studies("complexity", root):
         res = json.loads((folder / "results.json").read_text())
@@ -177,6 +178,30 @@ def study_rows(root: Path, preset: str) -> list[list[str]]:
                     "unresolved" if claim is None else verdict(claim[1]),
                 ]
             )
+    for folder in keep.studies("robustness", root):
+        res = json.loads((folder / "results.json").read_text())
+        if folder.parts[-3] != preset:
+            continue
+        table = res["per_corruption"].values()
+        certified = [t["certified"] for t in table]
+        steps = sum(round(t["certified"] * t["steps"]) for t in table)
+        how_much = "nothing" if steps == 0 else "almost nothing" if max(certified) < 0.01 else "some steps"
+        flipped = sum(t["certified_but_flipped"] + t["bound_violations"] for t in table)
+        alone = [t["input_alone_breaks"] for t in table if "input_alone_breaks" in t]
+        why = ""  # recorded since the budget's split was
+        if alone:
+            why = f"; the input term alone reaches the margin at {min(alone):.3f}-{max(alone):.3f} of steps"
+        rows.append(
+            [
+                f"{res['task']}: Proposition 1 certifies the SPN's spikes under the corruptions",
+                "a bound (proved, not measured)",
+                f"certified {steps:,} of {sum(t['steps'] for t in table):,} steps across the {len(certified)} "
+                f"corruptions (at most {max(certified):.2g} of one's){why} (`{folder.relative_to(root.parent)}`)",
+                "",
+                ("holds (no certified step changed its spikes)" if flipped == 0 else "violated")
+                + f", certifies {how_much} here",
+            ]
+        )
     # the fit is the paper's SSE's whatever run a chip study measured: one row
     for folder in [f for f in keep.studies("chip", root) if f.parts[-3] == preset][:1]:
         res = json.loads((folder / "results.json").read_text())
