@@ -567,7 +567,8 @@ def np_paired_run(w_r, w_h, r, r_hat, leak, threshold, floor):
 def kept_study_in_report(out: Path, cwd: Path, title: str, row: str, table: dict) -> None:
     """Keeps a Proposition 1 study's folder with `experiments.keep` and checks that the report,
     under `title`, gives its `row` with the steps and the certified and preserved fractions
-    of `table`."""
+    of `table`, and in the table of the budget's terms the fraction of steps whose input
+    term alone reached the margin."""
     import tempfile
 
     from experiments import report
@@ -577,9 +578,10 @@ def kept_study_in_report(out: Path, cwd: Path, title: str, row: str, table: dict
         keep_run(out, root, cwd)
         text = report.generate(root).split(f"## {title}", 1)[1]
         want = table[row]
-        line = next(line for line in text.splitlines() if line.startswith(f"| {row} |"))
+        line, terms = [line for line in text.splitlines() if line.startswith(f"| {row} |")][:2]
         cells = [c.strip() for c in line.strip("|").split("|")]
         assert cells[1:4] == [f"{want['steps']:,}", f"{want['certified']:.3f}", f"{want['preserved']:.3f}"], line
+        assert [c.strip() for c in terms.strip("|").split("|")][3] == f"{want['input_alone_breaks']:.3f}", terms
 
 
 def test_robustness_study_writes_consistent_tables(work, main_job, monkeypatch):
