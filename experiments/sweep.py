@@ -4,8 +4,9 @@ one vmapped program, each evaluated clean and under the seven corruptions.
     python -m experiments.sweep --task pointnav --leak 0.25 0.5 0.75 --threshold 0.5 1.0 1.5
 
 Every grid point trains from the same seed (common random numbers: the points differ
-only in the SPN's constants) for the preset's budget (`cpu`: 65,536 env steps a point,
-an eighth of the main job's: where the default point has learnt PointNav). Points are
+only in the SPN's constants) for the preset's budget (`cpu`: 327,680 env steps a point,
+where the default recipe reaches 0.8 of its full-budget val SR on PointNav), each
+evaluated on the test split (`--split`). Points are
 trained in groups of `--group` (default: the whole grid in one program; smaller groups
 bound the memory), split over the local devices when there are several. Resumable: a
 point with a result in `points/` is never redone, and a group killed mid-training
@@ -23,6 +24,7 @@ over its points wherever they were made).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -232,6 +234,12 @@ def main():
         default=None,
         help="grid points trained in one program (default: all; fewer use less memory)",
     )
+    p.add_argument(
+        "--split",
+        choices=("test", "val"),
+        default="test",
+        help="the episodes every point is evaluated on (default test: the sweep reports, it chooses nothing)",
+    )
     args = p.parse_args()
     preset = cli.resolve_preset(args)
     leaks = _values("leak", args.leak, 0.0, 1.0)
@@ -250,7 +258,7 @@ def main():
     run = run_config.resolve(args.task, "spikingnav", preset, args.seed, {f"ppo.{k}": v for k, v in over.items()})
     budget = run.ppo
     out = args.out or cli.default_out("sweep", args.task, preset, f"seed{args.seed}")
-    eval_cfg = evaluate.PRESETS[preset]
+    eval_cfg = dataclasses.replace(evaluate.PRESETS[preset], split=args.split)
     t_start = time.perf_counter()
 
     # the world, the agent, the budget, the evaluation and the corruptions' version: a point

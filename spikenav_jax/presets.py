@@ -101,7 +101,8 @@ PROBE = {
 }
 
 ROBUSTNESS_STEPS = {"smoke": 12, "cpu": 100, "paper": 300}  # steps followed per episode
-# env steps a sweep point trains (None: the PPO preset's). `cpu`: 32 updates, where the
-# default SpikingNav has learnt PointNav (recipes study: SR 0.35 against the blind agent's
-# 0.21 at eight times the budget); ObjectNav learns at no budget that fits this machine
-SWEEP_STEPS = {"smoke": None, "cpu": 65_536, "paper": None}
+# env steps a sweep point trains (None: the PPO preset's). `cpu`: 160 updates, the first
+# milestone where the default SpikingNav reaches 0.8 of its full-budget val SR on PointNav
+# (recipes study: 0.448 at 327,680 steps against 0.552 at 499,712), so the points are
+# learned agents; ObjectNav learns at no budget that fits this machine
+SWEEP_STEPS = {"smoke": None, "cpu": 327_680, "paper": None}

@@ -28,6 +28,8 @@ def test_sweep_heatmaps_match_the_csv_and_resume_skips_done_points(work, tmp_pat
     root = tmp_path / "results"
     keep_run(work / "sw", root, work)
     text = report.generate(root).split("## The SPN's leak and threshold", 1)[1]
+    config = json.loads((work / "sw" / "config.json").read_text())["config"]
+    assert config["eval"]["split"] == "test" and "the same test episodes" in text  # it reports: test
     for r in rows:
         i, j = res["leaks"].index(float(r["leak"])), res["thresholds"].index(float(r["threshold"]))
         for m in ("clean_sr", "corrupted_sr", "retention", "spike_rate"):
