@@ -22,14 +22,8 @@ def main():
     p = cli.parser("pretrain", __doc__.splitlines()[0])
     p.add_argument("--backbone", choices=("ann", "snn"), required=True)
     p.add_argument("--steps", type=int, default=None, help="training steps (default: the preset's)")
-    p.add_argument(
-        "--pretrain",
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="any pretraining option (a field of spikenav_jax.training.pretrain.PretrainConfig), e.g. "
-        "lr=3e-4; repeatable",
-    )
+    what = "any pretraining option, e.g. lr=3e-4"
+    cli.add_fields(p, "--pretrain", "spikenav_jax.training.pretrain.PretrainConfig", what)
     p.add_argument("--force", action="store_true", help="retrain even if a checkpoint exists")
     args = p.parse_args()
     preset = cli.resolve_preset(args)

@@ -239,9 +239,7 @@ def main():
     p.add_argument(
         "--expert", choices=envs.config.EXPERT_NAMES, default=None, help="the teacher (default: the preset's)"
     )
-    p.add_argument(
-        "--agent", action="append", default=[], metavar="NAME=VALUE", help="agent option, e.g. depth=true; repeatable"
-    )
+    cli.add_fields(p, "--agent", "spikenav_jax.config.AgentConfig", "any agent option, e.g. depth=true")
     for f in ("rounds", "rollouts", "iters"):
         p.add_argument(f"--{f}", type=int, default=None, help=f"default: the preset's {f}")
     args = p.parse_args()

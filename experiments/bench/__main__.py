@@ -28,13 +28,7 @@ def main():
         default=None,
         help="train: the imitation recipe's teacher (default: the preset's; the task decides which are allowed)",
     )
-    p.add_argument(
-        "--agent",
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="train: any agent option (a field of spikenav_jax.config.AgentConfig), e.g. depth=false; repeatable",
-    )
+    cli.add_fields(p, "--agent", "spikenav_jax.config.AgentConfig", "train: any agent option, e.g. depth=false")
     p.add_argument(
         "--recipes",
         nargs="+",

@@ -105,6 +105,13 @@ SET_BY_COMMAND = {
 }
 
 
+def add_fields(p: argparse.ArgumentParser, flag: str, config: str, what: str) -> None:
+    """A repeatable `flag NAME=VALUE` setting fields of the dataclass named `config` (its
+    dotted path, for the help), read with `field_overrides`; `what` opens the help."""
+    help_ = f"{what} (a field of {config}); repeatable"
+    p.add_argument(flag, action="append", default=[], metavar="NAME=VALUE", help=help_)
+
+
 def field_overrides(pairs: list[str], cls, flag: str) -> dict:
     """["name=value", ...] -> {name: value} for the fields of dataclass `cls`, each value
     parsed as its field's default is typed (bool: true/false; a tuple of numbers: comma

@@ -313,36 +313,14 @@ def add_arguments(p) -> None:
         "the shortest path on the map as seen), bug (PointNav: heads for the goal, follows the "
         "walls it meets) or search (ObjectNav: sweeps the rooms it has not seen); default: the preset's",
     )
-    p.add_argument(
-        "--ppo",
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="any other PPO option (a field of spikenav_jax.training.ppo.PPOConfig), e.g. reach_coef=1.0 or "
-        "lr=3e-4; repeatable",
-    )
-    p.add_argument(
-        "--agent",
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="any agent option (a field of spikenav_jax.config.AgentConfig), e.g. depth=true (RGB-D) "
-        "or prev_action=true; repeatable",
-    )
-    p.add_argument(
-        "--env",
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="any task option (a field of envs.config.TaskConfig), e.g. expert_end=sighted; repeatable",
-    )
-    p.add_argument(
+    cli.add_fields(p, "--ppo", "spikenav_jax.training.ppo.PPOConfig", "any other PPO option, e.g. reach_coef=1.0")
+    cli.add_fields(p, "--agent", "spikenav_jax.config.AgentConfig", "any agent option, e.g. depth=true (RGB-D)")
+    cli.add_fields(p, "--env", "envs.config.TaskConfig", "any task option, e.g. expert_end=sighted")
+    cli.add_fields(
+        p,
         "--pretrain",
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="the frozen backbone's pretraining (a field of spikenav_jax.training.pretrain.PretrainConfig), e.g. "
-        "steps=3000; a backbone not yet pretrained so is pretrained first; repeatable",
+        "spikenav_jax.training.pretrain.PretrainConfig",
+        "the frozen backbone's pretraining, e.g. steps=3000 (a backbone not yet pretrained so is pretrained first)",
     )
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
     p.add_argument("--leak", type=float, default=None, help="the SPN's leak, in (0, 1)")
