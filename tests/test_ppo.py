@@ -314,22 +314,23 @@ def room_pool(tmp_path, max_steps=40):
     return e_cfg, envs.stack(envs.mapfile.episodes(envs.mapfile.load(str(tmp_path / "room.txt"), e_cfg), e_cfg))
 
 
+def room_learner(tmp_path, recipe: str, **fields):
+    """A 16-unit blind PointNav agent in the drawn room, 8 agents x 16 steps an update, the
+    PPO preset's other fields replaced by `fields`: (algo, its initial state, the room's
+    pool, the PPO config)."""
+    a_cfg = config.resolve("blind", "pointnav", "smoke", hidden=16)
+    e_cfg, pool = room_pool(tmp_path)
+    p_cfg = dataclasses.replace(ppo.resolve("smoke", "pointnav", recipe=recipe), num_envs=8, rollout=16, **fields)
+    algo = ppo.PPO(e_cfg, a_cfg, p_cfg)
+    return algo, jax.jit(algo.init)(jax.random.PRNGKey(0), pool, {}), pool, p_cfg
+
+
 def test_teacher_forcing_at_one_executes_the_experts_actions(tmp_path):
     """At p = 1 every executed action is the expert's label (and the logged log-prob is the
     policy's own for it); at p = 0 (imitation alone, after the forcing) the policy acts."""
-    a_cfg = config.resolve("blind", "pointnav", "smoke", hidden=16)
-    e_cfg, pool = room_pool(tmp_path)
-    p_cfg = dataclasses.replace(
-        ppo.resolve("smoke", "pointnav"),
-        num_envs=8,
-        rollout=16,
-        total_steps=8 * 16 * 4,
-        recipe="dagger",
-        forcing_frac=0.25,
-        imitation_frac=1.0,
+    algo, state, pool, _ = room_learner(
+        tmp_path, "dagger", total_steps=8 * 16 * 4, forcing_frac=0.25, imitation_frac=1.0
     )
-    algo = ppo.PPO(e_cfg, a_cfg, p_cfg)
-    state = jax.jit(algo.init)(jax.random.PRNGKey(0), pool, {})
     rollout = jax.jit(algo.rollout)
     _, traj, _, _ = rollout(state, pool, {})
     assert traj.done.any()  # the expert ends episodes (End at the goal) inside the rollout
@@ -403,20 +404,8 @@ def test_the_replay_ring_holds_the_last_rollouts_and_each_is_replayed(tmp_path):
     update while imitating alone adds one pass over the filled slots, so the optimiser
     counts the steps `gradient_steps` says (the learning rate decays over them), and a
     PPO-phase update replays nothing."""
-    a_cfg = config.resolve("blind", "pointnav", "smoke", hidden=16)
-    e_cfg, pool = room_pool(tmp_path)
-    p_cfg = dataclasses.replace(
-        ppo.resolve("smoke", "pointnav"),
-        num_envs=8,
-        rollout=16,
-        total_steps=8 * 16 * 5,
-        recipe="dagger",
-        forcing_frac=0.2,
-        imitation_frac=0.8,
-        replay=2,
-    )
-    algo = ppo.PPO(e_cfg, a_cfg, p_cfg)
-    state = jax.jit(algo.init)(jax.random.PRNGKey(0), pool, {})
+    fields = dict(total_steps=8 * 16 * 5, forcing_frac=0.2, imitation_frac=0.8, replay=2)
+    algo, state, pool, p_cfg = room_learner(tmp_path, "dagger", **fields)
     update = jax.jit(algo.update, static_argnums=3)
     steps = lambda s: int(jax.tree.leaves(s.opt_state)[0])  # clip's state is empty; Adam's count leads
     mb, e_imit, e_ppo = p_cfg.minibatches, p_cfg.imitation_epochs, p_cfg.epochs
@@ -506,14 +495,8 @@ def test_advisors_loss_mixes_imitation_and_ppo_per_step_by_the_auxiliary_actor(t
     times the policy's cross-entropy and 1 - w times PPO's clipped surrogate and entropy
     bonus, plus the value loss: computed here in numpy from the same unrolled logits. The
     weight carries no gradient (the auxiliary actor learns from its own cross-entropy)."""
-    a_cfg = config.resolve("blind", "pointnav", "smoke", hidden=16)
-    e_cfg, pool = room_pool(tmp_path)
-    p_cfg = dataclasses.replace(
-        ppo.resolve("smoke", "pointnav", recipe="advisor"), num_envs=8, rollout=16, advisor_alpha=2.0
-    )
+    algo, state, pool, p_cfg = room_learner(tmp_path, "advisor", advisor_alpha=2.0)
     assert (p_cfg.forcing_frac, p_cfg.imitation_updates) == (0.0, 0)  # PPO and imitation from the first update
-    algo = ppo.PPO(e_cfg, a_cfg, p_cfg)
-    state = jax.jit(algo.init)(jax.random.PRNGKey(0), pool, {})
     assert "aux_actor" in state.params["heads"]
     # the auxiliary actor apart from the policy's, so that w varies over the steps
     heads = state.params["heads"]
