@@ -75,7 +75,7 @@ def performance(per_item: dict[str, np.ndarray], resamples: int, level: float) -
     """Clean and corruption-averaged means with CIs, and R_ret with its CI, from per-item
     scores (views or episodes) under every condition. "retention_ci_dropped" is the
     fraction of bootstrap resamples with no clean success, left out of "retention_ci"."""
-    clean, corrupted = _parts(per_item)
+    clean, corrupted = paired.clean_and_corrupted(per_item)
     p_clean, p_corr = float(clean.mean()), float(corrupted.mean())
     ratio = stats.ratio_ci(corrupted, clean, resamples, level)
     return {
@@ -88,22 +88,6 @@ def performance(per_item: dict[str, np.ndarray], resamples: int, level: float) -
         "retention_ci_dropped": ratio.dropped,
         "items": len(clean),
     }
-
-
-def difference(snn: dict[str, np.ndarray], ann: dict[str, np.ndarray], resamples: int, level: float) -> dict:
-    """SNN's R_ret minus ANN's on the same items, paired: {"diff" (None where either has no
-    clean success), "ci", "dropped"}."""
-    (clean_s, corr_s), (clean_a, corr_a) = _parts(snn), _parts(ann)
-    ci = stats.ratio_difference_ci((corr_s, clean_s), (corr_a, clean_a), resamples, level)
-    both = clean_s.mean() > 0 and clean_a.mean() > 0
-    diff = float(corr_s.mean() / clean_s.mean() - corr_a.mean() / clean_a.mean()) if both else None
-    return {"diff": diff, "ci": (ci.lo, ci.hi), "dropped": ci.dropped}
-
-
-def _parts(per_item: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """(clean (N,), corrupted (N, 7)) per-item scores as floats."""
-    clean = np.asarray(per_item["clean"], float)
-    return clean, np.stack([np.asarray(per_item[c], float) for c in corruptions.ALL], -1)
 
 
 def kept_pairs(root: Path, preset: str) -> dict[str, dict[int, tuple[Path, Path]]]:
@@ -173,10 +157,10 @@ def main():
             "rows": rows,
             # SNN minus ANN; recognition paired over the views when both saw the same number
             "difference": {
-                "recognition": difference(hits[names["snn"]], hits[names["ann"]], resamples, level)
+                "recognition": paired.retention_difference(hits[names["snn"]], hits[names["ann"]], resamples, level)
                 if len(views[0]) == len(views[1])
                 else None,
-                "navigation": difference(
+                "navigation": paired.retention_difference(
                     {c: snn_runs[c]["success"] for c in evaluate.CONDITIONS},
                     {c: ann_runs[c]["success"] for c in evaluate.CONDITIONS},
                     resamples,

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from experiments import keep
-from experiments.common import markdown, paired
+from experiments.common import markdown, pair, paired
 from experiments.common import paper as reported_by_paper
 from spikenav_jax.evaluation import stats
 
@@ -98,14 +98,10 @@ def navigation_row(claim: NavClaim, found: dict[tuple[str, int], keep.Kept], res
     if not seeds:
         return [*head, "not kept on test for both", "", ""]
     if claim.metric == "retention":
-        num, den = (
-            (lambda r: paired.per_episode(r, "avg", "success")),
-            (lambda r: paired.per_episode(r, "clean", "success")),
-        )
-        values = [float(num(r).mean() / den(r).mean()) if den(r).mean() > 0 else None for r in (runs_a, runs_b)]
-        ci = stats.ratio_difference_ci((num(runs_a), den(runs_a)), (num(runs_b), den(runs_b)), resamples)
-        diff = None if None in values else values[0] - values[1]
-        ci = (ci.lo, ci.hi)
+        success = lambda runs: {c: runs[c]["success"] for c in runs}
+        test = paired.retention_difference(success(runs_a), success(runs_b), resamples)
+        values = [pair.retention_of(runs) for runs in (runs_a, runs_b)]
+        diff, ci = test["diff"], test["ci"]
     else:
         condition, metric = paired.METRICS[claim.metric]
         x, y = (paired.per_episode(r, condition, metric) for r in (runs_a, runs_b))

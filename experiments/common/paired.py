@@ -40,6 +40,24 @@ def compare(runs: dict, reference: dict, resamples: int, level: float, metrics: 
     }
 
 
+def clean_and_corrupted(per_item: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(clean (N,), corrupted (N, 7)) float scores from {condition: (N,)} for clean and the
+    seven corruptions (views or episodes)."""
+    clean = np.asarray(per_item["clean"], float)
+    return clean, np.stack([np.asarray(per_item[c], float) for c in corruptions.ALL], -1)
+
+
+def retention_difference(a: dict, b: dict, resamples: int, level: float = 0.95) -> dict:
+    """R_ret = corrupted / clean of `a` minus that of `b` on the same items, paired (each
+    {condition: (N,) per-item success}): {"diff" (None where either has no clean
+    success), "ci", "dropped"} (`stats.ratio_difference_ci`)."""
+    (clean_a, corr_a), (clean_b, corr_b) = clean_and_corrupted(a), clean_and_corrupted(b)
+    ci = stats.ratio_difference_ci((corr_a, clean_a), (corr_b, clean_b), resamples, level)
+    both = clean_a.mean() > 0 and clean_b.mean() > 0
+    diff = float(corr_a.mean() / clean_a.mean() - corr_b.mean() / clean_b.mean()) if both else None
+    return {"diff": diff, "ci": (ci.lo, ci.hi), "dropped": ci.dropped}
+
+
 def reported(*records: dict) -> tuple[str, list[dict]]:
     """The split a comparison of these episodes.json records reads, and each record's
     episodes on it ({"episode_id", "runs"}): the test split where every record has its test
