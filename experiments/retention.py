@@ -114,6 +114,58 @@ def frozen_backbone(folder: Path, log=print) -> tuple[str, object, dict]:
     return trained.backbone, run.agent, variables
 
 
+def task_results(task: str, by_seed: dict, hits: dict, preset: str, views_seed: int, eval_cfg) -> dict | None:
+    """One task's part of results.json from its kept pairs `by_seed` ({seed: (ANNNav's
+    folder, SpikingNav's)}): the seeds pooled, each side's recognition and navigation
+    performance and SNN minus ANN in R_ret; None where no seed has both on the same test
+    episodes. `hits` caches recognition by checkpoint name across tasks."""
+    level, resamples = eval_cfg.ci, eval_cfg.bootstrap
+    seeds, pooled = paired.pooled_test(by_seed)
+    if not seeds:
+        return None
+    rows, success = {}, {}
+    for side, kind in enumerate(("ann", "snn")):
+        backbones = [frozen_backbone(by_seed[s][side], log=lambda *_: None) for s in seeds]
+        name, cfg, variables = backbones[0]
+        if len({b[0] for b in backbones}) > 1:
+            raise cli.UsageError(f"--root: the {MODELS[kind]} runs of {task} froze different backbones")
+        if name not in hits:
+            hits[name] = recognition_hits(cfg, variables, preset, views_seed)
+        success[kind] = {c: pooled[side][c]["success"] for c in evaluate.CONDITIONS}
+        rows[kind] = {
+            "model": MODELS[kind],
+            "backbone": name,
+            "recognition": performance(hits[name], resamples, level),
+            "navigation": performance(success[kind], resamples, level),
+        }
+    views = {k: hits[rows[k]["backbone"]] for k in ("ann", "snn")}
+    same_views = len(views["ann"]["clean"]) == len(views["snn"]["clean"])  # else nothing to pair over
+    return {
+        "seeds": seeds,
+        "rows": rows,
+        "difference": {  # SNN minus ANN
+            "recognition": paired.retention_difference(views["snn"], views["ann"], resamples, level)
+            if same_views
+            else None,
+            "navigation": paired.retention_difference(success["snn"], success["ann"], resamples, level),
+        },
+    }
+
+
+def csv_lines(task: str, t: dict) -> list[list]:
+    """retention.csv's rows of one task: each side's recognition and navigation."""
+    fmt = lambda v: "" if v is None else f"{v:.4f}"
+    lines = []
+    for kind, row in t["rows"].items():
+        for part, metric in (("recognition", "accuracy"), ("navigation", "SR")):
+            r = row[part]
+            lines.append(
+                [task, kind, row["model"], row["backbone"], part, metric, fmt(r["clean"]), fmt(r["corrupted"])]
+                + [fmt(r["retention"]), *(fmt(v) for v in r["retention_ci"]), r["items"]]
+            )
+    return lines
+
+
 def main():
     p = cli.parser("retention", __doc__.splitlines()[0])
     p.add_argument("--root", type=Path, default=keep.ROOT, help=f"where kept runs live (default {keep.ROOT})")
@@ -128,54 +180,15 @@ def main():
             "(python -m experiments.keep RUN keeps a finished run)"
         )
     eval_cfg = evaluate.PRESETS[preset]
-    level, resamples = eval_cfg.ci, eval_cfg.bootstrap
     hits: dict[str, dict] = {}  # checkpoint name -> recognition hits, measured once
-    tasks, lines = {}, []
+    tasks = {}
     for task, by_seed in pairs.items():
-        seeds, (ann_runs, snn_runs) = paired.pooled_test(by_seed)
-        if not seeds:
+        found = task_results(task, by_seed, hits, preset, args.seed, eval_cfg)
+        if found is None:
             print(f"{task}: no seed has both runs on the same test episodes; left out")
-            continue
-        rows, names = {}, {}
-        for side, (kind, runs) in enumerate((("ann", ann_runs), ("snn", snn_runs))):
-            backbones = [frozen_backbone(by_seed[s][side], log=lambda *_: None) for s in seeds]
-            names[kind], cfg, variables = backbones[0]
-            if len({name for name, _, _ in backbones}) > 1:
-                raise cli.UsageError(f"--root: the {MODELS[kind]} runs of {task} froze different backbones")
-            if names[kind] not in hits:
-                hits[names[kind]] = recognition_hits(cfg, variables, preset, args.seed)
-            success = {c: runs[c]["success"] for c in evaluate.CONDITIONS}
-            rows[kind] = {
-                "model": MODELS[kind],
-                "backbone": names[kind],
-                "recognition": performance(hits[names[kind]], resamples, level),
-                "navigation": performance(success, resamples, level),
-            }
-        views = [hits[names[k]]["clean"] for k in ("ann", "snn")]
-        tasks[task] = {
-            "seeds": seeds,
-            "rows": rows,
-            # SNN minus ANN; recognition paired over the views when both saw the same number
-            "difference": {
-                "recognition": paired.retention_difference(hits[names["snn"]], hits[names["ann"]], resamples, level)
-                if len(views[0]) == len(views[1])
-                else None,
-                "navigation": paired.retention_difference(
-                    {c: snn_runs[c]["success"] for c in evaluate.CONDITIONS},
-                    {c: ann_runs[c]["success"] for c in evaluate.CONDITIONS},
-                    resamples,
-                    level,
-                ),
-            },
-        }
-        fmt = lambda v: "" if v is None else f"{v:.4f}"
-        for kind, row in rows.items():
-            for part, metric in (("recognition", "accuracy"), ("navigation", "SR")):
-                r = row[part]
-                lines.append(
-                    [task, kind, row["model"], row["backbone"], part, metric, fmt(r["clean"]), fmt(r["corrupted"])]
-                    + [fmt(r["retention"]), *(fmt(v) for v in r["retention_ci"]), r["items"]]
-                )
+        else:
+            tasks[task] = found
+    lines = [line for task, t in tasks.items() for line in csv_lines(task, t)]
     if not tasks:
         raise cli.UsageError(f"--root {args.root}: no kept pair of runs has its test sections on the same episodes")
     out = args.out or cli.default_out("retention", preset, f"seed{args.seed}")
