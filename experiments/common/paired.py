@@ -1,7 +1,9 @@
 """Paired comparisons of two runs that played the same episodes (episodes.json's "runs":
 {condition: {metric: (E,) per-episode values}}): the mean difference per metric, its
-paired bootstrap CI and a sign-flip randomisation p-value (`stats.paired_test`). Shared
-by the ablation and the results document."""
+paired bootstrap CI and a sign-flip randomisation p-value (`stats.paired_test`), and the
+difference of two retention ratios (`retention_difference`). Which split a comparison
+reads (`reported`: test where every run has it) and two models' test episodes pooled
+over seeds (`pooled_test`). Shared by the studies and the results document."""
 
 from __future__ import annotations
 
