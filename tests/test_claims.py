@@ -1,5 +1,6 @@
-"""The claims section's rows read from the kept studies of this repository (results/):
-each row's figures as the study's results.json gives them, computed here again."""
+"""The claims section's rows and the README's headline, read from the runs and studies kept
+in this repository (results/): each figure as the kept results.json files give it,
+computed here again."""
 
 import json
 from pathlib import Path
@@ -58,3 +59,28 @@ def test_the_verdict_follows_the_rule():
     assert claims.verdict((0.01, 0.2)) == "agrees"
     assert claims.verdict((-0.2, -0.01)) == "disagrees"
     assert claims.verdict((-0.1, 0.1)) == claims.verdict((0.0, 0.1)) == claims.verdict((None, None)) == "unresolved"
+
+
+def test_the_readmes_headline_pools_each_models_seeds():
+    """The README's row for PointNav ANNNav (three seeds kept): SR over the seeds' test
+    episodes pooled, with the Wilson CI of that count, then each seed's SR in seed order,
+    and the seeds' mean SPL."""
+    import numpy as np
+
+    from experiments.common import paper
+    from spikenav_jax.evaluation import stats
+
+    runs = keep.kept_runs(ROOT)
+    mine = sorted(
+        (r for _, r, _ in runs if (r.task, r.model, r.preset) == ("pointnav", "annnav", "cpu")), key=lambda r: r.seed
+    )
+    assert len(mine) >= 2 and all(r.test for r in mine)
+    clean = [r.test["clean"] for r in mine]
+    wins, episodes = sum(round(c.sr * c.episodes) for c in clean), sum(c.episodes for c in clean)
+    lo, hi = stats.proportion_ci(wins, episodes)
+    row = next(line for line in paper.headline(runs) if line.startswith("| pointnav | annnav |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[2] == f"`cpu`, seeds {', '.join(str(r.seed) for r in mine)}" and cells[3] == "test"
+    assert cells[4] == f"{wins / episodes:.3f} [{lo:.3f}, {hi:.3f}]"
+    assert cells[5] == ", ".join(f"{c.sr:.3f}" for c in clean)
+    assert cells[6] == f"{np.mean([c.spl for c in clean]):.3f}"

@@ -307,11 +307,12 @@ def test_the_report_is_the_kept_runs_formatted(work, main_job, tmp_path):
     assert subprocess.run(cmd + ["--check"], capture_output=True, cwd=work, env=env).returncode == 0
     doc.write_text(text.replace("| clean |", "| clean (edited) |"))
     assert subprocess.run(cmd + ["--check"], capture_output=True, cwd=work, env=env).returncode == 1
-    # the README's headline table: the pair's kept runs on test, the blind agent beside
+    # the README's headline table: a row for each task and model of the pair on test, the
+    # blind agent beside; with one seed its pooled SR is the run's own, with its own CI
     blind, avg = results["test_baselines"]["blind"], results["test"]["avg"]
     want = (
-        f"| objectnav | spikingnav | `smoke`, seed 0 | test | {cell(clean, 'sr')} | {cell(clean, 'spl')} | "
-        f"{cell(avg, 'sr')} | {cell(blind, 'sr')} | 0.341 |"
+        f"| objectnav | spikingnav | `smoke`, seed 0 | test | {cell(clean, 'sr')} | {clean['sr']:.3f} | "
+        f"{clean['spl']:.3f} | {avg['sr']:.3f} | {cell(blind, 'sr')} | 0.341 |"
     )
     headline = report.headline(keep.kept_runs(kept))
     assert headline.startswith(report.BEGIN) and want in headline.splitlines()
