@@ -158,11 +158,14 @@ def main():
     cli.at_least("--batch", args.batch, 1)
     cli.at_least("--repeats", args.repeats, 1)
     preset = cli.resolve_preset(args)
-    with cli.about("--checkpoint") if args.checkpoint else contextlib.nullcontext():
-        task = job_results.load(args.checkpoint).task if args.checkpoint else "objectnav"
-    cfg = config.resolve("spikingnav", task, preset)
     # a refusal from the folder given names --checkpoint; without one, nothing of the user's is read
     with cli.about("--checkpoint") if args.checkpoint else contextlib.nullcontext():
+        task = "objectnav"  # the paper's deployment, without a run
+        if args.checkpoint:
+            if not (args.checkpoint / "results.json").exists():
+                raise cli.UsageError(f"{args.checkpoint} is not a finished run (no results.json)")
+            task = job_results.load(args.checkpoint).task
+        cfg = config.resolve("spikingnav", task, preset)
         variables, source = measurement.measured_variables(cfg, preset, args.checkpoint)
     seed = job_results.load(args.checkpoint).seed if args.checkpoint else args.seed
     out = args.out or cli.default_out("chip", preset, f"seed{seed}")
